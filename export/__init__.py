@@ -1,0 +1,1 @@
+"""CanonNav torch side: the network, DINOv3 + LoRA backbone, and the ONNX export."""

@@ -1,0 +1,54 @@
+"""``canonnav-export`` (also ``canonnav export``): build or load a CanonNav network and export a model dir."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from .config import CONFIG_NAMES, get_config
+
+__all__ = ["main", "build_parser"]
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    p = parser or argparse.ArgumentParser(prog="canonnav-export", description=__doc__)
+    p.add_argument("--config", choices=CONFIG_NAMES, default="tiny", help="network configuration")
+    p.add_argument("--out", type=Path, required=True, help="model directory to write")
+    p.add_argument("--name", default=None, help="model name in the manifest (default canonnav-<config>)")
+    p.add_argument("--backbone-weights", type=Path, default=None,
+                   help="official DINOv3 checkpoint: original .pth, .safetensors or a Hugging Face dir")
+    p.add_argument("--checkpoint", type=Path, default=None, help="trained CanonNav state dict (.safetensors/.pt)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random initialisation")
+    p.add_argument("--waypoint-spacing", type=float, default=None, help="metres between waypoints (default 0.33)")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from .model_dir import build_network, export_model_dir
+
+    overrides = {} if args.waypoint_spacing is None else {"waypoint_spacing_m": args.waypoint_spacing}
+    cfg = get_config(args.config, **overrides)
+    net = build_network(cfg, seed=args.seed, backbone_weights=args.backbone_weights, checkpoint=args.checkpoint)
+    trained = args.checkpoint is not None
+    provenance = {"seed": args.seed, "checkpoint": str(args.checkpoint) if trained else None,
+                  "backbone_weights": str(args.backbone_weights) if args.backbone_weights else None}
+    path = export_model_dir(net, args.out, name=args.name or f"canonnav-{cfg.name}", trained=trained,
+                            provenance=provenance)
+    print(path)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"canonnav-export: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,180 @@
+"""Network configurations: ``paper`` (Table S1) and ``tiny`` (same code, small ViT for tests and CPU training).
+
+Every number here is written into the exported model's manifest; the runtime never reads this module.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+__all__ = ["BackboneConfig", "ModelConfig", "get_config", "CONFIG_NAMES"]
+
+
+@dataclass(frozen=True)
+class BackboneConfig:
+    """DINOv3 ViT hyper-parameters, named as in ``transformers.DINOv3ViTConfig``."""
+
+    hidden_size: int = 384
+    num_hidden_layers: int = 12
+    num_attention_heads: int = 6
+    intermediate_size: int = 1536  # SwiGLU hidden width of ViT-S+ (mlp_ratio 6, 2/3, aligned to 8)
+    use_gated_mlp: bool = True
+    hidden_act: str = "silu"
+    num_register_tokens: int = 4
+    patch_size: int = 16
+    layerscale_value: float = 1e-5
+    rope_theta: float = 100.0
+    # 1-based block indices whose outputs are aggregated into f_I (Table S1: 3, 6, 9, 12).
+    feature_layers: tuple[int, ...] = (3, 6, 9, 12)
+
+    def __post_init__(self) -> None:
+        if self.hidden_size % self.num_attention_heads:
+            raise ValueError(f"hidden_size {self.hidden_size} is not divisible by heads {self.num_attention_heads}")
+        if (self.hidden_size // self.num_attention_heads) % 4:
+            raise ValueError(f"head dim {self.hidden_size // self.num_attention_heads} must be a multiple of 4 (2D RoPE)")
+        bad = [i for i in self.feature_layers if not 1 <= i <= self.num_hidden_layers]
+        if bad or len(self.feature_layers) == 0:
+            raise ValueError(f"feature_layers {self.feature_layers!r} outside 1..{self.num_hidden_layers}")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Whole-network configuration. Field groups follow the data path."""
+
+    name: str = "paper"
+    # --- canonical camera (Eq. 3, Sec. 3 implementation details) ---
+    canonical_fx: float = 168.0
+    canonical_fy: float = 168.0
+    canonical_cx: float = 168.0
+    canonical_cy: float = 128.0
+    canonical_width: int = 336
+    canonical_height: int = 256
+    # --- image normalization applied inside the encoder graph (DINOv3 / ImageNet statistics) ---
+    image_mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
+    image_std: tuple[float, float, float] = (0.229, 0.224, 0.225)
+    # --- backbone and LoRA ---
+    backbone: BackboneConfig = field(default_factory=BackboneConfig)
+    lora_rank: int = 3
+    lora_alpha: float = 3.0
+    lora_targets: tuple[str, ...] = ("q_proj", "k_proj", "v_proj", "o_proj")
+    # --- feature aggregation and conditioning (Table S1) ---
+    layer_channels: int = 96  # each selected block: 1x1 conv hidden -> layer_channels
+    image_channels: int = 256  # C_I of f_I
+    goal_channels: int = 256  # C_G of f_G and f_A
+    attention_heads: int = 8
+    # --- Scope-of-Reach head ---
+    sor_hidden: int = 256
+    sor_min_std: float = 1e-3  # std = softplus(.) + min_std, strictly positive (height-normalized units / scale)
+    # --- denoiser: conditional 1D U-Net (NoMaD / Diffusion Policy layout) ---
+    unet_channels: tuple[int, ...] = (128, 256, 512)
+    unet_kernel: int = 5
+    unet_groups: int = 8
+    step_embed_dim: int = 256
+    # --- traversability head ---
+    trav_hidden: int = 128
+    trav_kernel: int = 3
+    trav_out_of_view: float = 0.5  # q for waypoints behind the camera or outside the canonical view
+    trav_min_depth: float = 1e-3  # x~ at or below this is "behind the camera"
+    # --- trajectories and diffusion ---
+    num_waypoints: int = 16  # N
+    num_candidates: int = 30  # B
+    waypoint_spacing_m: float = 0.33
+    # Fixed scaling of height-normalized waypoints for unit-noise diffusion: z = (tau~ - center) / scale,
+    # clipped to [-1, 1]. scale = N * spacing / min_height covers robots down to min_height metres.
+    min_camera_height_m: float = 0.15
+    num_diffusion_steps: int = 10
+    beta_schedule: str = "squaredcos_cap_v2"
+    clip_sample_range: float = 1.0
+    # --- path selection (Supplementary S1) ---
+    rho_goal_m: float = 5.0
+    rho_disp_m: float = 5.0
+    phi_temp_rad: float = math.pi / 4
+    lambda_goal: float = 0.6
+    lambda_disp: float = 0.4
+    lambda_temp: float = 0.2
+
+    def __post_init__(self) -> None:
+        positive = {
+            "waypoint_spacing_m": self.waypoint_spacing_m,
+            "min_camera_height_m": self.min_camera_height_m,
+            "num_waypoints": self.num_waypoints,
+            "num_candidates": self.num_candidates,
+            "num_diffusion_steps": self.num_diffusion_steps,
+        }
+        for key, value in positive.items():
+            if not value > 0:
+                raise ValueError(f"{key} must be positive, got {value!r}")
+        stride = 2 ** (len(self.unet_channels) - 1)
+        if self.num_waypoints % stride:
+            raise ValueError(f"num_waypoints {self.num_waypoints} must be divisible by the U-Net stride {stride}")
+        if self.image_channels % self.attention_heads or self.goal_channels % self.attention_heads:
+            raise ValueError(f"attention_heads {self.attention_heads} must divide image and goal channels")
+        patch = self.backbone.patch_size
+        if self.canonical_width % patch or self.canonical_height % patch:
+            raise ValueError(f"canonical size {self.canonical_width}x{self.canonical_height} not a multiple of {patch}")
+
+    @property
+    def trajectory_scale(self) -> float:
+        """Height-normalized units per unit of diffusion space."""
+        return self.num_waypoints * self.waypoint_spacing_m / self.min_camera_height_m
+
+    @property
+    def feature_grid(self) -> tuple[int, int]:
+        """(H_p, W_p) of f_I."""
+        p = self.backbone.patch_size
+        return self.canonical_height // p, self.canonical_width // p
+
+    @property
+    def cond_dim(self) -> int:
+        """Width of f_cond = [avgpool(f_I), f_G, f_A] (Eq. 1)."""
+        return self.image_channels + 2 * self.goal_channels
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ModelConfig:
+        d = dict(d)
+        backbone = BackboneConfig(**_tuples(d.pop("backbone")))
+        return cls(backbone=backbone, **_tuples(d))
+
+
+def _tuples(d: dict) -> dict:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+_TINY_BACKBONE = BackboneConfig(
+    hidden_size=96,
+    num_hidden_layers=4,
+    num_attention_heads=2,
+    intermediate_size=192,
+    num_register_tokens=4,
+    feature_layers=(1, 2, 3, 4),
+)
+
+_CONFIGS = {
+    "paper": ModelConfig(),
+    "tiny": ModelConfig(
+        name="tiny",
+        backbone=_TINY_BACKBONE,
+        lora_rank=2,
+        lora_alpha=2.0,
+        layer_channels=16,
+        image_channels=64,
+        goal_channels=64,
+        attention_heads=4,
+        sor_hidden=64,
+        unet_channels=(32, 64, 128),
+        step_embed_dim=32,
+        trav_hidden=32,
+    ),
+}
+CONFIG_NAMES = tuple(_CONFIGS)
+
+
+def get_config(name: str, **overrides: object) -> ModelConfig:
+    """``paper`` or ``tiny``, optionally with field overrides (e.g. ``waypoint_spacing_m=0.25``)."""
+    if name not in _CONFIGS:
+        raise ValueError(f"unknown config {name!r}; choose one of {CONFIG_NAMES}")
+    return replace(_CONFIGS[name], **overrides)

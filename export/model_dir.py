@@ -1,0 +1,51 @@
+"""Write a complete model directory: the four ONNX graphs plus ``manifest.json``."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import torch
+
+from .config import ModelConfig, get_config
+from .manifest import build_manifest, write_manifest
+from .network import CanonNav
+from .onnx_export import export_graphs
+
+__all__ = ["build_network", "export_model_dir"]
+
+log = logging.getLogger(__name__)
+
+
+def build_network(config: str | ModelConfig = "tiny", *, seed: int = 0, backbone_weights: str | Path | None = None,
+                  checkpoint: str | Path | None = None) -> CanonNav:
+    """A network in eval mode: random init from ``seed``, official backbone weights, or a full checkpoint.
+
+    ``checkpoint`` is a CanonNav state dict (``.safetensors`` or a torch file), LoRA keys included.
+    """
+    cfg = get_config(config) if isinstance(config, str) else config
+    torch.manual_seed(seed)
+    net = CanonNav(cfg, backbone_weights=backbone_weights)
+    if checkpoint is not None:
+        path = Path(checkpoint)
+        if path.suffix == ".safetensors":
+            from safetensors.torch import load_file
+
+            state = load_file(str(path))
+        else:
+            state = torch.load(path, map_location="cpu", weights_only=True)
+        net.load_state_dict(state, strict=True)
+    return net.eval()
+
+
+def export_model_dir(net: CanonNav, out_dir: str | Path, *, name: str, trained: bool,
+                     provenance: dict | None = None) -> Path:
+    """Merge LoRA, export the graphs and write the manifest; returns the manifest path."""
+    out = Path(out_dir)
+    net = net.eval()
+    net.merge_lora()
+    specs = export_graphs(net, out)
+    manifest = build_manifest(net.cfg, specs, out, name=name, trained=trained, provenance=provenance)
+    path = write_manifest(manifest, out)
+    log.info("wrote model directory %s", out)
+    return path

@@ -1,0 +1,136 @@
+"""Conditional 1D U-Net denoiser epsilon_theta(tau_k, k, f_cond) (Table S1; NoMaD / Diffusion Policy layout).
+
+Channels 2 -> c0 -> c1 -> c2 -> c1 -> c0 -> 2 (paper: 128/256/512); every residual block is FiLM-conditioned
+(per-channel scale and bias) on [step embedding, f_cond].
+
+The temporal convolutions can be built as ``Conv1d`` or as ``Conv2d`` over a ``(1, k)`` kernel on a
+``(B, C, 1, N)`` tensor: the same arithmetic, but onnxruntime's CPU Conv2d kernels run the second
+markedly faster (see ``canonnav-export bench``). ``conv2d=True`` is what gets exported.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from .config import ModelConfig
+
+__all__ = ["ConditionalUnet1D", "SinusoidalStepEmbedding"]
+
+
+class SinusoidalStepEmbedding(nn.Module):
+    """Diffusion step k (B,) -> (B, dim) sinusoidal features (as in DDPM / Diffusion Policy)."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        half = dim // 2
+        freqs = torch.exp(-math.log(10000.0) * torch.arange(half, dtype=torch.float32) / (half - 1))
+        self.register_buffer("freqs", freqs, persistent=False)
+
+    def forward(self, step: torch.Tensor) -> torch.Tensor:
+        angles = step.to(torch.float32)[:, None] * self.freqs[None, :]  # (B, dim/2)
+        return torch.cat([angles.sin(), angles.cos()], dim=-1)
+
+
+class _Ops:
+    """Factory for the 1D-or-2D layers; ``expand`` turns a (B, C) vector into a broadcastable map."""
+
+    def __init__(self, conv2d: bool) -> None:
+        self.conv2d = conv2d
+
+    def conv(self, cin: int, cout: int, k: int, stride: int = 1) -> nn.Module:
+        if self.conv2d:
+            return nn.Conv2d(cin, cout, (1, k), stride=(1, stride), padding=(0, k // 2))
+        return nn.Conv1d(cin, cout, k, stride=stride, padding=k // 2)
+
+    def up(self, c: int) -> nn.Module:
+        if self.conv2d:
+            return nn.ConvTranspose2d(c, c, (1, 4), stride=(1, 2), padding=(0, 1))
+        return nn.ConvTranspose1d(c, c, 4, stride=2, padding=1)
+
+    def expand(self, v: torch.Tensor) -> torch.Tensor:
+        return v[:, :, None, None] if self.conv2d else v[:, :, None]
+
+
+class _ConvBlock(nn.Sequential):
+    """Conv -> GroupNorm -> Mish."""
+
+    def __init__(self, ops: _Ops, cin: int, cout: int, k: int, groups: int) -> None:
+        super().__init__(ops.conv(cin, cout, k), nn.GroupNorm(min(groups, cout), cout), nn.Mish())
+
+
+class _ResBlock(nn.Module):
+    """Two conv blocks with FiLM (scale, bias from the condition) between them, plus a residual path."""
+
+    def __init__(self, ops: _Ops, cin: int, cout: int, cond_dim: int, k: int, groups: int) -> None:
+        super().__init__()
+        self.ops = ops
+        self.block1 = _ConvBlock(ops, cin, cout, k, groups)
+        self.block2 = _ConvBlock(ops, cout, cout, k, groups)
+        self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * cout))
+        self.residual = ops.conv(cin, cout, 1) if cin != cout else nn.Identity()
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        out = self.block1(x)
+        scale, bias = self.film(cond).chunk(2, dim=-1)  # (B, cout) each
+        out = self.ops.expand(scale) * out + self.ops.expand(bias)
+        return self.block2(out) + self.residual(x)
+
+
+class ConditionalUnet1D(nn.Module):
+    """(B, N, 2) noisy sample, (B,) int step, (B, D) f_cond -> (B, N, 2) predicted noise."""
+
+    def __init__(self, cfg: ModelConfig, conv2d: bool = True) -> None:
+        super().__init__()
+        ops = self.ops = _Ops(conv2d)
+        k, g, dims = cfg.unet_kernel, cfg.unet_groups, cfg.unet_channels
+        e = cfg.step_embed_dim
+        self.step_encoder = nn.Sequential(
+            SinusoidalStepEmbedding(e), nn.Linear(e, 4 * e), nn.Mish(), nn.Linear(4 * e, e)
+        )
+        cond_dim = e + cfg.cond_dim
+        chans = (2, *dims)
+        self.down = nn.ModuleList()
+        for i, (cin, cout) in enumerate(zip(chans[:-1], chans[1:])):
+            last = i == len(dims) - 1
+            self.down.append(nn.ModuleList([
+                _ResBlock(ops, cin, cout, cond_dim, k, g),
+                _ResBlock(ops, cout, cout, cond_dim, k, g),
+                ops.conv(cout, cout, 3, stride=2) if not last else nn.Identity(),
+            ]))
+        self.mid = nn.ModuleList([_ResBlock(ops, dims[-1], dims[-1], cond_dim, k, g) for _ in range(2)])
+        self.up = nn.ModuleList()
+        for cin, cout in reversed(list(zip(dims[:-1], dims[1:]))):
+            self.up.append(nn.ModuleList([
+                _ResBlock(ops, 2 * cout, cin, cond_dim, k, g),
+                _ResBlock(ops, cin, cin, cond_dim, k, g),
+                ops.up(cin),
+            ]))
+        self.final = nn.Sequential(_ConvBlock(ops, dims[0], dims[0], k, g), ops.conv(dims[0], 2, 1))
+
+    def forward(self, sample: torch.Tensor, step: torch.Tensor, f_cond: torch.Tensor) -> torch.Tensor:
+        cond = torch.cat([self.step_encoder(step), f_cond], dim=-1)  # (B, e + D)
+        x = sample.transpose(1, 2)  # (B, 2, N)
+        if self.ops.conv2d:
+            x = x[:, :, None, :]  # (B, 2, 1, N)
+        skips = []
+        for res1, res2, downsample in self.down:
+            x = res2(res1(x, cond), cond)
+            skips.append(x)
+            x = downsample(x)
+        for res in self.mid:
+            x = res(x, cond)
+        for res1, res2, upsample in self.up:
+            x = torch.cat([x, skips.pop()], dim=1)
+            x = upsample(res2(res1(x, cond), cond))
+        x = self.final(x)
+        if self.ops.conv2d:
+            x = x[:, :, 0, :]
+        return x.transpose(1, 2)  # (B, N, 2)
+
+
+def conv1d_state_to_conv2d(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Map a Conv1d U-Net state dict onto the Conv2d layout (3-D conv kernels gain a unit height axis)."""
+    return {k: v[:, :, None, :] if v.ndim == 3 else v for k, v in state.items()}

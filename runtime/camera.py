@@ -1,0 +1,169 @@
+"""Source camera geometry phi = (K, R_pitch, h) of a front-facing robot camera (paper Sec. 3.2).
+
+Conventions (fixed across the package):
+
+- robot frame: x forward, y left, z up, meters; the camera sits at the robot origin (x = y = 0)
+  at height ``height_m`` above flat ground, looking forward;
+- ``pitch_deg`` > 0 means the camera is tilted DOWN;
+- image coordinates are OpenCV's (u right, v down, pixel centres at integers), camera frame
+  X right, Y down, Z forward;
+- distortion uses OpenCV's polynomial model ``(k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]])``.
+
+Nothing is silently clamped: every bad value raises ``ValueError`` naming the field and quoting it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from dataclasses import dataclass
+from numbers import Integral, Real
+
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+MAX_ABS_PITCH_DEG = 80.0
+"""Pitches at or beyond this magnitude (degrees) are rejected: the level view degenerates."""
+
+DIST_LENGTHS = (4, 5, 8, 12, 14)
+"""Distortion vector lengths OpenCV accepts."""
+
+
+def _as_float(name: str, value: object) -> float:
+    """Convert a scalar field to float; bools, non-numbers and non-finite values are rejected."""
+    if isinstance(value, bool) or not isinstance(value, Real | np.floating | np.integer):
+        raise ValueError(f"{name} must be a real number, got {value!r}")
+    out = float(value)
+    if not math.isfinite(out):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return out
+
+
+def _as_positive_int(name: str, value: object) -> int:
+    """Convert an integer field (Python or numpy int, not bool) that must be > 0."""
+    if isinstance(value, bool) or not isinstance(value, Integral | np.integer):
+        raise ValueError(f"{name} must be a positive int, got {value!r}")
+    if int(value) <= 0:
+        raise ValueError(f"{name} must be a positive int, got {value!r}")
+    return int(value)
+
+
+def _as_dist(dist: object) -> tuple[float, ...] | None:
+    """Validate an OpenCV distortion vector; returns a tuple of floats or None."""
+    if dist is None:
+        return None
+    try:
+        values = tuple(np.asarray(dist, dtype=np.float64).ravel().tolist())
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"dist must be a sequence of numbers, got {dist!r}") from exc
+    if len(values) not in DIST_LENGTHS:
+        raise ValueError(f"dist must have length 4, 5, 8, 12 or 14, got {len(values)} entries: {dist!r}")
+    if not all(math.isfinite(v) for v in values):
+        raise ValueError(f"dist entries must be finite, got {dist!r}")
+    return values
+
+
+def _as_image_size(image_size: object) -> tuple[int, int] | None:
+    """Validate ``(width, height)`` in pixels; returns a tuple of two ints or None."""
+    if image_size is None:
+        return None
+    if isinstance(image_size, str | bytes) or not hasattr(image_size, "__len__") or len(image_size) != 2:
+        raise ValueError(f"image_size must be (width, height) of two positive ints, got {image_size!r}")
+    width, height = image_size
+    for value in (width, height):
+        if isinstance(value, bool) or not isinstance(value, Integral | np.integer) or int(value) <= 0:
+            raise ValueError(f"image_size must be (width, height) of two positive ints, got {image_size!r}")
+    return int(width), int(height)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A calibrated front-facing source camera; frozen and hashable (used as a cache key)."""
+
+    # Intrinsics, pixels.
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    # Extrinsics reduced to pitch (degrees, positive = tilted down) and height above ground (m).
+    pitch_deg: float
+    height_m: float
+    # Optional OpenCV distortion coefficients (4, 5, 8, 12 or 14 entries).
+    dist: tuple[float, ...] | None = None
+    # Optional (width, height) of the source image in pixels; filled from the first image if None.
+    image_size: tuple[int, int] | None = None
+
+    def __post_init__(self) -> None:
+        values = {name: _as_float(name, getattr(self, name)) for name in ("fx", "fy", "cx", "cy")}
+        for name in ("fx", "fy"):
+            if values[name] <= 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        values["height_m"] = _as_float("height_m", self.height_m)
+        if values["height_m"] <= 0.0:
+            raise ValueError(f"height_m must be > 0, got {self.height_m!r}")
+        values["pitch_deg"] = _as_float("pitch_deg", self.pitch_deg)
+        if abs(values["pitch_deg"]) >= MAX_ABS_PITCH_DEG:
+            raise ValueError(
+                f"pitch_deg must satisfy |pitch_deg| < {MAX_ABS_PITCH_DEG}, got {self.pitch_deg!r}"
+            )
+        dist = _as_dist(self.dist)
+        image_size = _as_image_size(self.image_size)
+        if image_size is not None:
+            width, height = image_size
+            if not 0.0 <= values["cx"] <= width:
+                raise ValueError(f"cx must lie inside the image [0, {width}], got {self.cx!r}")
+            if not 0.0 <= values["cy"] <= height:
+                raise ValueError(f"cy must lie inside the image [0, {height}], got {self.cy!r}")
+        for name, value in values.items():
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "dist", dist)
+        object.__setattr__(self, "image_size", image_size)
+
+    @classmethod
+    def from_hfov(cls, width: int, height: int, hfov_deg: float, pitch_deg: float, height_m: float) -> Camera:
+        """Pinhole camera from a horizontal field of view, square pixels, principal point at the centre.
+
+        The hfov spans the image edge to edge (pixel edges at -0.5 and width - 0.5), so
+        fx = (width / 2) / tan(hfov / 2) and the centre is ((width - 1) / 2, (height - 1) / 2)
+        in OpenCV's integer-pixel-centre coordinates.
+        """
+        hfov = _as_float("hfov_deg", hfov_deg)
+        if not 0.0 < hfov < 180.0:
+            raise ValueError(f"hfov_deg must be in (0, 180), got {hfov_deg!r}")
+        size = (_as_positive_int("width", width), _as_positive_int("height", height))
+        f = 0.5 * size[0] / math.tan(math.radians(hfov) / 2.0)
+        return cls(
+            fx=f,
+            fy=f,
+            cx=(size[0] - 1) / 2.0,
+            cy=(size[1] - 1) / 2.0,
+            pitch_deg=pitch_deg,
+            height_m=height_m,
+            image_size=size,
+        )
+
+    def K(self) -> np.ndarray:
+        """Intrinsic matrix, (3, 3) float64."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]], dtype=np.float64)
+
+    def dist_array(self) -> np.ndarray | None:
+        """Distortion coefficients as a (D,) float64 array, or None for an ideal pinhole."""
+        if self.dist is None:
+            return None
+        return np.asarray(self.dist, dtype=np.float64)
+
+    def with_image_size(self, width: int, height: int) -> Camera:
+        """This camera with ``image_size = (width, height)``.
+
+        Returns ``self`` when the size is already set and equal; raises ``ValueError`` when a
+        different size was set (an image that does not match its calibration).
+        """
+        size = _as_image_size((width, height))
+        if self.image_size == size:
+            return self
+        if self.image_size is not None:
+            raise ValueError(f"image_size is {self.image_size!r} but the image is {size!r}")
+        logger.debug("camera image_size filled in as %s", size)
+        return dataclasses.replace(self, image_size=size)

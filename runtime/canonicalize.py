@@ -1,0 +1,205 @@
+"""Camera geometry canonicalization of the image (paper Sec. 3.2, Eq. 3).
+
+(u~, v~, 1) ~ K~ R K^{-1} (u, v, 1), with R = R_yaw R_pitch^{-1} = ``rotation_level_from_camera``.
+
+The canonical view is an undistorted pinhole K~ (from the model manifest) looking level and
+forward from the source camera's centre. ``cv2.initUndistortRectifyMap(K, dist, R, K~, ...)`` is
+exactly this warp: for each canonical pixel it forms the ray K~^{-1} (u~, v~, 1), applies R^{-1}
+(taking it from the canonical frame into the source camera frame), distorts and projects with K.
+So R must map source-camera coordinates to canonical coordinates, as here.
+
+OpenCV divides by the ray's z without checking its sign, and the polynomial distortion folds back
+outside the calibrated area, so both cases land on real source pixels; they are masked out here.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .camera import Camera, _as_float, _as_positive_int
+
+logger = logging.getLogger(__name__)
+
+BEHIND_EPS = 1e-6
+"""Unit rays with source-camera z at or below this are treated as behind the camera."""
+
+BORDER_SAMPLES_PER_SIDE = 64
+"""Points per image side used to trace the undistorted image border (distortion extent)."""
+
+MAPS_CACHE_SIZE = 16
+
+_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
+
+
+@dataclass(frozen=True)
+class CanonicalCamera:
+    """The canonical pinhole K~ and output size; every number comes from the model manifest."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+    def __post_init__(self) -> None:
+        for name in ("fx", "fy", "cx", "cy"):
+            object.__setattr__(self, name, _as_float(name, getattr(self, name)))
+        for name in ("fx", "fy"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("width", "height"):
+            object.__setattr__(self, name, _as_positive_int(name, getattr(self, name)))
+
+    @classmethod
+    def from_manifest(cls, d: dict) -> CanonicalCamera:
+        """Read keys fx, fy, cx, cy, width, height from the manifest's canonical-camera entry."""
+        if not isinstance(d, dict):
+            raise ValueError(f"canonical camera manifest entry must be a dict, got {d!r}")
+        missing = [key for key in ("fx", "fy", "cx", "cy", "width", "height") if key not in d]
+        if missing:
+            raise ValueError(f"canonical camera manifest entry lacks keys {missing}: {d!r}")
+        return cls(fx=d["fx"], fy=d["fy"], cx=d["cx"], cy=d["cy"], width=d["width"], height=d["height"])
+
+    def K(self) -> np.ndarray:
+        """Canonical intrinsic matrix K~, (3, 3) float64."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]], dtype=np.float64)
+
+
+def rotation_level_from_camera(pitch_deg: float, yaw_deg: float = 0.0) -> np.ndarray:
+    """R = R_yaw R_pitch^{-1}: source-camera coordinates -> canonical-view coordinates, (3, 3).
+
+    Pitch p (down positive): R_pitch^{-1} = [[1, 0, 0], [0, cos p, sin p], [0, -sin p, cos p]]
+    takes the pitched optical axis (0, 0, 1) to (0, sin p, cos p), i.e. below the level horizon
+    (camera Y points down).
+
+    Yaw psi (positive = the canonical view turned LEFT, counter-clockwise seen from above):
+    R_yaw = [[cos psi, 0, sin psi], [0, 1, 0], [-sin psi, 0, cos psi]] (about camera Y). The
+    yawed view's optical axis is the robot-frame bearing +psi; a robot-frame ground point (x, y)
+    appears in it as the point rotated by -psi about z (``geometry.to_yawed_view``).
+    """
+    p = math.radians(_as_float("pitch_deg", pitch_deg))
+    psi = math.radians(_as_float("yaw_deg", yaw_deg))
+    r_pitch_inv = np.array(
+        [[1.0, 0.0, 0.0], [0.0, math.cos(p), math.sin(p)], [0.0, -math.sin(p), math.cos(p)]]
+    )
+    r_yaw = np.array(
+        [[math.cos(psi), 0.0, math.sin(psi)], [0.0, 1.0, 0.0], [-math.sin(psi), 0.0, math.cos(psi)]]
+    )
+    return r_yaw @ r_pitch_inv
+
+
+def _canonical_rays(canonical: CanonicalCamera) -> np.ndarray:
+    """Unit rays K~^{-1} (u~, v~, 1) of every canonical pixel, (H~, W~, 3) float64."""
+    u, v = np.meshgrid(np.arange(canonical.width, dtype=np.float64), np.arange(canonical.height))
+    rays = np.stack(
+        [(u - canonical.cx) / canonical.fx, (v - canonical.cy) / canonical.fy, np.ones_like(u)], axis=-1
+    )
+    return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
+
+
+def _undistorted_border(camera: Camera) -> np.ndarray:
+    """Source image border traced in undistorted normalized coordinates, closed polygon (M, 2)."""
+    width, height = camera.image_size  # type: ignore[misc]
+    n = BORDER_SAMPLES_PER_SIDE
+    xs, ys = np.linspace(0.0, width - 1.0, n), np.linspace(0.0, height - 1.0, n)
+    border = np.concatenate(
+        [
+            np.stack([xs, np.zeros(n)], axis=-1),  # top, left -> right
+            np.stack([np.full(n, width - 1.0), ys], axis=-1),  # right, top -> bottom
+            np.stack([xs[::-1], np.full(n, height - 1.0)], axis=-1),  # bottom, right -> left
+            np.stack([np.zeros(n), ys[::-1]], axis=-1),  # left, bottom -> top
+        ]
+    )  # (4n, 2)
+    undist = cv2.undistortPoints(
+        border.reshape(-1, 1, 2), camera.K(), camera.dist_array(), criteria=_UNDISTORT_CRITERIA
+    )
+    return undist.reshape(-1, 2)
+
+
+def _inside_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Even-odd point-in-polygon test; points (..., 2), polygon (M, 2) -> (...) bool."""
+    x, y = points[..., 0], points[..., 1]
+    inside = np.zeros(x.shape, dtype=bool)
+    x0, y0 = polygon[:, 0], polygon[:, 1]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    for ax, ay, bx, by in zip(x0, y0, x1, y1, strict=True):
+        if ay == by:
+            continue
+        crosses = (ay > y) != (by > y)
+        x_cross = ax + (y - ay) * (bx - ax) / (by - ay)
+        inside ^= crosses & (x < x_cross)
+    return inside
+
+
+@functools.lru_cache(maxsize=MAPS_CACHE_SIZE)
+def _cached_maps(
+    camera: Camera, canonical: CanonicalCamera, yaw_deg: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    r = rotation_level_from_camera(camera.pitch_deg, yaw_deg)
+    size = (canonical.width, canonical.height)
+    map_x, map_y = cv2.initUndistortRectifyMap(
+        camera.K(), camera.dist_array(), r, canonical.K(), size, cv2.CV_32FC1
+    )  # (H~, W~) float32 each
+    rays_src = _canonical_rays(canonical) @ r  # R^{-1} = R^T applied to each ray, (H~, W~, 3)
+    z = rays_src[..., 2]
+    usable = z > BEHIND_EPS
+    if camera.dist is not None:
+        normalized = rays_src[..., :2] / np.where(usable, z, 1.0)[..., None]  # (H~, W~, 2)
+        usable &= _inside_polygon(normalized, _undistorted_border(camera))
+    map_x[~usable] = -1.0
+    map_y[~usable] = -1.0
+    width, height = camera.image_size  # type: ignore[misc]
+    valid = usable & (map_x >= 0.0) & (map_x <= width - 1.0) & (map_y >= 0.0) & (map_y <= height - 1.0)
+    for array in (map_x, map_y, valid):
+        array.flags.writeable = False  # shared through the cache
+    logger.debug("canonical maps built: %d of %d pixels valid", int(valid.sum()), valid.size)
+    return map_x, map_y, valid
+
+
+def canonical_maps(
+    camera: Camera, canonical: CanonicalCamera, yaw_deg: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Remap tables for Eq. 3, cached per (camera, canonical, yaw).
+
+    Returns ``(map_x, map_y, valid)``: float32 (H~, W~) source pixel coordinates (-1 where the
+    canonical ray is behind the source camera or outside its calibrated, undistorted extent) and
+    bool (H~, W~), true where the map lands inside the source image [0, W-1] x [0, H-1] and
+    neither of those holds. The arrays are read-only (shared by the cache).
+    """
+    if camera.image_size is None:
+        raise ValueError("image_size of the camera must be set to build canonical maps, got None")
+    return _cached_maps(camera, canonical, _as_float("yaw_deg", yaw_deg))
+
+
+def _check_image(image: object) -> np.ndarray:
+    """Accept only a non-empty (H, W, 3) uint8 numpy array (8-bit colour, any channel order)."""
+    if not isinstance(image, np.ndarray):
+        raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
+    if image.size == 0:
+        raise ValueError(f"image must be non-empty, got shape {image.shape}")
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise ValueError(f"image must be (H, W, 3) uint8, got shape {image.shape} dtype {image.dtype}")
+    return image
+
+
+def canonicalize(
+    image: np.ndarray, camera: Camera, canonical: CanonicalCamera, yaw_deg: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Warp a source image into the canonical view (Eq. 3).
+
+    image: (H, W, 3) uint8 only (float images are refused, not converted).
+    Returns the canonical image (H~, W~, 3) uint8 (0 where invalid) and valid (H~, W~) bool.
+    """
+    image = _check_image(image)
+    camera = camera.with_image_size(image.shape[1], image.shape[0])
+    map_x, map_y, valid = canonical_maps(camera, canonical, yaw_deg)
+    out = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    out[~valid] = 0
+    return out, valid

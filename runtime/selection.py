@@ -1,0 +1,247 @@
+"""Path selection: expected reach point and candidate scoring (Supplementary S1).
+
+Every candidate is ``tau = {p_0, p_1, ..., p_N}`` in the current robot frame (metres), with
+``p_0 = (0, 0)`` the robot origin. Arrays passed in hold ``p_1 .. p_N`` only; ``p_0`` is implied.
+``q[:, i-1]`` is the traversability of segment ``p_{i-1} -> p_i``, read as a unit-distance
+survival probability, so the segment is traversed with probability ``q_i ** l_i``.
+
+numpy + stdlib only: this module ships in the lean runtime.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import numbers
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+__all__ = [
+    "Selection",
+    "SelectionParams",
+    "expected_reach",
+    "select_path",
+    "temporal_consistency",
+]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SelectionParams:
+    """Scoring constants of S1. No defaults: the exporter writes them into the model manifest."""
+
+    # Scales that map metres to a score in [.., 1].
+    rho_goal_m: float  # goal-advance scale rho_goal
+    rho_disp_m: float  # displacement scale rho_disp
+    # Bearing tolerance of the temporal-consistency term.
+    phi_temp_rad: float  # phi_temp
+    # Weights of the final score s = l_goal s_goal + l_disp s_disp + l_temp s_temp.
+    lambda_goal: float
+    lambda_disp: float
+    lambda_temp: float
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, numbers.Real):
+                raise ValueError(f"SelectionParams.{f.name} must be a real number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"SelectionParams.{f.name} must be finite, got {value!r}")
+            if not f.name.startswith("lambda_") and value <= 0:
+                raise ValueError(f"SelectionParams.{f.name} must be > 0, got {value!r}")
+            object.__setattr__(self, f.name, float(value))
+
+    @classmethod
+    def from_manifest(cls, d: Mapping[str, object]) -> SelectionParams:
+        """Build from the manifest's selection section, which must hold every field name as a key."""
+        names = [f.name for f in fields(cls)]
+        missing = [name for name in names if name not in d]
+        if missing:
+            raise ValueError(
+                f"selection manifest is missing key(s) {missing}; expected all of {names}, got {sorted(d)}"
+            )
+        return cls(**{name: d[name] for name in names})  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True, eq=False)
+class Selection:
+    """Outcome of :func:`select_path` over B candidates (arrays are read-only)."""
+
+    index: int  # argmax of scores, first on ties
+    scores: np.ndarray  # (B,) s
+    s_goal: np.ndarray  # (B,)
+    s_disp: np.ndarray  # (B,)
+    s_temp: np.ndarray  # (B,)
+    reach_length: np.ndarray  # (B,) expected reachable length L-hat, metres
+    reach_points: np.ndarray  # (B, 2) expected reach point p-bar
+
+
+def _check_paths(paths: np.ndarray) -> np.ndarray:
+    """Validate candidate waypoints (B, N, 2), B >= 1, N >= 1, finite; return float64."""
+    arr = np.asarray(paths, dtype=np.float64)
+    if arr.ndim != 3 or arr.shape[0] < 1 or arr.shape[1] < 1 or arr.shape[2] != 2:
+        raise ValueError(f"paths must have shape (B, N, 2) with B, N >= 1, got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise ValueError("paths must be finite, got NaN or inf")
+    return arr
+
+
+def _check_q(q: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Validate traversability (B, N): finite and within [0, 1]. Nothing is clamped."""
+    arr = np.asarray(q, dtype=np.float64)
+    if arr.shape != shape:
+        raise ValueError(f"q must have shape {shape} to match paths, got {arr.shape}")
+    bad = ~(np.isfinite(arr) & (arr >= 0.0) & (arr <= 1.0))
+    if bad.any():
+        raise ValueError(f"q must be finite and within [0, 1], got {arr[bad][0]!r}")
+    return arr
+
+
+def _segment_lengths(paths: np.ndarray) -> np.ndarray:
+    """l_i = |p_i - p_{i-1}| with p_0 = 0: (B, N, 2) -> (B, N)."""
+    starts = np.concatenate([np.zeros_like(paths[:, :1]), paths[:, :-1]], axis=1)
+    return np.linalg.norm(paths - starts, axis=-1)
+
+
+def _log_survival(lengths: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """a_i = l_i ln q_i = ln(q_i ** l_i) in [-inf, 0], (B, N); 0 on zero-length segments (even q = 0)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a = lengths * np.log(q)  # log(0) = -inf; 0 * -inf = nan, replaced below
+    return np.where(lengths > 0.0, a, 0.0)
+
+
+def _expected_travel(lengths: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """d_i = int_0^l q^x dx = (1 - q^l) / (-ln q) = l * expm1(a) / a, (B, N).
+
+    Written through h(a) = expm1(a) / a, so q -> 1 (a -> 0) gives d -> l with no 0/0
+    (h(0) = 1 exactly) and q = 0 (a = -inf) gives d = 0.
+    """
+    with np.errstate(divide="ignore", invalid="ignore", under="ignore"):
+        h = np.where(a < 0.0, np.expm1(a) / np.where(a < 0.0, a, 1.0), 1.0)
+    return lengths * h
+
+
+def expected_reach(paths: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Expected reachable length L-hat and reach point p-bar of each candidate (S1).
+
+    paths: (B, N, 2) waypoints p_1..p_N in metres; p_0 = (0, 0) is prepended.
+    q: (B, N) traversability of segment p_{i-1} -> p_i, within [0, 1].
+    Returns reach_length (B,) = sum_i R_i d_i with R_i = prod_{j<i} q_j^{l_j}, and
+    reach_point (B, 2) by arc-length interpolation at L-hat.
+    """
+    pts = _check_paths(paths)
+    qq = _check_q(q, pts.shape[:2])
+    lengths = _segment_lengths(pts)  # (B, N)
+    a = _log_survival(lengths, qq)  # (B, N) all <= 0, so cumsum never meets inf - inf
+    # ln R_i as an exclusive prefix sum (no cumsum - a, which is -inf - -inf = nan after q = 0).
+    log_r = np.concatenate([np.zeros_like(a[:, :1]), np.cumsum(a, axis=1)[:, :-1]], axis=1)  # (B, N)
+    with np.errstate(under="ignore"):
+        reach = np.exp(log_r) * _expected_travel(lengths, a)  # (B, N) R_i d_i
+    length = np.cumsum(reach, axis=1)[:, -1]  # (B,)
+    # L <= C_N holds exactly in the math; the min only absorbs rounding of the two sums.
+    length = np.minimum(length, np.cumsum(lengths, axis=1)[:, -1])
+    return length, _point_at_arc_length(pts, lengths, length)
+
+
+def _point_at_arc_length(paths: np.ndarray, lengths: np.ndarray, arc: np.ndarray) -> np.ndarray:
+    """Point at arc length ``arc`` (B,) along p_0..p_N, skipping zero-length segments: (B, 2).
+
+    k is the first segment with l_k > 0 and C_k >= L, so C_{k-1} <= L <= C_k and
+    alpha = (L - C_{k-1}) / l_k never divides by zero. An all-zero path gives p_0.
+    """
+    batch = np.arange(paths.shape[0])
+    cum = np.cumsum(lengths, axis=1)  # (B, N) C_1..C_N
+    cum_prev = np.concatenate([np.zeros_like(cum[:, :1]), cum[:, :-1]], axis=1)  # (B, N) C_0..C_{N-1}
+    hit = (cum >= arc[:, None]) & (lengths > 0.0)  # (B, N)
+    found = hit.any(axis=1)  # (B,) False only for an all-zero path
+    k = np.argmax(hit, axis=1)  # (B,) 0-based segment index
+    safe = np.where(found, lengths[batch, k], 1.0)  # (B,) l_k, never 0
+    alpha = np.clip((arc - cum_prev[batch, k]) / safe, 0.0, 1.0)
+    alpha = np.where(arc >= cum[batch, k], 1.0, alpha)  # lands exactly on p_k, not 1 - eps
+    alpha = np.where(found, alpha, 0.0)[:, None]  # (B, 1)
+    nodes = np.concatenate([np.zeros_like(paths[:, :1]), paths], axis=1)  # (B, N+1, 2)
+    return (1.0 - alpha) * nodes[batch, k] + alpha * nodes[batch, k + 1]
+
+
+def _wrap_angle(x: np.ndarray) -> np.ndarray:
+    """Wrap angles to (-pi, pi]."""
+    return x - 2.0 * np.pi * np.ceil((x - np.pi) / (2.0 * np.pi))
+
+
+def temporal_consistency(
+    paths: np.ndarray, previous_path: np.ndarray | None, phi_temp_rad: float
+) -> np.ndarray:
+    """s_temp = clip(1 - (1/N) sum_i |dphi_i| / phi_temp, 0, 1), (B, N, 2) -> (B,) (S1).
+
+    dphi_i = atan2(p_i) - atan2(p_{t-1,i}) wrapped to (-pi, pi]; previous_path is the
+    previously selected path (N, 2) in the current robot frame. A waypoint at the origin has
+    bearing atan2(0, 0) = 0. With previous_path None every candidate gets 0: a constant for all
+    candidates, so it does not change the choice, and scores stay comparable across calls
+    with no history.
+    """
+    pts = _check_paths(paths)
+    if not (math.isfinite(phi_temp_rad) and phi_temp_rad > 0):
+        raise ValueError(f"phi_temp_rad must be finite and > 0, got {phi_temp_rad!r}")
+    if previous_path is None:
+        return np.zeros(pts.shape[0])
+    prev = np.asarray(previous_path, dtype=np.float64)
+    if prev.shape != pts.shape[1:]:
+        raise ValueError(f"previous_path must have shape {pts.shape[1:]} to match paths, got {prev.shape}")
+    if not np.isfinite(prev).all():
+        raise ValueError("previous_path must be finite, got NaN or inf")
+    bearing = np.arctan2(pts[..., 1], pts[..., 0])  # (B, N)
+    bearing_prev = np.arctan2(prev[:, 1], prev[:, 0])  # (N,)
+    dphi = _wrap_angle(bearing - bearing_prev[None, :])  # (B, N)
+    return np.clip(1.0 - np.abs(dphi).mean(axis=1) / phi_temp_rad, 0.0, 1.0)
+
+
+def _check_goal(goal_xy: np.ndarray) -> np.ndarray:
+    """Validate the goal g_t (2,), finite, robot frame."""
+    goal = np.asarray(goal_xy, dtype=np.float64)
+    if goal.shape != (2,):
+        raise ValueError(f"goal_xy must have shape (2,), got {goal.shape}")
+    if not np.isfinite(goal).all():
+        raise ValueError(f"goal_xy must be finite, got {goal.tolist()}")
+    return goal
+
+
+def _frozen(x: np.ndarray) -> np.ndarray:
+    x.flags.writeable = False
+    return x
+
+
+def select_path(
+    paths: np.ndarray,
+    q: np.ndarray,
+    goal_xy: np.ndarray,
+    params: SelectionParams,
+    previous_path: np.ndarray | None = None,
+) -> Selection:
+    """Score B candidates and pick the best (S1).
+
+    paths (B, N, 2), q (B, N), goal_xy (2,), previous_path (N, 2) or None.
+    s_goal = clip((|p_0 - g| - |p-bar - g|) / rho_goal, -inf, 1),
+    s_disp = clip(|p-bar - p_0| / rho_disp, 0, 1),
+    s = lambda_goal s_goal + lambda_disp s_disp + lambda_temp s_temp; index = argmax s.
+    """
+    goal = _check_goal(goal_xy)
+    length, point = expected_reach(paths, q)  # (B,), (B, 2)
+    advance = np.linalg.norm(goal) - np.linalg.norm(point - goal, axis=1)  # (B,) |p_0 - g| - |p-bar - g|
+    s_goal = np.minimum(advance / params.rho_goal_m, 1.0)  # not clipped below: going away costs
+    s_disp = np.minimum(np.linalg.norm(point, axis=1) / params.rho_disp_m, 1.0)
+    s_temp = temporal_consistency(paths, previous_path, params.phi_temp_rad)
+    scores = params.lambda_goal * s_goal + params.lambda_disp * s_disp + params.lambda_temp * s_temp
+    index = int(np.argmax(scores))
+    logger.debug("selected candidate %d of %d, score %.4f", index, scores.shape[0], scores[index])
+    return Selection(
+        index=index,
+        scores=_frozen(scores),
+        s_goal=_frozen(s_goal),
+        s_disp=_frozen(s_disp),
+        s_temp=_frozen(s_temp),
+        reach_length=_frozen(length),
+        reach_points=_frozen(point),
+    )
