@@ -1,1 +1,10 @@
 """CanonNav lean runtime: canonicalization, ONNX inference, DDPM sampling and path selection (no torch)."""
+
+from .camera import Camera
+from .canonicalize import canonicalize
+from .geometry import path_to_current_frame
+from .manifest import ModelError
+from .planner import Plan, Planner, UntrainedModelWarning
+
+__all__ = ["Camera", "ModelError", "Plan", "Planner", "UntrainedModelWarning", "canonicalize",
+           "path_to_current_frame"]

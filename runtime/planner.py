@@ -1,0 +1,217 @@
+"""The planner: canonicalize -> encoder -> SoR head -> unrolled DDPM sampler -> traversability -> selection.
+
+Everything numeric (canonical camera, N, B, schedule, normalization, selection constants) comes from the
+model manifest. No torch: numpy, onnxruntime and OpenCV only.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnxruntime as ort
+
+from .camera import Camera
+from .canonicalize import CanonicalCamera, canonicalize
+from .geometry import goal_to_canonical
+from .manifest import Manifest, ModelError, load_manifest
+from .sampler import DiffusionSampler, TrajectoryNormalization
+from .selection import SelectionParams, select_path
+
+__all__ = ["Plan", "Planner", "UntrainedModelWarning"]
+
+log = logging.getLogger(__name__)
+
+
+class UntrainedModelWarning(UserWarning):
+    """The loaded model's manifest says ``trained: false``: its plans are not meaningful."""
+
+
+@dataclass(frozen=True, eq=False)
+class Plan:
+    """One planning result; metric arrays are in the robot frame (x forward, y left, metres)."""
+
+    path: np.ndarray  # (N, 2) the selected candidate
+    selected: int
+    candidates: np.ndarray  # (B, N, 2)
+    traversability: np.ndarray  # (B, N) q per waypoint
+    reach_points: np.ndarray  # (B, 2) expected reach point per candidate
+    reach_length: np.ndarray  # (B,) expected reachable length, metres
+    scores: np.ndarray  # (B,) combined selection score
+    s_goal: np.ndarray  # (B,)
+    s_disp: np.ndarray  # (B,)
+    s_temp: np.ndarray  # (B,)
+    sor_mean: np.ndarray  # (2,) Scope-of-Reach mean, metres
+    sor_std: np.ndarray  # (2,) Scope-of-Reach std, metres
+    goal: np.ndarray  # (2,) the goal it planned for
+    canonical_image: np.ndarray  # (H~, W~, 3) uint8
+    canonical_valid: np.ndarray  # (H~, W~) bool, pixels the source camera saw
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self, include_candidates: bool = True) -> dict[str, Any]:
+        """JSON-ready dict (lists of floats); images are left out."""
+        out: dict[str, Any] = {
+            "path": self.path.tolist(), "selected": self.selected,
+            "reach_point": self.reach_points[self.selected].tolist(),
+            "scope_of_reach": {"mean": self.sor_mean.tolist(), "std": self.sor_std.tolist()},
+            "score": float(self.scores[self.selected]),
+            "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()},
+        }
+        if include_candidates:
+            out.update({
+                "candidates": self.candidates.tolist(), "traversability": self.traversability.tolist(),
+                "reach_points": self.reach_points.tolist(),
+                "scores": {"total": self.scores.tolist(), "goal": self.s_goal.tolist(),
+                           "disp": self.s_disp.tolist(), "temp": self.s_temp.tolist()},
+            })
+        return out
+
+
+def _session(path: Path, providers: list[str], threads: int | None) -> ort.InferenceSession:
+    opts = ort.SessionOptions()
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.inter_op_num_threads = 1
+    if threads is not None:
+        opts.intra_op_num_threads = threads
+    return ort.InferenceSession(str(path), sess_options=opts, providers=providers)
+
+
+def _check_providers(providers: list[str] | None) -> list[str]:
+    if providers is None:
+        return ["CPUExecutionProvider"]
+    available = ort.get_available_providers()
+    unknown = [p for p in providers if p not in available]
+    if unknown or not providers:
+        raise ValueError(f"providers {providers!r}: not available here {unknown} (available: {available})")
+    return list(providers)
+
+
+def _finite_array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be numeric, got {value!r}") from exc
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
+    return arr
+
+
+class Planner:
+    """ONNX CanonNav planner. Build with :meth:`load`, then call :meth:`plan`."""
+
+    def __init__(self, manifest: Manifest, providers: list[str] | None = None, threads: int | None = None) -> None:
+        self.manifest = manifest
+        self.providers = _check_providers(providers)
+        self.threads = threads
+        m = manifest.data
+        self.canonical = CanonicalCamera.from_manifest(m["canonical_camera"])
+        self.num_waypoints = int(m["num_waypoints"])
+        self.num_candidates = int(m["num_candidates"])
+        self.sampler = DiffusionSampler.from_manifest(m["diffusion"])
+        self.normalization = TrajectoryNormalization.from_manifest(m["trajectory_normalization"])
+        self.selection = SelectionParams.from_manifest(m["selection"])
+        self.sessions = {name: _session(manifest.graph_path(name), self.providers, threads) for name in m["graphs"]}
+        self._check_io()
+        if not m["trained"]:
+            warnings.warn(f"model {m['name']!r} is untrained (manifest trained: false): its plans are not "
+                          "meaningful", UntrainedModelWarning, stacklevel=3)
+
+    @classmethod
+    def load(cls, model_dir: str | Path | None = None, providers: list[str] | None = None,
+             threads: int | None = None, warmup: bool = True) -> Planner:
+        """Load and verify a model directory (``None``: the embedded default), then run one warm-up plan."""
+        if model_dir is None:
+            from canonnav.models import default_model_dir
+
+            model_dir = default_model_dir()
+        planner = cls(load_manifest(model_dir), providers=providers, threads=threads)
+        if warmup:
+            planner.warmup()
+        return planner
+
+    @property
+    def trained(self) -> bool:
+        return bool(self.manifest["trained"])
+
+    def _check_io(self) -> None:
+        for name, sess in self.sessions.items():
+            entry = self.manifest["graphs"][name]
+            got = ([i.name for i in sess.get_inputs()], [o.name for o in sess.get_outputs()])
+            want = ([i["name"] for i in entry["inputs"]], [o["name"] for o in entry["outputs"]])
+            if got != want:
+                raise ModelError(f"{entry['file']}: graph inputs/outputs {got} differ from the manifest {want}")
+
+    def warmup(self) -> None:
+        c = self.canonical
+        camera = Camera(c.fx, c.fy, c.cx, c.cy, 0.0, 0.5, image_size=(c.width, c.height))
+        self.plan(np.zeros((c.height, c.width, 3), np.uint8), camera, (3.0, 0.0), seed=0)
+
+    def _run(self, name: str, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
+        return self.sessions[name].run(None, feeds)
+
+    def _check_inputs(self, goal_xy: object, previous_path: object, noise: object) -> tuple:
+        goal = _finite_array("goal_xy", goal_xy, (2,))
+        prev = None if previous_path is None else _finite_array(
+            "previous_path", previous_path, (self.num_waypoints, 2))
+        if noise is not None:
+            shape = (self.sampler.num_steps, self.num_candidates, self.num_waypoints, 2)
+            noise = _finite_array("noise", noise, shape).astype(np.float32)
+        return goal, prev, noise
+
+    def plan(self, image_rgb: np.ndarray, camera: Camera, goal_xy: Any, previous_path: Any = None,
+             seed: int | None = None, noise: np.ndarray | None = None) -> Plan:
+        """Plan toward ``goal_xy`` (robot frame, m) from one RGB image ``(H, W, 3)`` uint8.
+
+        ``previous_path`` (N, 2): the last selected path in the current robot frame (see
+        ``geometry.path_to_current_frame``). ``noise`` (T, B, N, 2) replaces the sampler's random draws.
+        """
+        t_start = time.perf_counter()
+        if not isinstance(camera, Camera):
+            raise ValueError(f"camera must be a canonnav.runtime.Camera, got {type(camera).__name__}")
+        goal, prev, noise = self._check_inputs(goal_xy, previous_path, noise)
+        timings: dict[str, float] = {}
+        tick = time.perf_counter()
+
+        def lap(key: str) -> None:
+            nonlocal tick
+            now = time.perf_counter()
+            timings[key] = (now - tick) * 1e3
+            tick = now
+
+        canon, valid = canonicalize(image_rgb, camera, self.canonical)
+        lap("canonicalize")
+        h = camera.height_m
+        g_tilde = goal_to_canonical(goal, h).astype(np.float32)[None]  # (1, 2), Eq. 4
+        f_image, f_cond = self._run("encoder", {"image": canon[None], "goal": g_tilde})
+        lap("encoder")
+        sor_mean, sor_std = self._run("sor_head", {"f_cond": f_cond})
+        lap("sor_head")
+        if noise is None:
+            noise = self.sampler.draw_noise(np.random.default_rng(seed), self.num_candidates, self.num_waypoints)
+        cond = np.repeat(f_cond, self.num_candidates, axis=0)  # (B, D)
+
+        def denoise(x: np.ndarray, step: np.ndarray) -> np.ndarray:
+            return self._run("denoiser", {"sample": x, "step": step, "f_cond": cond})[0]
+
+        z0 = self.sampler.sample(denoise, noise, on_step=lambda j: lap(f"denoise_{j}"))
+        tau = self.normalization.to_height_normalized(z0).astype(np.float32)  # (B, N, 2) height-normalized
+        (q,) = self._run("traversability", {"waypoints": tau, "f_image": f_image})
+        lap("traversability")
+        candidates = tau.astype(np.float64) * h  # metric, inverse of Eq. 4
+        sel = select_path(candidates, q.astype(np.float64), goal, self.selection, previous_path=prev)
+        lap("selection")
+        timings["total"] = (time.perf_counter() - t_start) * 1e3
+        return Plan(
+            path=candidates[sel.index], selected=sel.index, candidates=candidates, traversability=q,
+            reach_points=sel.reach_points, reach_length=sel.reach_length, scores=sel.scores,
+            s_goal=sel.s_goal, s_disp=sel.s_disp, s_temp=sel.s_temp,
+            sor_mean=sor_mean[0].astype(np.float64) * h, sor_std=sor_std[0].astype(np.float64) * h,
+            goal=goal, canonical_image=canon, canonical_valid=valid, timings_ms=timings,
+        )
