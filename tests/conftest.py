@@ -1,0 +1,56 @@
+"""Shared fixtures: a perturbed tiny network exported once per session, the embedded default planner."""
+
+from __future__ import annotations
+
+import copy
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+
+
+def perturb(net, seed: int = 0) -> None:
+    """Random-init traps (export-traps.md): layer scale 1e-5 makes ViT blocks near-identity and peft's LoRA
+    B = 0 makes merges trivially exact. Both would hide export errors, so give them real values."""
+    import torch
+
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for name, p in net.named_parameters():
+            if name.endswith("lambda1"):
+                p.copy_(1.0 + 0.1 * torch.randn(p.shape, generator=g))
+            elif "lora_B" in name:
+                p.copy_(0.1 * torch.randn(p.shape, generator=g))
+
+
+@pytest.fixture(scope="session")
+def tiny_export(tmp_path_factory):
+    """(unmerged torch network with LoRA, exported model directory) for the perturbed tiny config."""
+    pytest.importorskip("torch")
+    from canonnav.export.model_dir import build_network, export_model_dir
+
+    net = build_network("tiny", seed=1)
+    perturb(net)
+    reference = copy.deepcopy(net)
+    out = tmp_path_factory.mktemp("tiny_model")
+    export_model_dir(net, out, name="test-tiny", trained=False)
+    return reference, out
+
+
+@pytest.fixture(scope="session")
+def default_planner():
+    from canonnav.runtime import Planner
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return Planner.load(threads=2)
+
+
+@pytest.fixture
+def example_image() -> np.ndarray:
+    rng = np.random.default_rng(0)
+    return (rng.random((480, 640, 3)) * 255).astype(np.uint8)

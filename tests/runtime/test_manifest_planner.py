@@ -1,0 +1,128 @@
+"""Model directory verification and Planner input validation (on copies of the embedded default model)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+
+from canonnav.models import default_model_dir
+from canonnav.runtime import Camera, ModelError, Planner, UntrainedModelWarning
+from canonnav.runtime.manifest import load_manifest
+
+
+@pytest.fixture
+def model_copy(tmp_path):
+    dst = tmp_path / "model"
+    shutil.copytree(default_model_dir(), dst)
+    return dst
+
+
+def test_default_manifest_verifies():
+    m = load_manifest(default_model_dir())
+    assert m["schema_version"] == 1 and set(m["graphs"]) == {"encoder", "sor_head", "denoiser", "traversability"}
+    assert len(m.sha256) == 64 and m.summary()["trained"] is False
+
+
+def test_corrupted_graph_is_refused(model_copy):
+    path = model_copy / "sor_head.onnx"
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # same size, different content
+    path.write_bytes(bytes(data))
+    with pytest.raises(ModelError, match="sor_head.onnx: sha256"):
+        load_manifest(model_copy)
+
+
+def test_truncated_or_missing_graph_is_refused(model_copy):
+    (model_copy / "encoder.onnx").write_bytes(b"not a model")
+    with pytest.raises(ModelError, match="encoder.onnx: size"):
+        load_manifest(model_copy)
+    (model_copy / "encoder.onnx").unlink()
+    with pytest.raises(ModelError, match="missing"):
+        load_manifest(model_copy)
+
+
+@pytest.mark.parametrize("version", [0, 2, "1", None])
+def test_unknown_schema_version_is_refused(model_copy, version):
+    path = model_copy / "manifest.json"
+    data = json.loads(path.read_text())
+    data["schema_version"] = version
+    path.write_text(json.dumps(data))
+    with pytest.raises(ModelError, match="schema_version"):
+        load_manifest(model_copy)
+
+
+def test_no_manifest_and_bad_json(tmp_path):
+    with pytest.raises(ModelError, match="no manifest.json"):
+        load_manifest(tmp_path)
+    (tmp_path / "manifest.json").write_text("{broken")
+    with pytest.raises(ModelError, match="not valid JSON"):
+        load_manifest(tmp_path)
+
+
+def test_untrained_model_warns():
+    with pytest.warns(UntrainedModelWarning, match="untrained"):
+        Planner.load(warmup=False)
+
+
+def test_unknown_provider_is_refused():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(ValueError, match="providers"):
+            Planner.load(providers=["NoSuchExecutionProvider"], warmup=False)
+
+
+def test_plan_shapes_and_timings(default_planner, example_image):
+    camera = Camera(500.0, 500.0, 320.0, 240.0, pitch_deg=10.0, height_m=0.6)
+    plan = default_planner.plan(example_image, camera, (4.0, -1.0), seed=0)
+    n, b = default_planner.num_waypoints, default_planner.num_candidates
+    assert plan.path.shape == (n, 2) and plan.candidates.shape == (b, n, 2)
+    assert np.array_equal(plan.path, plan.candidates[plan.selected])
+    assert plan.traversability.shape == (b, n) and plan.scores.shape == (b,)
+    assert plan.selected == int(np.argmax(plan.scores))
+    stages = {"canonicalize", "encoder", "sor_head", "traversability", "selection", "total"}
+    assert stages <= set(plan.timings_ms) and sum(k.startswith("denoise_") for k in plan.timings_ms) == 10
+    assert np.all(plan.sor_std > 0)
+    json.dumps(plan.to_dict())  # JSON-ready
+    assert "candidates" not in plan.to_dict(include_candidates=False)
+    # seeded: reproducible
+    again = default_planner.plan(example_image, camera, (4.0, -1.0), seed=0)
+    assert np.array_equal(plan.candidates, again.candidates)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"goal_xy": (np.nan, 1.0)}, "goal_xy"),
+        ({"goal_xy": (1.0, 2.0, 3.0)}, "goal_xy"),
+        ({"goal_xy": "ahead"}, "goal_xy"),
+        ({"previous_path": np.zeros((3, 2))}, "previous_path"),
+        ({"previous_path": np.full((16, 2), np.inf)}, "previous_path"),
+        ({"noise": np.zeros((2, 2))}, "noise"),
+    ],
+)
+def test_plan_rejects_bad_input(default_planner, example_image, kwargs, field):
+    camera = Camera(500.0, 500.0, 320.0, 240.0, pitch_deg=0.0, height_m=0.5)
+    args = {"goal_xy": (3.0, 0.0), **kwargs}
+    with pytest.raises(ValueError, match=field):
+        default_planner.plan(example_image, camera, **args)
+
+
+@pytest.mark.parametrize(
+    ("image", "field"),
+    [(np.zeros((0, 0, 3), np.uint8), "image"), (np.zeros((10, 10), np.uint8), "image"),
+     (np.zeros((10, 10, 4), np.uint8), "image")],
+)
+def test_plan_rejects_bad_image(default_planner, image, field):
+    camera = Camera(5.0, 5.0, 5.0, 5.0, pitch_deg=0.0, height_m=0.5)
+    with pytest.raises(ValueError, match=field):
+        default_planner.plan(image, camera, (3.0, 0.0))
+
+
+def test_principal_point_outside_image_is_refused(default_planner, example_image):
+    camera = Camera(500.0, 500.0, 900.0, 240.0, pitch_deg=0.0, height_m=0.5)
+    with pytest.raises(ValueError, match="cx"):
+        default_planner.plan(example_image, camera, (3.0, 0.0))
