@@ -1,0 +1,164 @@
+"""``canonnav-export bench``: onnxruntime plan latency side by side with torch eager, in one run.
+
+For a config (``paper`` or ``tiny``, random init unless given weights): exports the model to a temporary
+directory, times N full plans through the lean runtime (per stage), times the same network in torch
+eager with a Python sampling loop, and times the denoiser's two formulations (Conv1d vs Conv2d over
+(1, k)) in onnxruntime at batch B. Prints medians in ms and the ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import copy
+import statistics
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .config import CONFIG_NAMES, get_config
+from .model_dir import build_network, export_model_dir
+from .onnx_export import export_graph, graph_specs
+from .reference import torch_plan
+from .unet import ConditionalUnet1D
+
+__all__ = ["main"]
+
+
+def _median(samples: list[float]) -> float:
+    return statistics.median(samples)
+
+
+def _time(fn, runs: int, warmup: int = 2) -> float:
+    import time
+
+    for _ in range(warmup):
+        fn()
+    out = []
+    for _ in range(runs):
+        t = time.perf_counter()
+        fn()
+        out.append((time.perf_counter() - t) * 1e3)
+    return _median(out)
+
+
+def _runtime_stages(planner, runs: int) -> dict[str, float]:
+    from canonnav.runtime import Camera
+
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    camera = Camera(500.0, 500.0, 320.0, 240.0, pitch_deg=10.0, height_m=0.6)
+    for s in range(2):
+        planner.plan(image, camera, (5.0, 1.0), seed=s)
+    stats: dict[str, list[float]] = {}
+    for s in range(runs):
+        for k, v in planner.plan(image, camera, (5.0, 1.0), seed=s).timings_ms.items():
+            stats.setdefault(k, []).append(v)
+    stats["denoise_all"] = [sum(v) for v in zip(*(stats[k] for k in stats if k.startswith("denoise_")))]
+    return {k: _median(v) for k, v in stats.items()}
+
+
+def _torch_stages(net, planner, runs: int) -> dict[str, float]:
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, (planner.canonical.height, planner.canonical.width, 3), dtype=np.uint8)
+    shape = (planner.sampler.num_steps, planner.num_candidates, planner.num_waypoints, 2)
+    for _ in range(2):
+        torch_plan(net, image, np.array([8.0, 0.2]), rng.standard_normal(shape))
+    stats: dict[str, list[float]] = {}
+    for _ in range(runs):
+        for k, v in torch_plan(net, image, np.array([8.0, 0.2]), rng.standard_normal(shape)).timings_ms.items():
+            stats.setdefault(k, []).append(v)
+    return {k: _median(v) for k, v in stats.items()}
+
+
+def _unet_formulations(net, out: Path, threads: int, runs: int) -> dict[str, float]:
+    """Denoiser at batch B: onnxruntime Conv1d vs Conv2d export, and torch eager."""
+    import onnxruntime as ort
+
+    cfg = net.cfg
+    conv1d = ConditionalUnet1D(cfg, conv2d=False).eval()
+    conv1d.load_state_dict({k: v[:, :, 0, :] if v.ndim == 4 else v for k, v in net.denoiser.state_dict().items()})
+    spec = next(s for s in graph_specs(net) if s.name == "denoiser")
+    spec1d = copy.copy(spec)
+    object.__setattr__(spec1d, "module", conv1d)
+    export_graph(spec1d, out / "denoiser_conv1d.onnx")
+    b = cfg.num_candidates
+    feeds = {"sample": np.random.randn(b, cfg.num_waypoints, 2).astype(np.float32),
+             "step": np.full(b, 5, np.int64), "f_cond": np.random.randn(b, cfg.cond_dim).astype(np.float32)}
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    res = {}
+    for label, file in (("ort_conv1d", "denoiser_conv1d.onnx"), ("ort_conv2d", "denoiser.onnx")):
+        sess = ort.InferenceSession(str(out / file), opts, providers=["CPUExecutionProvider"])
+        res[label] = _time(lambda s=sess: s.run(None, feeds), runs)
+    tin = [torch.from_numpy(feeds[k]) for k in ("sample", "step", "f_cond")]
+    with torch.no_grad():
+        res["torch_conv1d"] = _time(lambda: conv1d(*tin), runs)
+        res["torch_conv2d"] = _time(lambda: net.denoiser(*tin), runs)
+    return res
+
+
+def _dir_size(path: Path) -> int:
+    return sum(p.stat().st_size for p in path.iterdir() if p.is_file())
+
+
+def bench(config: str, runs: int, threads: int, keep: Path | None = None) -> dict:
+    torch.set_num_threads(threads)
+    net = build_network(get_config(config), seed=0)
+    net.merge_lora()
+    ctx = contextlib.nullcontext(str(keep)) if keep else tempfile.TemporaryDirectory()
+    with ctx as tmp:
+        out = Path(tmp)
+        export_model_dir(copy.deepcopy(net), out, name=f"bench-{config}", trained=False)
+        from canonnav.runtime import Planner
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            planner = Planner.load(out, threads=threads)
+        result = {
+            "config": config, "threads": threads, "runs": runs,
+            "model_dir_bytes": _dir_size(out),
+            "runtime": _runtime_stages(planner, runs),
+            "torch": _torch_stages(net, planner, runs),
+            "denoiser_batch": _unet_formulations(net, out, threads, runs),
+        }
+    return result
+
+
+def _print(r: dict) -> None:
+    rt, th = r["runtime"], r["torch"]
+    print(f"# config={r['config']} threads={r['threads']} runs={r['runs']} "
+          f"model_dir={r['model_dir_bytes'] / 1e6:.1f} MB (fp32)")
+    print(f"{'stage':<16}{'onnxruntime ms':>16}{'torch eager ms':>16}{'ort/torch':>11}")
+    for stage in ("canonicalize", "encoder", "sor_head", "denoise_all", "traversability", "selection", "total"):
+        a, b = rt.get(stage), th.get(stage)
+        ratio = f"{a / b:.2f}" if a is not None and b else ""
+        print(f"{stage:<16}{a if a is not None else float('nan'):>16.2f}"
+              f"{b if b is not None else float('nan'):>16.2f}{ratio:>11}")
+    per_step = [f"{rt[k]:.1f}" for k in sorted((k for k in rt if k.startswith("denoise_") and k[-1].isdigit()),
+                                                key=lambda k: int(k.split("_")[1]))]
+    print("onnxruntime denoise steps ms:", " ".join(per_step))
+    d = r["denoiser_batch"]
+    print("denoiser at batch B, median ms: " + ", ".join(f"{k} {v:.2f}" for k, v in d.items()))
+    print(f"ort conv1d / conv2d: {d['ort_conv1d'] / d['ort_conv2d']:.2f}x; "
+          f"ort conv2d / torch: {d['ort_conv2d'] / d['torch_conv1d']:.2f}x")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="canonnav-export bench", description=__doc__)
+    p.add_argument("--config", choices=CONFIG_NAMES, default="tiny")
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--keep", type=Path, default=None, help="keep the exported model directory here")
+    p.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
+    args = p.parse_args(argv)
+    result = bench(args.config, args.runs, args.threads, args.keep)
+    _print(result)
+    if args.json:
+        import json
+
+        args.json.write_text(json.dumps(result, indent=2))
+    return 0
