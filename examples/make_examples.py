@@ -23,6 +23,9 @@ import cv2
 import numpy as np
 
 SUPERSAMPLE = 2
+TREELINE_M = 35.0  # ground farther than this is hidden behind the trees
+FOG_M = 60.0  # distance scale of the haze
+HAZE = np.array([0.80, 0.85, 0.88], np.float32)
 SHADOW_RGB = np.array([0.02, 0.03, 0.06], np.float32)  # near black with a hint of the sky's blue
 SUN = np.array([0.45, 0.55, 0.70]) / np.linalg.norm([0.45, 0.55, 0.70])  # robot frame, toward the sun
 
@@ -56,7 +59,8 @@ class Scene:
     def K(self) -> np.ndarray:
         """(3, 3) pinhole intrinsics: square pixels, hfov edge to edge, centre at ((W-1)/2, (H-1)/2)."""
         f = 0.5 * self.width / math.tan(math.radians(self.hfov_deg) / 2.0)
-        return np.array([[f, 0.0, (self.width - 1) / 2.0], [0.0, f, (self.height - 1) / 2.0], [0.0, 0.0, 1.0]])
+        cx, cy = (self.width - 1) / 2.0, (self.height - 1) / 2.0
+        return np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
 
 
 def camera_pose(pitch_deg: float, height_m: float) -> tuple[np.ndarray, np.ndarray]:
@@ -90,12 +94,13 @@ def value_noise(x: np.ndarray, y: np.ndarray, spacing: float, seed: int) -> np.n
 def fbm(x: np.ndarray, y: np.ndarray, spacings: tuple[float, ...], seed: int) -> np.ndarray:
     """Sum of value-noise octaves (coarse to fine, halving weights), in about [0, 1]."""
     weights = 0.5 ** np.arange(len(spacings))
-    total = sum(w * value_noise(x, y, s, seed + i) for i, (s, w) in enumerate(zip(spacings, weights, strict=True)))
+    octaves = enumerate(zip(spacings, weights, strict=True))
+    total = sum(w * value_noise(x, y, s, seed + i) for i, (s, w) in octaves)
     return total / weights.sum()
 
 
 def ground_rgb(x: np.ndarray, y: np.ndarray, scene: Scene) -> np.ndarray:
-    """Ground albedo at metric points (x, y), float32 RGB (..., 3) in [0, 1]: paving on the path, grass off it."""
+    """Ground albedo at metric points (x, y), float32 RGB (..., 3): paving on the path, grass off it."""
     s = scene.seed
     fade = np.exp(-x / 9.0)  # fine detail fades with distance (it would only alias)
     a, wavelength, b = scene.path_wave
@@ -107,22 +112,25 @@ def ground_rgb(x: np.ndarray, y: np.ndarray, scene: Scene) -> np.ndarray:
     grass = np.array([0.22, 0.38, 0.12]) * (1 - patches) + np.array([0.42, 0.48, 0.20]) * patches
     grass = grass * (1.0 + 0.6 * blades)
     lx, ly = np.mod(x, 0.45) / 0.45, np.mod(y - y_c + 0.2 * np.floor(x / 0.45), 0.3) / 0.3
-    joint = np.minimum(np.minimum(lx, 1 - lx) * 0.45, np.minimum(ly, 1 - ly) * 0.3) < 0.012
+    joint = np.minimum(np.minimum(lx, 1 - lx) * 0.45, np.minimum(ly, 1 - ly) * 0.3) < 0.008
+    row = np.floor(x / 0.45)
+    stone = np.mod(np.sin(row * 12.9898 + np.floor((y - y_c + 0.2 * row) / 0.3) * 78.233) * 43758.5453, 1.0)
     stain = fbm(x, y, (2.0, 0.5, 0.05), s + 30)[..., None]
-    paving = np.array([0.60, 0.57, 0.53]) * (0.75 + 0.5 * stain)
+    paving = np.array([0.60, 0.57, 0.53]) * (0.7 + 0.4 * stain) * (0.88 + 0.24 * stone[..., None])
     paving = paving * (1.0 - 0.35 * (joint * fade)[..., None])
     return (edge * paving + (1 - edge) * grass).astype(np.float32)
 
 
 def sky_rgb(dirs: np.ndarray, scene: Scene) -> np.ndarray:
-    """Sky and a distant treeline for robot-frame unit rays dirs (..., 3); float32 RGB (..., 3)."""
+    """Sky and a hazy treeline at TREELINE_M for robot-frame unit rays dirs (..., 3); float32 RGB (..., 3)."""
     elev = np.arcsin(np.clip(dirs[..., 2], -1.0, 1.0))
     azim = np.arctan2(dirs[..., 1], dirs[..., 0])
     k = np.clip(elev / 0.7, 0.0, 1.0)[..., None]
     sky = np.array([0.84, 0.88, 0.92]) * (1 - k) + np.array([0.42, 0.58, 0.82]) * k
     crest = 0.035 + 0.05 * fbm(azim, np.zeros_like(azim), (0.25, 0.06), scene.seed + 40)
     leaves = fbm(azim * 40.0, elev * 40.0, (0.5, 0.15), scene.seed + 50)[..., None]
-    trees = np.array([0.16, 0.26, 0.15]) * (0.6 + 0.8 * leaves)
+    fog = 1.0 - math.exp(-TREELINE_M / FOG_M)
+    trees = np.array([0.16, 0.26, 0.15]) * (0.6 + 0.8 * leaves) * (1 - fog) + HAZE * fog
     return np.where((elev < crest)[..., None], trees, sky).astype(np.float32)
 
 
@@ -135,7 +143,8 @@ def box_corners(box: Box) -> np.ndarray:
     return np.concatenate([np.c_[xy, np.zeros(4)], np.c_[xy, np.full(4, 2 * lz)]])
 
 
-FACES = ((0, 1, 2, 3), (4, 5, 6, 7), (0, 3, 7, 4), (1, 0, 4, 5), (2, 1, 5, 6), (3, 2, 6, 7))  # bottom, top, sides
+# Corner indices of the bottom, top and four side faces.
+FACES = ((0, 1, 2, 3), (4, 5, 6, 7), (0, 3, 7, 4), (1, 0, 4, 5), (2, 1, 5, 6), (3, 2, 6, 7))
 
 
 def project(points: np.ndarray, K: np.ndarray, rot: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -156,8 +165,8 @@ def _fill(image: np.ndarray, polygon: np.ndarray, rgb: np.ndarray, alpha: float 
 
 
 def draw_boxes(image: np.ndarray, boxes: tuple[Box, ...], K: np.ndarray, rot: np.ndarray, t: np.ndarray,
-               height_m: float) -> None:
-    """Shadows first, then boxes far to near; only faces turned toward the camera, Lambert-shaded."""
+               height_m: float, texture: np.ndarray) -> None:
+    """Shadows, then boxes far to near: faces seen by the camera, Lambert-shaded, times texture (H, W, 1)."""
     eye = np.array([0.0, 0.0, height_m])
     for box in boxes:
         corners = box_corners(box)
@@ -175,7 +184,7 @@ def draw_boxes(image: np.ndarray, boxes: tuple[Box, ...], K: np.ndarray, rot: np
             if np.dot(normal, eye - quad.mean(axis=0)) <= 0:
                 continue
             shade = 0.45 + 0.55 * max(0.0, float(np.dot(normal, SUN)))
-            _fill(image, uv[list(face)], np.asarray(box.rgb) / 255.0 * shade)
+            _fill(image, uv[list(face)], np.asarray(box.rgb, np.float32) / 255.0 * shade * texture)
 
 
 def render_pinhole(scene: Scene, K: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -186,14 +195,18 @@ def render_pinhole(scene: Scene, K: np.ndarray, width: int, height: int) -> np.n
     on_ground = g[2] > 1e-9
     w = np.where(on_ground, g[2], 1.0)
     xg, yg = (g[0] / w).reshape(height, width), (g[1] / w).reshape(height, width)
-    xg, yg = np.where(on_ground.reshape(height, width), xg, 1e3), np.where(on_ground.reshape(height, width), yg, 0.0)
+    ground_mask = on_ground.reshape(height, width)
+    xg, yg = np.where(ground_mask, xg, 1e3), np.where(ground_mask, yg, 0.0)
     dirs = (rot.T @ (np.linalg.inv(K) @ pix)).T.reshape(height, width, 3)
     dirs /= np.linalg.norm(dirs, axis=-1, keepdims=True)
-    fog = (1.0 - np.exp(-np.hypot(xg, yg) / 45.0))[..., None]
-    haze = np.array([0.80, 0.85, 0.88], np.float32)
-    ground = ground_rgb(xg, yg, scene) * (1 - fog) + haze * fog
-    image = np.where(on_ground.reshape(height, width)[..., None], ground, sky_rgb(dirs, scene)).astype(np.float32)
-    draw_boxes(image, scene.boxes, K, rot, t, scene.height_m)
+    distance = np.hypot(xg, yg)
+    fog = (1.0 - np.exp(-distance / FOG_M))[..., None]
+    near = (ground_mask & (distance < TREELINE_M))[..., None]  # trees hide the rest
+    ground = ground_rgb(xg, yg, scene) * (1 - fog) + HAZE * fog
+    image = np.where(near, ground, sky_rgb(dirs, scene)).astype(np.float32)
+    u, v = pix[0].reshape(height, width), pix[1].reshape(height, width)
+    texture = fbm(u, v, (40.0, 8.0, 2.0), scene.seed + 60)
+    draw_boxes(image, scene.boxes, K, rot, t, scene.height_m, 0.9 + 0.2 * texture[..., None])
     return image
 
 
@@ -233,7 +246,8 @@ SCENES = (
           boxes=(Box(3.0, -0.5, 30.0, (0.6, 0.6, 0.6), (160, 60, 50)),  # red crate
                  Box(2.0, 1.4, 0.0, (0.4, 0.9, 0.4), (120, 120, 125))),  # low wall
           description="Synthetic paved path with a crate ahead; 640x480, hfov 90 deg (of the undistorted "
-                      "pinhole), level camera 0.45 m above the ground, barrel distortion dist = (k1, k2, p1, p2, k3)."),
+                      "pinhole), level camera 0.45 m above the ground, barrel distortion "
+                      "dist = (k1, k2, p1, p2, k3)."),
 )
 
 
@@ -242,18 +256,21 @@ def camera_json(scene: Scene) -> dict:
     K = scene.K()
     return {"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2], "pitch_deg": scene.pitch_deg,
             "height_m": scene.height_m, "dist": None if scene.dist is None else list(scene.dist),
-            "image_size": [scene.width, scene.height], "goal": list(scene.goal), "description": scene.description}
+            "image_size": [scene.width, scene.height], "goal": list(scene.goal),
+            "description": scene.description}
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent, help="output directory")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     for scene in SCENES:
         image = render(scene)
         png = args.out / f"{scene.name}.png"
-        if not cv2.imwrite(str(png), cv2.cvtColor(image, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_PNG_COMPRESSION, 9]):
+        bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+        if not cv2.imwrite(str(png), bgr, [cv2.IMWRITE_PNG_COMPRESSION, 9]):
             raise OSError(f"could not write {png}")
         (args.out / f"{scene.name}.json").write_text(json.dumps(camera_json(scene), indent=2) + "\n")
         print(f"{png} ({png.stat().st_size // 1024} KiB)")

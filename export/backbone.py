@@ -58,6 +58,8 @@ def vit_config(cfg: ModelConfig) -> DINOv3ViTConfig:
         rope_theta=b.rope_theta,
         image_size=[cfg.canonical_height, cfg.canonical_width],
         key_bias=False,
+        # Canonical images have one fixed geometry: no RoPE position jitter/rescaling when fine-tuning.
+        pos_embed_rescale=None,
         attn_implementation="sdpa",
     )
 
@@ -76,12 +78,16 @@ def convert_original_state_dict(state: dict[str, torch.Tensor], hidden_size: int
         m = _QKV.match(key)
         if m:
             block, kind = m.groups()
+            if value.shape[0] != 3 * hidden_size:
+                raise ValueError(f"{key} is {tuple(value.shape)}, expected first dim 3 x hidden_size = {3 * hidden_size}")
             q, k, v = torch.split(value, hidden_size, dim=0)
             prefix = f"model.layer.{block}.attention"
             out[f"{prefix}.q_proj.{kind}"], out[f"{prefix}.v_proj.{kind}"] = q, v
             if kind == "weight":
                 out[f"{prefix}.k_proj.weight"] = k
             continue
+        if key == "mask_token" and value.ndim == 2:
+            value = value[:, None, :]  # release (1, C) -> transformers (1, 1, C)
         for pattern, repl in _ORIGINAL_KEYS:
             if re.match(pattern, key):
                 out[re.sub(pattern, repl, key)] = value

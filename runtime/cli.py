@@ -1,0 +1,280 @@
+"""``canonnav``: plan from one image, inspect a model directory, benchmark it, or export one.
+
+    canonnav plan --image examples/outdoor_path.png --camera examples/outdoor_path.json --viz plan.png
+    canonnav plan --image F --fx 381 --fy 381 --cx 319.5 --cy 239.5 --pitch-deg 12 --height 0.6 --goal 8 0.5
+    canonnav info [--model DIR]
+    canonnav bench [--model DIR] [--runs 20] [--warmup 3] [--profile prof.json]
+    canonnav export --out DIR ...          (needs the export extra: torch)
+
+User errors (bad camera values, unreadable files, a broken model directory) exit with status 2 and
+one ``canonnav: error: ...`` line on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from .bench import enable_profiling, format_report, run_bench, system_info, write_profile
+from .camera import Camera
+from .manifest import ModelError, load_manifest
+from .planner import Planner, UntrainedModelWarning
+from .viz import draw_plan, write_image
+
+__all__ = ["build_parser", "main"]
+
+PROG = "canonnav"
+CAMERA_FIELDS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "pitch_deg": "--pitch-deg",
+                 "height_m": "--height", "dist": "--dist"}
+EXPORT_HINT = "canonnav export needs the export extra: pip install 'canonnav-edge[export]'"
+BENCH_CAMERA = {"width": 640, "height": 480, "hfov_deg": 80.0, "pitch_deg": 12.0, "height_m": 0.6}
+BENCH_GOAL = (4.0, 0.0)
+
+
+class CliError(Exception):
+    """A user error reported as ``canonnav: error: <message>`` with exit status 2."""
+
+
+def _count(minimum: int) -> Any:
+    """argparse type: an int >= minimum."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+def _goal(value: Any, where: str) -> tuple[float, float]:
+    """A goal ``[x, y]`` (metres, robot frame) from a flag or the camera file."""
+    try:
+        x, y = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise CliError(f"goal from {where} must be [x, y] in metres, got {value!r}") from None
+    return x, y
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", type=Path, default=None, help="model directory (default: the embedded model)")
+    p.add_argument("--threads", type=_count(1), default=None, help="onnxruntime intra-op threads")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="log more (-v info, -vv debug)")
+
+
+def _camera_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("camera", "intrinsics in pixels, pitch in degrees (down positive), height in m; "
+                                       "flags override --camera FILE.json")
+    g.add_argument("--camera", type=Path, default=None, metavar="FILE.json",
+                   help="JSON with fx, fy, cx, cy, pitch_deg, height_m and optional dist, image_size, goal")
+    for name in ("fx", "fy", "cx", "cy"):
+        g.add_argument(f"--{name}", type=float, default=None)
+    g.add_argument("--pitch-deg", dest="pitch_deg", type=float, default=None)
+    g.add_argument("--height", dest="height_m", type=float, default=None, help="above the ground, m")
+    g.add_argument("--dist", type=float, nargs="+", default=None, metavar="K",
+                   help="OpenCV distortion k1 k2 p1 p2 [k3 ...]")
+    g.add_argument("--goal", type=float, nargs=2, default=None, metavar=("X", "Y"),
+                   help="goal in the robot frame, m (x forward, y left)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``canonnav`` argument parser (``export`` is parsed by ``canonnav.export.cli``)."""
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="{plan,info,bench,export}")
+    plan = sub.add_parser("plan", help="plan a path from one image and print it as JSON")
+    plan.add_argument("--image", type=Path, required=True, help="image file (read with OpenCV)")
+    _camera_args(plan)
+    _common(plan)
+    plan.add_argument("--seed", type=int, default=0, help="sampler seed (default 0: reproducible)")
+    plan.add_argument("--json", type=Path, default=None, metavar="OUT", help="also write the JSON here")
+    plan.add_argument("--viz", type=Path, default=None, metavar="OUT.png", help="write a visualization")
+    plan.add_argument("--no-candidates", action="store_true", help="leave the B candidates out of the JSON")
+    info = sub.add_parser("info", help="print the model manifest summary as JSON")
+    _common(info)
+    bench = sub.add_parser("bench", help="per-stage latency percentiles over repeated plans")
+    _common(bench)
+    bench.add_argument("--runs", type=_count(1), default=20, help="timed plans (default 20)")
+    bench.add_argument("--warmup", type=_count(0), default=3, help="untimed plans first (default 3)")
+    bench.add_argument("--providers", nargs="+", default=None, metavar="P",
+                       help="onnxruntime execution providers (default CPUExecutionProvider)")
+    bench.add_argument("--profile", type=Path, default=None, metavar="OUT.json",
+                       help="onnxruntime per-node profile, merged into one Chrome-trace JSON")
+    bench.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the statistics as JSON")
+    bench.add_argument("--image", type=Path, default=None,
+                       help="benchmark image (needs a camera); default: a synthetic 640x480 one")
+    _camera_args(bench)
+    sub.add_parser("export", help="export a model directory (canonnav export --help)", add_help=False)
+    return parser
+
+
+def read_image(path: Path) -> np.ndarray:
+    """``--image`` file -> (H, W, 3) uint8 RGB."""
+    if not path.is_file():
+        raise CliError(f"--image {path}: no such file")
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise CliError(f"--image {path}: OpenCV cannot read it as an image")
+    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+
+
+def _camera_file(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise CliError(f"--camera {path}: {exc.strerror or exc}") from exc
+    except json.JSONDecodeError as exc:
+        raise CliError(f"--camera {path}: not valid JSON ({exc})") from exc
+    if not isinstance(data, dict):
+        raise CliError(f"--camera {path}: expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+def camera_from_args(args: argparse.Namespace) -> tuple[Camera, tuple[float, float] | None]:
+    """Camera from ``--camera FILE.json`` overridden by explicit flags; plus the goal (flag, else file)."""
+    data = _camera_file(args.camera) if args.camera is not None else {}
+    source = {key: f"{args.camera}" for key in data}
+    for key, flag in CAMERA_FIELDS.items():
+        if getattr(args, key) is not None:
+            data[key], source[key] = getattr(args, key), flag
+    missing = [CAMERA_FIELDS[k] for k in CAMERA_FIELDS if k != "dist" and data.get(k) is None]
+    if missing:
+        raise CliError(f"missing camera parameters {' '.join(missing)} (flags or --camera FILE.json)")
+    size = data.get("image_size")
+    try:
+        camera = Camera(*(data[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")),
+                        dist=data.get("dist"), image_size=tuple(size) if size is not None else None)
+    except ValueError as exc:
+        field = str(exc).split(" ", 1)[0]
+        raise CliError(f"{exc} (from {source[field]})" if field in source else str(exc)) from exc
+    if args.goal is not None:
+        return camera, _goal(args.goal, "--goal")
+    return camera, None if data.get("goal") is None else _goal(data["goal"], str(args.camera))
+
+
+def load_planner(model: Path | None, threads: int | None, providers: list[str] | None = None) -> Planner:
+    """Planner.load without its warm-up; an untrained model's warning becomes one stderr line."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", UntrainedModelWarning)
+        planner = Planner.load(model, providers=providers, threads=threads, warmup=False)
+    for w in caught:
+        if issubclass(w.category, UntrainedModelWarning):
+            print(f"{PROG}: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+    return planner
+
+
+def model_block(planner: Planner) -> dict[str, Any]:
+    m = planner.manifest
+    return {"name": m["name"], "schema_version": m["schema_version"], "manifest_sha256": m.sha256,
+            "trained": planner.trained}
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    image = read_image(args.image)
+    camera, goal = camera_from_args(args)
+    if goal is None:
+        raise CliError("no goal: give --goal X Y or a \"goal\" in the --camera file")
+    planner = load_planner(args.model, args.threads)
+    plan = planner.plan(image, camera, goal, seed=args.seed)
+    out = plan.to_dict(include_candidates=not args.no_candidates)
+    out["model"] = model_block(planner)
+    if args.viz is not None:
+        write_image(args.viz, draw_plan(plan, camera.height_m, planner.canonical, trained=planner.trained))
+    text = json.dumps(out)
+    if args.json is not None:
+        args.json.write_text(text + "\n")
+    print(text)
+    return 0
+
+
+def cmd_info(args: argparse.Namespace) -> int:
+    from canonnav.models import default_model_dir
+
+    print(json.dumps(load_manifest(args.model or default_model_dir()).summary(), indent=2))
+    return 0
+
+
+def _bench_inputs(args: argparse.Namespace) -> tuple[np.ndarray, Camera, tuple[float, float]]:
+    """The ``--image`` with its camera, or a seeded synthetic 640x480 image with a typical camera."""
+    if args.image is None:
+        c = BENCH_CAMERA
+        image = np.random.default_rng(0).integers(0, 256, (c["height"], c["width"], 3), dtype=np.uint8)
+        camera = Camera.from_hfov(c["width"], c["height"], c["hfov_deg"], c["pitch_deg"], c["height_m"])
+        return image, camera, tuple(args.goal) if args.goal is not None else BENCH_GOAL
+    image = read_image(args.image)
+    camera, goal = camera_from_args(args)
+    return image, camera, goal if goal is not None else BENCH_GOAL
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    image, camera, goal = _bench_inputs(args)
+    planner = load_planner(args.model, args.threads, args.providers)
+    info = system_info(planner)
+    with tempfile.TemporaryDirectory(prefix="canonnav-profile-") as tmp:
+        if args.profile is not None:
+            enable_profiling(planner, tmp)
+        result = run_bench(planner, image, camera, goal, runs=args.runs, warmup=args.warmup)
+        profile = write_profile(planner, args.profile, args.runs, args.warmup) if args.profile else None
+    print(format_report(info, result, profiling=profile is not None))
+    if profile is not None:
+        print(f"\nonnxruntime profile: {args.profile}; top nodes by kernel time per plan:")
+        for n in profile["nodes"][:8]:
+            print(f"  {n['ms_per_plan']:8.2f} ms  {n['graph']}/{n['node']} ({n['op']}, {n['calls']} calls)")
+    if args.json is not None:
+        args.json.write_text(json.dumps({"system": info, **result}, indent=2) + "\n")
+    return 0
+
+
+def cmd_export(argv: list[str]) -> int:
+    """``canonnav export ...``: ``canonnav.export.cli`` (torch side), imported only here."""
+    try:
+        from canonnav.export import cli as export_cli
+
+        parser = export_cli.build_parser(argparse.ArgumentParser(prog=f"{PROG} export",
+                                                                 description=export_cli.__doc__))
+        args = parser.parse_args(argv)
+        getattr(export_cli, "quiet_exporter_logs", lambda: None)()  # torch.onnx / onnxscript pass logs
+        return int(export_cli.run(args))
+    except ImportError as exc:
+        print(f"{EXPORT_HINT} ({exc})", file=sys.stderr)
+        return 2
+
+
+COMMANDS = {"plan": cmd_plan, "info": cmd_info, "bench": cmd_bench}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``canonnav`` console script; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if argv[:1] == ["export"]:
+            logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+            logging.getLogger("canonnav").setLevel(logging.INFO)  # the exporter's progress, not onnxscript's
+            return cmd_export(argv[1:])
+        args = build_parser().parse_args(argv)
+        level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
+        logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+        return COMMANDS[args.command](args)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2, message already printed)
+        return exc.code if isinstance(exc.code, int) else 2
+    except (CliError, ValueError, ModelError, OSError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,277 @@
+"""Draw a :class:`~canonnav.runtime.planner.Plan` over its canonical image, with a bird's-eye inset.
+
+Everything is drawn on the canonical image upscaled ``SCALE`` times: candidates coloured per waypoint by
+traversability q (red 0 -> yellow -> green 1), the selected path bold with a white outline, the
+Scope-of-Reach 1-sigma ellipse (magenta), the goal (red) and a legend. Ground geometry is clipped exactly:
+segments and polygons are cut in the ground plane at a near distance whose image row lies far below the
+view (projection keeps lines straight), then projected with Eq. 5 and cut again at the image border.
+Images are RGB uint8 throughout; :func:`write_image` converts to BGR for ``cv2.imwrite``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .canonicalize import CanonicalCamera
+from .geometry import normalize_by_height, project_canonical
+from .planner import Plan
+
+__all__ = ["SCALE", "draw_plan", "project_to_view", "q_colours", "upscale", "write_image"]
+
+SCALE = 2
+"""The canonical image is upscaled this many times before drawing."""
+INSET_PX = 230
+SHIFT = 3  # sub-pixel bits for cv2 drawing
+WHITE, RED, SOR = (255, 255, 255), (235, 40, 40), (225, 90, 235)  # SoR magenta: apart from the q colours
+Planes = list[tuple[float, float, float]]  # half-planes nx * x + ny * y <= c
+DrawSegments = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int], None]  # canvas, a, b, rgb, px
+
+
+def q_colours(q: np.ndarray) -> np.ndarray:
+    """Traversability (...) in [0, 1] -> RGB (..., 3) uint8: red at 0, yellow at 0.5, green at 1."""
+    q = np.clip(np.nan_to_num(np.asarray(q, np.float64), nan=0.5), 0.0, 1.0)
+    rgb = np.stack([np.minimum(1.0, 2.0 * (1.0 - q)), np.minimum(1.0, 2.0 * q), np.zeros_like(q)], axis=-1)
+    return np.round(rgb * np.array([235.0, 215.0, 0.0]) + np.array([20.0, 20.0, 30.0])).astype(np.uint8)
+
+
+def upscale(canonical_image: np.ndarray) -> np.ndarray:
+    """(H~, W~, 3) uint8 -> (SCALE H~, SCALE W~, 3) uint8, bilinear."""
+    h, w = canonical_image.shape[:2]
+    return cv2.resize(canonical_image, (w * SCALE, h * SCALE), interpolation=cv2.INTER_LINEAR)
+
+
+def _near_plane(canonical: CanonicalCamera) -> float:
+    """Height-normalized forward distance x~ whose ground row lies 4 image heights below the view."""
+    return canonical.fy / (4.0 * canonical.height)
+
+
+def project_to_view(points_m: np.ndarray, camera_height_m: float, canonical: CanonicalCamera) -> np.ndarray:
+    """Metric ground points (..., 2) -> pixels (..., 2) of the upscaled view; NaN behind the camera.
+
+    Eq. 4 then Eq. 5, and the resize's pixel-centre mapping u_big = SCALE u + (SCALE - 1) / 2.
+    """
+    uv, _ = project_canonical(normalize_by_height(points_m, camera_height_m), canonical)
+    return uv * SCALE + (SCALE - 1) / 2.0
+
+
+def _rect(width: float, height: float, margin: float = 0.0) -> Planes:
+    """Half-planes of the pixel rectangle [margin, width - 1 - margin] x [margin, height - 1 - margin]."""
+    m = margin
+    return [(-1.0, 0.0, -m), (1.0, 0.0, width - 1.0 - m), (0.0, -1.0, -m), (0.0, 1.0, height - 1.0 - m)]
+
+
+def clip_segments(a: np.ndarray, b: np.ndarray, planes: Planes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Cut segments a -> b, (M, 2) each, to the intersection of half-planes; returns a, b, keep (M,)."""
+    a, b = np.array(a, np.float64), np.array(b, np.float64)
+    keep = np.all(np.isfinite(a), axis=-1) & np.all(np.isfinite(b), axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for nx, ny, c in planes:
+            da, db = a @ (nx, ny) - c, b @ (nx, ny) - c
+            keep &= ~((da > 0) & (db > 0))
+            cut = a + (da / (da - db))[:, None] * (b - a)
+            a = np.where((keep & (da > 0))[:, None], cut, a)
+            b = np.where((keep & (db > 0))[:, None], cut, b)
+    return a, b, keep
+
+
+def clip_polygon(poly: np.ndarray, planes: Planes) -> np.ndarray:
+    """Sutherland-Hodgman: polygon (M, 2) cut to the half-planes, (K, 2) (K may be 0)."""
+    pts = [p for p in np.asarray(poly, np.float64) if np.all(np.isfinite(p))]
+    for nx, ny, c in planes:
+        out: list[np.ndarray] = []
+        for i, cur in enumerate(pts):
+            prev = pts[i - 1]
+            dc, dp = cur @ (nx, ny) - c, prev @ (nx, ny) - c
+            if (dc <= 0) != (dp <= 0):
+                out.append(prev + dp / (dp - dc) * (cur - prev))
+            if dc <= 0:
+                out.append(cur)
+        pts = out
+    return np.array(pts, np.float64).reshape(-1, 2)
+
+
+def _fix(p: np.ndarray) -> tuple[int, int]:
+    return int(round(p[0] * (1 << SHIFT))), int(round(p[1] * (1 << SHIFT)))
+
+
+def _segments(canvas: np.ndarray, a: np.ndarray, b: np.ndarray, colours: np.ndarray, thickness: int) -> None:
+    """Draw pixel segments (M, 2) -> (M, 2) clipped to the canvas; colours (M, 3) or (3,)."""
+    a, b, keep = clip_segments(a, b, _rect(canvas.shape[1], canvas.shape[0]))
+    colours = np.broadcast_to(np.asarray(colours), (len(a), 3))
+    for pa, pb, col in zip(a[keep], b[keep], colours[keep], strict=True):
+        cv2.line(canvas, _fix(pa), _fix(pb), tuple(int(c) for c in col), thickness, cv2.LINE_AA, SHIFT)
+
+
+def _polygon(canvas: np.ndarray, poly: np.ndarray, colour: tuple[int, int, int], alpha: float) -> None:
+    """Translucent fill plus outline of a pixel polygon (M, 2), clipped to the canvas, in place."""
+    clipped = clip_polygon(poly, _rect(canvas.shape[1], canvas.shape[0]))
+    if len(clipped) >= 3:
+        layer = canvas.copy()
+        cv2.fillPoly(layer, [np.array([_fix(p) for p in clipped], np.int32)], colour, cv2.LINE_AA, SHIFT)
+        cv2.addWeighted(layer, alpha, canvas, 1.0 - alpha, 0.0, dst=canvas)
+    _segments(canvas, poly, np.roll(poly, -1, axis=0), np.asarray(colour), 2)
+
+
+def _with_origin(paths: np.ndarray) -> np.ndarray:
+    """(B, N, 2) waypoints -> (B, N + 1, 2) starting at the robot (0, 0)."""
+    return np.concatenate([np.zeros((paths.shape[0], 1, 2)), paths], axis=1)
+
+
+def sor_boundary(mean: np.ndarray, std: np.ndarray, samples: int = 96) -> np.ndarray:
+    """1-sigma boundary of the axis-aligned BEV Gaussian (mean, diag std^2), (samples, 2) metres."""
+    t = np.linspace(0.0, 2.0 * math.pi, samples, endpoint=False)
+    return np.asarray(mean) + np.abs(np.asarray(std)) * np.stack([np.cos(t), np.sin(t)], axis=-1)
+
+
+class _View:
+    """Metric ground -> upscaled camera view, cutting at the near plane first."""
+
+    def __init__(self, camera_height_m: float, canonical: CanonicalCamera) -> None:
+        self.h, self.canonical = camera_height_m, canonical
+        self.near: Planes = [(-1.0, 0.0, -_near_plane(canonical) * camera_height_m)]  # x >= x_near
+
+    def segments(self, canvas: np.ndarray, a: np.ndarray, b: np.ndarray, colours: np.ndarray, t: int) -> None:
+        a, b, keep = clip_segments(a, b, self.near)
+        pa, pb = project_to_view(a, self.h, self.canonical), project_to_view(b, self.h, self.canonical)
+        _segments(canvas, pa[keep], pb[keep], np.broadcast_to(colours, (len(a), 3))[keep], t)
+
+    def polygon(self, canvas: np.ndarray, poly_m: np.ndarray, colour: tuple[int, int, int]) -> None:
+        cut = clip_polygon(poly_m, self.near)
+        if len(cut) >= 3:
+            _polygon(canvas, project_to_view(cut, self.h, self.canonical), colour, 0.2)
+
+
+class _Inset:
+    """Metric ground -> bird's-eye inset pixels: x forward up, y left to the left, robot near the bottom."""
+
+    def __init__(self, plan: Plan, size: int = INSET_PX) -> None:
+        extent = [float(np.linalg.norm(plan.goal)) * 1.15, float(np.abs(plan.path).max(initial=0.0)) * 1.1,
+                  float(np.linalg.norm(plan.sor_mean))]
+        self.range_m = float(np.clip(max(extent), 4.0, 20.0))
+        self.size, self.px_per_m = size, size / (1.15 * self.range_m)
+        self.origin = np.array([size / 2.0, size - 0.12 * self.range_m * self.px_per_m])
+
+    def __call__(self, points_m: np.ndarray) -> np.ndarray:
+        p = np.asarray(points_m, np.float64)
+        return self.origin + self.px_per_m * np.stack([-p[..., 1], -p[..., 0]], axis=-1)
+
+
+def _path_segments(draw: DrawSegments, canvas: np.ndarray, path: np.ndarray, q: np.ndarray,
+                   bold: bool) -> None:
+    """One path (N, 2) from the robot; segment p_{i-1} -> p_i coloured by q_i (Supplementary S1)."""
+    pts = _with_origin(path[None])[0]
+    colours = q_colours(q)
+    if bold:
+        draw(canvas, pts[:-1], pts[1:], np.asarray(WHITE), 8)
+    draw(canvas, pts[:-1], pts[1:], colours, 4 if bold else 1)
+
+
+def _draw_inset(plan: Plan, canonical: CanonicalCamera) -> np.ndarray:
+    """(INSET_PX, INSET_PX, 3) uint8 RGB bird's-eye view of the plan."""
+    inset = _Inset(plan)
+    canvas = np.full((inset.size, inset.size, 3), 32, np.uint8)
+    step = 1.0 if inset.range_m <= 6 else 2.0 if inset.range_m <= 12 else 5.0
+    for d in np.arange(-20.0, 21.0, step):
+        grid_colour = np.asarray((90, 90, 90) if d else (130, 130, 130))
+        _segments(canvas, inset(np.array([[d, -30.0], [-30.0, d]])), inset(np.array([[d, 30.0], [30.0, d]])),
+                  grid_colour, 1)
+        if 0 < d <= inset.range_m:
+            cv2.putText(canvas, f"{d:g} m", (3, int(inset([d, 0.0])[1]) - 3), cv2.FONT_HERSHEY_SIMPLEX, 0.33,
+                        (170, 170, 170), 1, cv2.LINE_AA)
+    half_fov = math.atan2(canonical.cx, canonical.fx)  # canonical view's left/right edge bearing
+    c, s = math.cos(half_fov), math.sin(half_fov)
+    rays = 40.0 * np.array([[c, s], [c, -s]])
+    _segments(canvas, inset(np.zeros((2, 2))), inset(rays), np.asarray((120, 160, 200)), 1)
+    _polygon(canvas, inset(sor_boundary(plan.sor_mean, plan.sor_std)), SOR, 0.2)
+
+    def draw(c: np.ndarray, a: np.ndarray, b: np.ndarray, col: np.ndarray, t: int) -> None:
+        _segments(c, inset(a), inset(b), col, t)
+
+    for i in np.argsort(plan.scores):  # best last, on top
+        if i != plan.selected:
+            _path_segments(draw, canvas, plan.candidates[i], plan.traversability[i], bold=False)
+    _path_segments(draw, canvas, plan.path, plan.traversability[plan.selected], bold=True)
+    _goal_marker(canvas, inset(np.zeros(2)), inset(plan.goal))
+    robot = inset(np.array([[0.35, 0.0], [-0.15, 0.18], [-0.15, -0.18]]))
+    cv2.fillPoly(canvas, [np.array([_fix(p) for p in robot], np.int32)], (80, 170, 255), cv2.LINE_AA, SHIFT)
+    cv2.rectangle(canvas, (0, 0), (inset.size - 1, inset.size - 1), (200, 200, 200), 1)
+    cv2.putText(canvas, "BEV", (inset.size - 34, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (200, 200, 200), 1,
+                cv2.LINE_AA)
+    return canvas
+
+
+def _ring(canvas: np.ndarray, p: np.ndarray) -> None:
+    """The goal marker: a red ring with a white outline at pixel p (2,)."""
+    cv2.circle(canvas, _fix(p), 7 << SHIFT, WHITE, 4, cv2.LINE_AA, SHIFT)
+    cv2.circle(canvas, _fix(p), 7 << SHIFT, RED, 2, cv2.LINE_AA, SHIFT)
+
+
+def _goal_marker(canvas: np.ndarray, robot_px: np.ndarray, goal_px: np.ndarray) -> None:
+    """Goal ring, or an arrow at the border pointing at it when it lies outside the canvas."""
+    _, tip, keep = clip_segments(robot_px[None], goal_px[None], _rect(canvas.shape[1], canvas.shape[0], 6.0))
+    if not keep[0] or np.allclose(tip[0], goal_px):
+        _ring(canvas, goal_px)
+        return
+    direction = (goal_px - robot_px) / np.linalg.norm(goal_px - robot_px)
+    cv2.arrowedLine(canvas, _fix(tip[0] - 22.0 * direction), _fix(tip[0]), RED, 2, cv2.LINE_AA, SHIFT, 0.4)
+
+
+def _legend(canvas: np.ndarray, plan: Plan, trained: bool) -> None:
+    """Top-left panel: score, goal and SoR, the q colour bar, and the untrained banner; in place."""
+    sel, font = plan.selected, cv2.FONT_HERSHEY_SIMPLEX
+    lines = [(f"score {plan.scores[sel]:.3f}  path {sel}/{len(plan.scores)}  "
+              f"reach {plan.reach_length[sel]:.2f} m", WHITE),
+             (f"goal ({plan.goal[0]:.1f}, {plan.goal[1]:.1f}) m  SoR ({plan.sor_mean[0]:.1f}, "
+              f"{plan.sor_mean[1]:.1f}) +- ({plan.sor_std[0]:.1f}, {plan.sor_std[1]:.1f}) m", WHITE),
+             ("q  0", WHITE)]
+    if not trained:
+        lines.append(("UNTRAINED MODEL", (255, 90, 90)))
+    width = max(cv2.getTextSize(text, font, 0.45, 1)[0][0] for text, _ in lines) + 16
+    panel = canvas[:20 * len(lines) + 8, :width]
+    panel[:] = (panel * 0.4).astype(np.uint8)
+    for i, (text, colour) in enumerate(lines):
+        cv2.putText(canvas, text, (8, 20 + 20 * i), font, 0.45, colour, 1 + (colour != WHITE), cv2.LINE_AA)
+    y = 20 * 2 + 10  # the colour bar on the third line, after "q  0"
+    canvas[y:y + 10, 48:168] = q_colours(np.linspace(0.0, 1.0, 120))[None]
+    cv2.putText(canvas, "1", (174, y + 10), font, 0.45, WHITE, 1, cv2.LINE_AA)
+
+
+def draw_plan(plan: Plan, camera_height_m: float, canonical: CanonicalCamera,
+              trained: bool = True) -> np.ndarray:
+    """Plan over its canonical image: (SCALE H~, SCALE W~, 3) uint8 RGB.
+
+    ``camera_height_m`` is the source camera height h the plan was made with (metric -> Eq. 4),
+    ``canonical`` the model's canonical camera (``Planner.canonical``).
+    """
+    view = _View(camera_height_m, canonical)
+    canvas = upscale(plan.canonical_image)
+    view.polygon(canvas, sor_boundary(plan.sor_mean, plan.sor_std), SOR)
+    for i in np.argsort(plan.scores):
+        if i != plan.selected:
+            _path_segments(view.segments, canvas, plan.candidates[i], plan.traversability[i], bold=False)
+    _path_segments(view.segments, canvas, plan.path, plan.traversability[plan.selected], bold=True)
+    goal_px = project_to_view(plan.goal, camera_height_m, canonical)
+    _, _, goal_in_view = clip_segments(goal_px[None], goal_px[None], _rect(canvas.shape[1], canvas.shape[0]))
+    if goal_in_view[0]:
+        _ring(canvas, goal_px)
+    inset = _draw_inset(plan, canonical)
+    y0, x0 = 8, canvas.shape[1] - inset.shape[1] - 8
+    roi = canvas[y0:y0 + inset.shape[0], x0:x0 + inset.shape[1]]
+    cv2.addWeighted(inset, 0.88, roi, 0.12, 0.0, dst=roi)
+    _legend(canvas, plan, trained)
+    return canvas
+
+
+def write_image(path: str | Path, image_rgb: np.ndarray) -> None:
+    """Write an RGB uint8 image (H, W, 3) with ``cv2.imwrite`` (format from the suffix), else OSError."""
+    try:
+        ok = cv2.imwrite(str(path), cv2.cvtColor(image_rgb, cv2.COLOR_RGB2BGR))
+    except cv2.error as exc:  # e.g. no writer for the suffix
+        raise OSError(f"cannot write image {path}: {exc.err or exc}") from None
+    if not ok:
+        raise OSError(f"cannot write image {path} (missing or unwritable directory?)")
