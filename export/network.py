@@ -136,13 +136,13 @@ class CanonNav(nn.Module):
     """The whole network; ``cfg`` selects ``paper`` or ``tiny``."""
 
     def __init__(
-        self, cfg: ModelConfig, backbone_weights: str | Path | None = None, lora: bool = True, conv2d: bool = True
+        self, cfg: ModelConfig, backbone_weights: str | Path | None = None, lora: bool = True, layout: str = "folded"
     ) -> None:
         super().__init__()
         self.cfg = cfg
         self.encoder = Encoder(cfg, backbone_weights, lora=lora)
         self.sor_head = ScopeOfReachHead(cfg)
-        self.denoiser = ConditionalUnet1D(cfg, conv2d=conv2d)
+        self.denoiser = ConditionalUnet1D(cfg, layout=layout)
         self.traversability = TraversabilityHead(cfg)
 
     def merge_lora(self) -> None:

@@ -3,9 +3,13 @@
 Channels 2 -> c0 -> c1 -> c2 -> c1 -> c0 -> 2 (paper: 128/256/512); every residual block is FiLM-conditioned
 (per-channel scale and bias) on [step embedding, f_cond].
 
-The temporal convolutions can be built as ``Conv1d`` or as ``Conv2d`` over a ``(1, k)`` kernel on a
-``(B, C, 1, N)`` tensor: the same arithmetic, but onnxruntime's CPU Conv2d kernels run the second
-markedly faster (see ``canonnav-export bench``). ``conv2d=True`` is what gets exported.
+Three layouts of the same arithmetic (same weights up to a unit kernel axis), picked by ``layout``:
+- ``conv1d``: ``(B, C, N)`` with Conv1d, the textbook form;
+- ``conv2d``: ``(B, C, 1, N)`` with Conv2d over a ``(1, k)`` kernel;
+- ``folded``: the batch folded into the height axis, ``(1, C, B, N)`` with the same ``(1, k)`` Conv2d.
+  A height-1 kernel never mixes rows, so candidates stay independent, and GroupNorm is taken per row.
+  onnxruntime's CPU Conv runs one GEMM per image; folding turns B small GEMMs into one large one.
+``canonnav-export bench`` times all three; the exported graph uses the fastest (``folded``).
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from torch import nn
 
 from .config import ModelConfig
 
-__all__ = ["ConditionalUnet1D", "SinusoidalStepEmbedding"]
+__all__ = ["LAYOUTS", "ConditionalUnet1D", "SinusoidalStepEmbedding", "conv1d_state_to_conv2d"]
 
 
 class SinusoidalStepEmbedding(nn.Module):
@@ -34,11 +38,32 @@ class SinusoidalStepEmbedding(nn.Module):
         return torch.cat([angles.sin(), angles.cos()], dim=-1)
 
 
-class _Ops:
-    """Factory for the 1D-or-2D layers; ``expand`` turns a (B, C) vector into a broadcastable map."""
+LAYOUTS = ("conv1d", "conv2d", "folded")
 
-    def __init__(self, conv2d: bool) -> None:
-        self.conv2d = conv2d
+
+class _FoldedGroupNorm(nn.GroupNorm):
+    """GroupNorm of a batch-folded ``(1, C, B, N)`` map: statistics per (group, row), as GroupNorm per sample."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        _, c, b, n = x.shape
+        g = x.reshape(self.num_groups, c // self.num_groups, b, n)
+        mean = g.mean(dim=(1, 3), keepdim=True)
+        var = (g - mean).square().mean(dim=(1, 3), keepdim=True)
+        g = (g - mean) / torch.sqrt(var + self.eps)
+        return g.reshape(1, c, b, n) * self.weight[None, :, None, None] + self.bias[None, :, None, None]
+
+
+class _Ops:
+    """Factory for the layout's layers; ``expand`` turns a (B, C) vector into a broadcastable map."""
+
+    def __init__(self, layout: str) -> None:
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout {layout!r} not one of {LAYOUTS}")
+        self.layout = layout
+        self.conv2d = layout != "conv1d"
+
+    def norm(self, groups: int, c: int) -> nn.Module:
+        return (_FoldedGroupNorm if self.layout == "folded" else nn.GroupNorm)(min(groups, c), c)
 
     def conv(self, cin: int, cout: int, k: int, stride: int = 1) -> nn.Module:
         if self.conv2d:
@@ -51,14 +76,29 @@ class _Ops:
         return nn.ConvTranspose1d(c, c, 4, stride=2, padding=1)
 
     def expand(self, v: torch.Tensor) -> torch.Tensor:
+        if self.layout == "folded":
+            return v.transpose(0, 1)[None, :, :, None]  # (1, C, B, 1)
         return v[:, :, None, None] if self.conv2d else v[:, :, None]
+
+    def to_layout(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, N, 2) -> the layout's map."""
+        if self.layout == "folded":
+            return x.permute(2, 0, 1)[None]  # (1, 2, B, N)
+        x = x.transpose(1, 2)  # (B, 2, N)
+        return x[:, :, None, :] if self.conv2d else x
+
+    def from_layout(self, x: torch.Tensor) -> torch.Tensor:
+        """The layout's map with 2 channels -> (B, N, 2)."""
+        if self.layout == "folded":
+            return x[0].permute(1, 2, 0)
+        return (x[:, :, 0, :] if self.conv2d else x).transpose(1, 2)
 
 
 class _ConvBlock(nn.Sequential):
     """Conv -> GroupNorm -> Mish."""
 
     def __init__(self, ops: _Ops, cin: int, cout: int, k: int, groups: int) -> None:
-        super().__init__(ops.conv(cin, cout, k), nn.GroupNorm(min(groups, cout), cout), nn.Mish())
+        super().__init__(ops.conv(cin, cout, k), ops.norm(groups, cout), nn.Mish())
 
 
 class _ResBlock(nn.Module):
@@ -82,9 +122,9 @@ class _ResBlock(nn.Module):
 class ConditionalUnet1D(nn.Module):
     """(B, N, 2) noisy sample, (B,) int step, (B, D) f_cond -> (B, N, 2) predicted noise."""
 
-    def __init__(self, cfg: ModelConfig, conv2d: bool = True) -> None:
+    def __init__(self, cfg: ModelConfig, layout: str = "folded") -> None:
         super().__init__()
-        ops = self.ops = _Ops(conv2d)
+        ops = self.ops = _Ops(layout)
         k, g, dims = cfg.unet_kernel, cfg.unet_groups, cfg.unet_channels
         e = cfg.step_embed_dim
         self.step_encoder = nn.Sequential(
@@ -112,9 +152,7 @@ class ConditionalUnet1D(nn.Module):
 
     def forward(self, sample: torch.Tensor, step: torch.Tensor, f_cond: torch.Tensor) -> torch.Tensor:
         cond = torch.cat([self.step_encoder(step), f_cond], dim=-1)  # (B, e + D)
-        x = sample.transpose(1, 2)  # (B, 2, N)
-        if self.ops.conv2d:
-            x = x[:, :, None, :]  # (B, 2, 1, N)
+        x = self.ops.to_layout(sample)
         skips = []
         for res1, res2, downsample in self.down:
             x = res2(res1(x, cond), cond)
@@ -125,10 +163,7 @@ class ConditionalUnet1D(nn.Module):
         for res1, res2, upsample in self.up:
             x = torch.cat([x, skips.pop()], dim=1)
             x = upsample(res2(res1(x, cond), cond))
-        x = self.final(x)
-        if self.ops.conv2d:
-            x = x[:, :, 0, :]
-        return x.transpose(1, 2)  # (B, N, 2)
+        return self.ops.from_layout(self.final(x))  # (B, N, 2)
 
 
 def conv1d_state_to_conv2d(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

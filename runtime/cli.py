@@ -18,6 +18,7 @@ import logging
 import sys
 import tempfile
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +45,7 @@ class CliError(Exception):
     """A user error reported as ``canonnav: error: <message>`` with exit status 2."""
 
 
-def _count(minimum: int) -> Any:
+def _count(minimum: int) -> Callable[[str], int]:
     """argparse type: an int >= minimum."""
 
     def parse(text: str) -> int:
@@ -211,6 +212,10 @@ def cmd_info(args: argparse.Namespace) -> int:
 def _bench_inputs(args: argparse.Namespace) -> tuple[np.ndarray, Camera, tuple[float, float]]:
     """The ``--image`` with its camera, or a seeded synthetic 640x480 image with a typical camera."""
     if args.image is None:
+        flags = {**CAMERA_FIELDS, "camera": "--camera"}
+        given = [flag for key, flag in flags.items() if getattr(args, key) is not None]
+        if given:
+            raise CliError(f"{' '.join(given)} given without --image (the camera belongs to an image)")
         c = BENCH_CAMERA
         image = np.random.default_rng(0).integers(0, 256, (c["height"], c["width"], 3), dtype=np.uint8)
         camera = Camera.from_hfov(c["width"], c["height"], c["hfov_deg"], c["pitch_deg"], c["height_m"])

@@ -142,6 +142,8 @@ def test_bench_default_input_no_profile(tmp_path: Path, capsys: pytest.CaptureFi
     assert code == 0, err
     assert "denoise_all" in out and "profiling ON" not in out
     assert run(["bench", "--runs", "0"], capsys)[0] == 2
+    code, _, err = run(["bench", "--camera", str(CAMERA)], capsys)
+    assert code == 2 and "--camera given without --image" in err
 
 
 @pytest.mark.parametrize("case", ["missing", "garbage"])
