@@ -2,8 +2,8 @@
 
 For a config (``paper`` or ``tiny``, random init unless given weights): exports the model to a temporary
 directory, times N full plans through the lean runtime (per stage), times the same network in torch
-eager with a Python sampling loop, and times the denoiser's two formulations (Conv1d vs Conv2d over
-(1, k)) in onnxruntime at batch B. Prints medians in ms and the ratios.
+eager with a Python sampling loop, and times the denoiser's three layouts (Conv1d, Conv2d over
+(1, k), batch folded into the height axis) in onnxruntime and torch at batch B. Prints medians in ms and the ratios.
 """
 
 from __future__ import annotations
@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import copy
+import dataclasses
 import statistics
 import tempfile
 import warnings
@@ -23,7 +24,7 @@ from .config import CONFIG_NAMES, get_config
 from .model_dir import build_network, export_model_dir
 from .onnx_export import export_graph, graph_specs
 from .reference import torch_plan
-from .unet import ConditionalUnet1D
+from .unet import LAYOUTS, ConditionalUnet1D
 
 __all__ = ["main"]
 
@@ -75,29 +76,31 @@ def _torch_stages(net, planner, runs: int) -> dict[str, float]:
 
 
 def _unet_formulations(net, out: Path, threads: int, runs: int) -> dict[str, float]:
-    """Denoiser at batch B: onnxruntime Conv1d vs Conv2d export, and torch eager."""
+    """Denoiser at batch B in each layout (same weights): onnxruntime and torch eager, median ms."""
     import onnxruntime as ort
 
     cfg = net.cfg
-    conv1d = ConditionalUnet1D(cfg, conv2d=False).eval()
-    conv1d.load_state_dict({k: v[:, :, 0, :] if v.ndim == 4 else v for k, v in net.denoiser.state_dict().items()})
+    state2d = net.denoiser.state_dict()
+    state1d = {k: v[:, :, 0, :] if v.ndim == 4 else v for k, v in state2d.items()}
     spec = next(s for s in graph_specs(net) if s.name == "denoiser")
-    spec1d = copy.copy(spec)
-    object.__setattr__(spec1d, "module", conv1d)
-    export_graph(spec1d, out / "denoiser_conv1d.onnx")
     b = cfg.num_candidates
     feeds = {"sample": np.random.randn(b, cfg.num_waypoints, 2).astype(np.float32),
              "step": np.full(b, 5, np.int64), "f_cond": np.random.randn(b, cfg.cond_dim).astype(np.float32)}
+    tin = [torch.from_numpy(feeds[k]) for k in ("sample", "step", "f_cond")]
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = threads
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     res = {}
-    for label, file in (("ort_conv1d", "denoiser_conv1d.onnx"), ("ort_conv2d", "denoiser.onnx")):
-        sess = ort.InferenceSession(str(out / file), opts, providers=["CPUExecutionProvider"])
-        res[label] = _time(lambda s=sess: s.run(None, feeds), runs)
-    tin = [torch.from_numpy(feeds[k]) for k in ("sample", "step", "f_cond")]
-    with torch.no_grad():
-        res["torch_conv1d"] = _time(lambda: conv1d(*tin), runs)
-        res["torch_conv2d"] = _time(lambda: net.denoiser(*tin), runs)
+    for layout in LAYOUTS:
+        unet = ConditionalUnet1D(cfg, layout=layout).eval()
+        unet.load_state_dict(state1d if layout == "conv1d" else state2d)
+        path = out / f"denoiser_{layout}.onnx"
+        export_graph(dataclasses.replace(spec, module=unet), path)
+        sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+        res[f"ort_{layout}"] = _time(lambda s=sess: s.run(None, feeds), runs)
+        with torch.no_grad():
+            res[f"torch_{layout}"] = _time(lambda u=unet: u(*tin), runs)
+        path.unlink()
     return res
 
 
@@ -143,8 +146,9 @@ def _print(r: dict) -> None:
     print("onnxruntime denoise steps ms:", " ".join(per_step))
     d = r["denoiser_batch"]
     print("denoiser at batch B, median ms: " + ", ".join(f"{k} {v:.2f}" for k, v in d.items()))
-    print(f"ort conv1d / conv2d: {d['ort_conv1d'] / d['ort_conv2d']:.2f}x; "
-          f"ort conv2d / torch: {d['ort_conv2d'] / d['torch_conv1d']:.2f}x")
+    print(f"onnxruntime conv1d / folded: {d['ort_conv1d'] / d['ort_folded']:.2f}x, conv2d / folded: "
+          f"{d['ort_conv2d'] / d['ort_folded']:.2f}x; ort folded / torch eager conv1d: "
+          f"{d['ort_folded'] / d['torch_conv1d']:.2f}x")
 
 
 def main(argv: list[str] | None = None) -> int:

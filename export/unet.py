@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from .config import ModelConfig
@@ -42,15 +43,33 @@ LAYOUTS = ("conv1d", "conv2d", "folded")
 
 
 class _FoldedGroupNorm(nn.GroupNorm):
-    """GroupNorm of a batch-folded ``(1, C, B, N)`` map: statistics per (group, row), as GroupNorm per sample."""
+    """GroupNorm of a batch-folded ``(1, C, B, N)`` map: statistics per (group, row), as GroupNorm per sample.
+
+    Written as a LayerNorm over (C/G, N) of a (B, G, C/G * N) view, which exports to onnxruntime's fused
+    LayerNormalization kernel instead of a chain of reductions.
+    """
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         _, c, b, n = x.shape
-        g = x.reshape(self.num_groups, c // self.num_groups, b, n)
-        mean = g.mean(dim=(1, 3), keepdim=True)
-        var = (g - mean).square().mean(dim=(1, 3), keepdim=True)
-        g = (g - mean) / torch.sqrt(var + self.eps)
-        return g.reshape(1, c, b, n) * self.weight[None, :, None, None] + self.bias[None, :, None, None]
+        g = self.num_groups
+        rows = x.reshape(g, c // g, b, n).permute(2, 0, 1, 3).reshape(b, g, (c // g) * n)
+        rows = F.layer_norm(rows, (rows.shape[-1],), eps=self.eps)
+        y = rows.reshape(b, g, c // g, n).permute(1, 2, 0, 3).reshape(1, c, b, n)
+        return y * self.weight[None, :, None, None] + self.bias[None, :, None, None]
+
+
+class ExpMish(nn.Module):
+    """Mish, x * tanh(softplus(x)), through one Exp: tanh(log(1 + e)) = n / (n + 2) with n = e (e + 2).
+
+    The same function to float32 rounding; the exported ONNX Mish expands to Softplus, which
+    onnxruntime's CPU provider runs slowly (a fifth of the U-Net's time). exp is capped at x = 20, where
+    n / (n + 2) is already 1 in float32, so nothing overflows.
+    """
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        e = torch.exp(torch.clamp(x, max=20.0))
+        n = e * (e + 2.0)
+        return x * (n / (n + 2.0))
 
 
 class _Ops:
@@ -98,7 +117,7 @@ class _ConvBlock(nn.Sequential):
     """Conv -> GroupNorm -> Mish."""
 
     def __init__(self, ops: _Ops, cin: int, cout: int, k: int, groups: int) -> None:
-        super().__init__(ops.conv(cin, cout, k), ops.norm(groups, cout), nn.Mish())
+        super().__init__(ops.conv(cin, cout, k), ops.norm(groups, cout), ExpMish())
 
 
 class _ResBlock(nn.Module):
@@ -109,7 +128,7 @@ class _ResBlock(nn.Module):
         self.ops = ops
         self.block1 = _ConvBlock(ops, cin, cout, k, groups)
         self.block2 = _ConvBlock(ops, cout, cout, k, groups)
-        self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, 2 * cout))
+        self.film = nn.Sequential(ExpMish(), nn.Linear(cond_dim, 2 * cout))
         self.residual = ops.conv(cin, cout, 1) if cin != cout else nn.Identity()
 
     def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
@@ -128,7 +147,7 @@ class ConditionalUnet1D(nn.Module):
         k, g, dims = cfg.unet_kernel, cfg.unet_groups, cfg.unet_channels
         e = cfg.step_embed_dim
         self.step_encoder = nn.Sequential(
-            SinusoidalStepEmbedding(e), nn.Linear(e, 4 * e), nn.Mish(), nn.Linear(4 * e, e)
+            SinusoidalStepEmbedding(e), nn.Linear(e, 4 * e), ExpMish(), nn.Linear(4 * e, e)
         )
         cond_dim = e + cfg.cond_dim
         chans = (2, *dims)

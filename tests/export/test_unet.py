@@ -1,4 +1,4 @@
-"""1D U-Net denoiser: Conv1d and exported Conv2d forms agree; shapes, conditioning, step embedding."""
+"""1D U-Net denoiser: the Conv1d, Conv2d and batch-folded layouts agree; shapes, conditioning, step embedding."""
 
 from __future__ import annotations
 
@@ -8,15 +8,15 @@ import pytest
 import torch
 
 from canonnav.export.config import get_config
-from canonnav.export.unet import ConditionalUnet1D, SinusoidalStepEmbedding, conv1d_state_to_conv2d
+from canonnav.export.unet import ConditionalUnet1D, ExpMish, SinusoidalStepEmbedding, conv1d_state_to_conv2d
 
 TINY = get_config("tiny")
 N = TINY.num_waypoints
 
 
-def _unet(conv2d: bool, seed: int = 0) -> ConditionalUnet1D:
+def _unet(layout: str, seed: int = 0) -> ConditionalUnet1D:
     torch.manual_seed(seed)
-    net = ConditionalUnet1D(TINY, conv2d=conv2d).eval()
+    net = ConditionalUnet1D(TINY, layout=layout).eval()
     gen = torch.Generator().manual_seed(seed + 100)
     with torch.no_grad():  # GroupNorm starts at (1, 0): give it non-trivial affine values too
         for m in net.modules():
@@ -34,9 +34,10 @@ def _inputs(batch: int, steps, seed: int = 1):
     return sample, step, f_cond
 
 
-def test_conv1d_and_conv2d_forms_are_the_same_function():
-    net1 = _unet(conv2d=False)
-    net2 = ConditionalUnet1D(TINY, conv2d=True).eval()
+@pytest.mark.parametrize("layout", ["conv2d", "folded"])
+def test_layouts_are_the_same_function(layout):
+    net1 = _unet("conv1d")
+    net2 = ConditionalUnet1D(TINY, layout=layout).eval()
     net2.load_state_dict(conv1d_state_to_conv2d(net1.state_dict()))  # strict: every key and shape fits
     for steps in ([0, 4, 9], [9, 9, 9], [1, 2, 3], [0, 0, 0]):
         sample, step, f_cond = _inputs(3, steps, seed=sum(steps))
@@ -47,7 +48,7 @@ def test_conv1d_and_conv2d_forms_are_the_same_function():
 
 
 def test_conv2d_state_adds_unit_height_to_conv_kernels_only():
-    state = _unet(conv2d=False).state_dict()
+    state = _unet("conv1d").state_dict()
     mapped = conv1d_state_to_conv2d(state)
     assert mapped.keys() == state.keys()
     for key, value in state.items():
@@ -58,10 +59,10 @@ def test_conv2d_state_adds_unit_height_to_conv_kernels_only():
             assert mapped[key] is value
 
 
-@pytest.mark.parametrize("conv2d", [False, True])
+@pytest.mark.parametrize("layout", ["conv1d", "conv2d", "folded"])
 @pytest.mark.parametrize("batch", [1, 30])
-def test_output_shape(conv2d, batch):
-    net = _unet(conv2d)
+def test_output_shape(layout, batch):
+    net = _unet(layout)
     sample, step, f_cond = _inputs(batch, 5)
     with torch.no_grad():
         out = net(sample, step, f_cond)
@@ -72,7 +73,7 @@ def test_output_shape(conv2d, batch):
 
 def test_batch_elements_are_independent():
     """GroupNorm normalizes per sample: element i's output depends only on element i's inputs."""
-    net = _unet(conv2d=True)
+    net = _unet("folded")
     sample, _, f_cond = _inputs(4, 0)
     step = torch.tensor([0, 3, 7, 9])
     with torch.no_grad():
@@ -83,7 +84,7 @@ def test_batch_elements_are_independent():
 
 
 def test_step_and_condition_change_the_output():
-    net = _unet(conv2d=True)
+    net = _unet("folded")
     sample, step, f_cond = _inputs(2, 3)
     with torch.no_grad():
         base = net(sample, step, f_cond)
@@ -125,3 +126,15 @@ def test_paper_unet_channels():
     assert [res1.block1[0].out_channels for res1, _, _ in net.up] == [256, 128]
     assert net.final[-1].out_channels == 2
     assert net.down[0][0].film[1].in_features == cfg.step_embed_dim + 768
+
+
+def test_exp_mish_equals_mish():
+    x = torch.cat([torch.linspace(-100.0, 100.0, 20001), torch.tensor([-3e38, 3e38, 0.0, 19.99, 20.0, 20.01])])
+    ours, ref = ExpMish()(x), torch.nn.functional.mish(x)
+    assert torch.isfinite(ours).all()
+    torch.testing.assert_close(ours, ref, atol=2e-6, rtol=2e-6)
+
+
+def test_unknown_layout_is_refused():
+    with pytest.raises(ValueError, match="layout 'nchw'"):
+        ConditionalUnet1D(TINY, layout="nchw")
