@@ -2,7 +2,7 @@
 
 For a config (``paper`` or ``tiny``, random init unless given weights): exports the model to a temporary
 directory, times N full plans through the lean runtime (per stage), times the same network in torch
-eager with a Python sampling loop, and times the denoiser's three layouts (Conv1d, Conv2d over
+eager with a Python sampling loop (Conv1d denoiser, its fastest layout there), and times the denoiser's three layouts (Conv1d, Conv2d over
 (1, k), batch folded into the height axis) in onnxruntime and torch at batch B. Prints medians in ms and the ratios.
 """
 
@@ -104,8 +104,19 @@ def _unet_formulations(net, out: Path, threads: int, runs: int) -> dict[str, flo
     return res
 
 
-def _dir_size(path: Path) -> int:
-    return sum(p.stat().st_size for p in path.iterdir() if p.is_file())
+def _model_bytes(planner) -> int:
+    """Graphs listed in the manifest plus the manifest itself."""
+    graphs = planner.manifest["graphs"].values()
+    return sum(g["size_bytes"] for g in graphs) + (planner.manifest.directory / "manifest.json").stat().st_size
+
+
+def _eager_twin(net):
+    """The same weights with the textbook Conv1d denoiser, torch eager's fastest layout."""
+    twin = copy.deepcopy(net)
+    unet = ConditionalUnet1D(net.cfg, layout="conv1d").eval()
+    unet.load_state_dict({k: v[:, :, 0, :] if v.ndim == 4 else v for k, v in net.denoiser.state_dict().items()})
+    twin.denoiser = unet
+    return twin
 
 
 def bench(config: str, runs: int, threads: int, keep: Path | None = None) -> dict:
@@ -123,9 +134,9 @@ def bench(config: str, runs: int, threads: int, keep: Path | None = None) -> dic
             planner = Planner.load(out, threads=threads)
         result = {
             "config": config, "threads": threads, "runs": runs,
-            "model_dir_bytes": _dir_size(out),
+            "model_dir_bytes": _model_bytes(planner),
             "runtime": _runtime_stages(planner, runs),
-            "torch": _torch_stages(net, planner, runs),
+            "torch": _torch_stages(_eager_twin(net), planner, runs),
             "denoiser_batch": _unet_formulations(net, out, threads, runs),
         }
     return result

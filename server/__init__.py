@@ -1,0 +1,1 @@
+"""CanonNav HTTP planning service (FastAPI + uvicorn) on the lean runtime; no torch."""
