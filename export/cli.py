@@ -21,6 +21,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="official DINOv3 checkpoint: original .pth, .safetensors or a Hugging Face dir")
     p.add_argument("--checkpoint", type=Path, default=None, help="trained CanonNav state dict (.safetensors/.pt)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random initialisation")
+    p.add_argument("--quantize-encoder", action="store_true",
+                   help="dynamic INT8 quantization of the encoder's MatMuls (about 2x faster backbone on CPU)")
     p.add_argument("--waypoint-spacing", type=float, default=None, help="metres between waypoints (default 0.33)")
     return p
 
@@ -35,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
     provenance = {"seed": args.seed, "checkpoint": str(args.checkpoint) if trained else None,
                   "backbone_weights": str(args.backbone_weights) if args.backbone_weights else None}
     path = export_model_dir(net, args.out, name=args.name or f"canonnav-{cfg.name}", trained=trained,
-                            provenance=provenance)
+                            provenance=provenance, quantize=("encoder",) if args.quantize_encoder else ())
     print(path)
     return 0
 

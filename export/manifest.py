@@ -93,7 +93,7 @@ def _diffusion(cfg: ModelConfig) -> dict:
 
 
 def build_manifest(cfg: ModelConfig, specs: list[GraphSpec], out_dir: Path, *, name: str, trained: bool,
-                   provenance: dict | None = None) -> dict:
+                   provenance: dict | None = None, quantization: dict | None = None) -> dict:
     """The manifest dict for graphs already written to ``out_dir``."""
     scale = cfg.trajectory_scale
     return {
@@ -119,6 +119,7 @@ def build_manifest(cfg: ModelConfig, specs: list[GraphSpec], out_dir: Path, *, n
         "selection": {"rho_goal_m": cfg.rho_goal_m, "rho_disp_m": cfg.rho_disp_m, "phi_temp_rad": cfg.phi_temp_rad,
                       "lambda_goal": cfg.lambda_goal, "lambda_disp": cfg.lambda_disp, "lambda_temp": cfg.lambda_temp},
         "opset": OPSET,
+        "quantization": quantization or {},
         "graphs": {spec.name: _graph_entry(out_dir / spec.file) for spec in specs},
         "export": {"commit": _git_commit(), "versions": _versions()},
         "network": cfg.to_dict(),

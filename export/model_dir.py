@@ -10,7 +10,7 @@ import torch
 from .config import ModelConfig, get_config
 from .manifest import build_manifest, write_manifest
 from .network import CanonNav
-from .onnx_export import export_graphs
+from .onnx_export import GRAPH_NAMES, export_graphs
 
 __all__ = ["build_network", "export_model_dir"]
 
@@ -39,13 +39,22 @@ def build_network(config: str | ModelConfig = "tiny", *, seed: int = 0, backbone
 
 
 def export_model_dir(net: CanonNav, out_dir: str | Path, *, name: str, trained: bool,
-                     provenance: dict | None = None) -> Path:
-    """Merge LoRA, export the graphs and write the manifest; returns the manifest path."""
+                     provenance: dict | None = None, quantize: tuple[str, ...] = ()) -> Path:
+    """Merge LoRA, export the graphs (INT8-quantizing those named in ``quantize``), write the manifest."""
+    unknown = set(quantize) - set(GRAPH_NAMES)
+    if unknown:
+        raise ValueError(f"quantize: unknown graph(s) {sorted(unknown)}; graphs are {GRAPH_NAMES}")
     out = Path(out_dir)
     net = net.eval()
     net.merge_lora()
     specs = export_graphs(net, out)
-    manifest = build_manifest(net.cfg, specs, out, name=name, trained=trained, provenance=provenance)
+    quantization = {}
+    if quantize:
+        from .quantize import quantize_graph
+
+        quantization = {s.name: quantize_graph(out / s.file) for s in specs if s.name in quantize}
+    manifest = build_manifest(net.cfg, specs, out, name=name, trained=trained, provenance=provenance,
+                              quantization=quantization)
     path = write_manifest(manifest, out)
     log.info("wrote model directory %s", out)
     return path

@@ -18,11 +18,12 @@ from torch import nn
 
 from .network import CanonNav
 
-__all__ = ["OPSET", "GraphSpec", "graph_specs", "export_graphs"]
+__all__ = ["OPSET", "GRAPH_NAMES", "GraphSpec", "graph_specs", "export_graphs"]
 
 log = logging.getLogger(__name__)
 
 OPSET = 18  # opset 18 runs on onnxruntime >= 1.14, which covers JetPack 5/6 builds
+GRAPH_NAMES = ("encoder", "sor_head", "denoiser", "traversability")
 
 
 @dataclass(frozen=True)

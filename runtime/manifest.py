@@ -43,7 +43,7 @@ class Manifest:
             "num_waypoints": d["num_waypoints"], "num_candidates": d["num_candidates"],
             "waypoint_spacing_m": d["waypoint_spacing_m"], "canonical_camera": d["canonical_camera"],
             "diffusion_steps": d["diffusion"]["num_train_timesteps"], "opset": d["opset"],
-            "export_commit": d["export"]["commit"],
+            "export_commit": d["export"]["commit"], "quantization": d.get("quantization", {}),
             "graphs": {k: {"size_bytes": v["size_bytes"], "sha256": v["sha256"]} for k, v in d["graphs"].items()},
         }
 
