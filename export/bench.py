@@ -119,21 +119,22 @@ def _eager_twin(net):
     return twin
 
 
-def bench(config: str, runs: int, threads: int, keep: Path | None = None) -> dict:
+def bench(config: str, runs: int, threads: int, keep: Path | None = None, quantize_encoder: bool = False) -> dict:
     torch.set_num_threads(threads)
     net = build_network(get_config(config), seed=0)
     net.merge_lora()
     ctx = contextlib.nullcontext(str(keep)) if keep else tempfile.TemporaryDirectory()
     with ctx as tmp:
         out = Path(tmp)
-        export_model_dir(copy.deepcopy(net), out, name=f"bench-{config}", trained=False)
+        export_model_dir(copy.deepcopy(net), out, name=f"bench-{config}", trained=False,
+                         quantize=("encoder",) if quantize_encoder else ())
         from canonnav.runtime import Planner
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             planner = Planner.load(out, threads=threads)
         result = {
-            "config": config, "threads": threads, "runs": runs,
+            "config": config, "threads": threads, "runs": runs, "int8_encoder": quantize_encoder,
             "model_dir_bytes": _model_bytes(planner),
             "runtime": _runtime_stages(planner, runs),
             "torch": _torch_stages(_eager_twin(net), planner, runs),
@@ -144,8 +145,9 @@ def bench(config: str, runs: int, threads: int, keep: Path | None = None) -> dic
 
 def _print(r: dict) -> None:
     rt, th = r["runtime"], r["torch"]
+    precision = "int8 encoder MatMuls, rest fp32" if r["int8_encoder"] else "fp32"
     print(f"# config={r['config']} threads={r['threads']} runs={r['runs']} "
-          f"model_dir={r['model_dir_bytes'] / 1e6:.1f} MB (fp32)")
+          f"model_dir={r['model_dir_bytes'] / 1e6:.1f} MB ({precision}; torch eager is fp32)")
     print(f"{'stage':<16}{'onnxruntime ms':>16}{'torch eager ms':>16}{'ort/torch':>11}")
     for stage in ("canonicalize", "encoder", "sor_head", "denoise_all", "traversability", "selection", "total"):
         a, b = rt.get(stage), th.get(stage)
@@ -169,8 +171,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--keep", type=Path, default=None, help="keep the exported model directory here")
     p.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
+    p.add_argument("--quantize-encoder", action="store_true", help="export the encoder with INT8 MatMuls")
     args = p.parse_args(argv)
-    result = bench(args.config, args.runs, args.threads, args.keep)
+    result = bench(args.config, args.runs, args.threads, args.keep, args.quantize_encoder)
     _print(result)
     if args.json:
         import json

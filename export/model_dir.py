@@ -34,8 +34,23 @@ def build_network(config: str | ModelConfig = "tiny", *, seed: int = 0, backbone
             state = load_file(str(path))
         else:
             state = torch.load(path, map_location="cpu", weights_only=True)
-        net.load_state_dict(state, strict=True)
+        _load_checkpoint(net, state, path)
     return net.eval()
+
+
+def _load_checkpoint(net: CanonNav, state: dict[str, torch.Tensor], path: Path) -> None:
+    """Strict load with a short error (first offending keys) instead of torch's key dump."""
+    own = net.state_dict()
+    missing = [k for k in own if k not in state]
+    unexpected = [k for k in state if k not in own]
+    wrong = [f"{k} {tuple(state[k].shape)} != {tuple(v.shape)}" for k, v in own.items()
+             if k in state and state[k].shape != v.shape]
+    if missing or unexpected or wrong:
+        raise ValueError(
+            f"checkpoint {path} does not fit the {net.cfg.name!r} network: {len(missing)} missing keys "
+            f"{missing[:3]}, {len(unexpected)} unexpected {unexpected[:3]}, {len(wrong)} wrong shapes {wrong[:3]}"
+        )
+    net.load_state_dict(state, strict=True)
 
 
 def export_model_dir(net: CanonNav, out_dir: str | Path, *, name: str, trained: bool,
