@@ -79,7 +79,9 @@ def convert_original_state_dict(state: dict[str, torch.Tensor], hidden_size: int
         if m:
             block, kind = m.groups()
             if value.shape[0] != 3 * hidden_size:
-                raise ValueError(f"{key} is {tuple(value.shape)}, expected first dim 3 x hidden_size = {3 * hidden_size}")
+                raise ValueError(
+                    f"{key} is {tuple(value.shape)}, expected first dim 3 x hidden_size = {3 * hidden_size}"
+                )
             q, k, v = torch.split(value, hidden_size, dim=0)
             prefix = f"model.layer.{block}.attention"
             out[f"{prefix}.q_proj.{kind}"], out[f"{prefix}.v_proj.{kind}"] = q, v

@@ -1,9 +1,10 @@
 """``canonnav-export bench``: onnxruntime plan latency side by side with torch eager, in one run.
 
-For a config (``paper`` or ``tiny``, random init unless given weights): exports the model to a temporary
-directory, times N full plans through the lean runtime (per stage), times the same network in torch
-eager with a Python sampling loop (Conv1d denoiser, its fastest layout there), and times the denoiser's three layouts (Conv1d, Conv2d over
-(1, k), batch folded into the height axis) in onnxruntime and torch at batch B. Prints medians in ms and the ratios.
+For a config (``paper`` or ``tiny``, random init): exports the model to a temporary directory, times N
+full plans through the lean runtime (per stage), times the same network in torch eager with a Python
+sampling loop (Conv1d denoiser, its fastest layout there), and times the denoiser's three layouts (Conv1d,
+Conv2d over (1, k), batch folded into the height axis) in onnxruntime and torch at batch B. Prints medians
+in ms and the ratios.
 """
 
 from __future__ import annotations

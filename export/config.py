@@ -32,7 +32,8 @@ class BackboneConfig:
         if self.hidden_size % self.num_attention_heads:
             raise ValueError(f"hidden_size {self.hidden_size} is not divisible by heads {self.num_attention_heads}")
         if (self.hidden_size // self.num_attention_heads) % 4:
-            raise ValueError(f"head dim {self.hidden_size // self.num_attention_heads} must be a multiple of 4 (2D RoPE)")
+            head = self.hidden_size // self.num_attention_heads
+            raise ValueError(f"head dim {head} must be a multiple of 4 (2D RoPE)")
         bad = [i for i in self.feature_layers if not 1 <= i <= self.num_hidden_layers]
         if bad or len(self.feature_layers) == 0:
             raise ValueError(f"feature_layers {self.feature_layers!r} outside 1..{self.num_hidden_layers}")

@@ -8,7 +8,6 @@ graph's sha256 and size before loading it.
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import json
 import platform
 import subprocess
@@ -17,23 +16,17 @@ from pathlib import Path
 
 import onnx
 
+from canonnav.runtime.manifest import sha256_file
+
 from .config import ModelConfig
 from .onnx_export import OPSET, GraphSpec
 from .schedule import ddpm_schedule, sampler_coefficients
 
-__all__ = ["SCHEMA_VERSION", "build_manifest", "write_manifest", "sha256_file"]
+__all__ = ["SCHEMA_VERSION", "build_manifest", "write_manifest"]
 
 SCHEMA_VERSION = 1
 _ONNX_DTYPES = {1: "float32", 2: "uint8", 3: "int8", 6: "int32", 7: "int64", 9: "bool", 10: "float16"}
 _PACKAGES = ("canonnav-edge", "torch", "transformers", "peft", "onnx", "onnxscript", "onnxruntime", "numpy")
-
-
-def sha256_file(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _io(values) -> list[dict]:

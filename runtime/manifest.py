@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["SUPPORTED_SCHEMA_VERSIONS", "Manifest", "ModelError", "load_manifest"]
+__all__ = ["SUPPORTED_SCHEMA_VERSIONS", "Manifest", "ModelError", "load_manifest", "sha256_file"]
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +48,8 @@ class Manifest:
         }
 
 
-def _sha256(path: Path) -> str:
+def sha256_file(path: Path) -> str:
+    """Hex sha256 of a file, read in 1 MiB chunks."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
@@ -63,9 +64,11 @@ def _verify_graph(directory: Path, name: str, entry: dict[str, Any]) -> None:
     size = path.stat().st_size
     if size != entry["size_bytes"]:
         raise ModelError(f"{path.name}: size {size} bytes, manifest says {entry['size_bytes']}")
-    digest = _sha256(path)
+    digest = sha256_file(path)
     if digest != entry["sha256"]:
-        raise ModelError(f"{path.name}: sha256 {digest[:16]}... does not match the manifest ({entry['sha256'][:16]}...)")
+        raise ModelError(
+            f"{path.name}: sha256 {digest[:16]}... does not match the manifest ({entry['sha256'][:16]}...)"
+        )
 
 
 def load_manifest(model_dir: str | Path) -> Manifest:

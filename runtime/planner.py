@@ -156,6 +156,10 @@ class Planner:
         camera = Camera(c.fx, c.fy, c.cx, c.cy, 0.0, 0.5, image_size=(c.width, c.height))
         self.plan(np.zeros((c.height, c.width, 3), np.uint8), camera, (3.0, 0.0), seed=0)
 
+    def canonicalize(self, image_rgb: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+        """Eq. 3 into this model's canonical camera: (H~, W~, 3) uint8 image and (H~, W~) validity mask."""
+        return canonicalize(image_rgb, camera, self.canonical)
+
     def _run(self, name: str, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
         return self.sessions[name].run(None, feeds)
 
@@ -188,7 +192,7 @@ class Planner:
             timings[key] = (now - tick) * 1e3
             tick = now
 
-        canon, valid = canonicalize(image_rgb, camera, self.canonical)
+        canon, valid = self.canonicalize(image_rgb, camera)
         lap("canonicalize")
         h = camera.height_m
         g_tilde = goal_to_canonical(goal, h).astype(np.float32)[None]  # (1, 2), Eq. 4

@@ -16,6 +16,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+
 from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, Camera
 from canonnav.runtime.canonicalize import (
     CanonicalCamera,

@@ -8,6 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
+
 from canonnav.runtime.selection import (
     Selection,
     SelectionParams,
