@@ -19,7 +19,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--name", default=None, help="model name in the manifest (default canonnav-<config>)")
     p.add_argument("--backbone-weights", type=Path, default=None,
                    help="official DINOv3 checkpoint: original .pth, .safetensors or a Hugging Face dir")
-    p.add_argument("--checkpoint", type=Path, default=None, help="trained CanonNav state dict (.safetensors/.pt)")
+    p.add_argument("--checkpoint", type=Path, default=None,
+                   help="trained weights: a training run dir (exports its latest EMA), a checkpoint dir, "
+                        "or a CanonNav state dict (.safetensors/.pt)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random initialisation")
     p.add_argument("--quantize-encoder", action="store_true",
                    help="dynamic INT8 quantization of the encoder's MatMuls (about 2x faster backbone on CPU)")
@@ -28,14 +30,17 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
-    from .model_dir import build_network, export_model_dir
+    from .model_dir import build_network, export_model_dir, resolve_checkpoint
 
     overrides = {} if args.waypoint_spacing is None else {"waypoint_spacing_m": args.waypoint_spacing}
     cfg = get_config(args.config, **overrides)
-    net = build_network(cfg, seed=args.seed, backbone_weights=args.backbone_weights, checkpoint=args.checkpoint)
-    trained = args.checkpoint is not None
-    provenance = {"seed": args.seed, "checkpoint": str(args.checkpoint) if trained else None,
-                  "backbone_weights": str(args.backbone_weights) if args.backbone_weights else None}
+    checkpoint, provenance = None, {"seed": args.seed}
+    if args.checkpoint is not None:
+        checkpoint, run_cfg, provenance = resolve_checkpoint(args.checkpoint)
+        cfg = run_cfg if run_cfg is not None else cfg  # a training run knows its own network config
+    net = build_network(cfg, seed=args.seed, backbone_weights=args.backbone_weights, checkpoint=checkpoint)
+    trained = checkpoint is not None
+    provenance["backbone_weights"] = str(args.backbone_weights) if args.backbone_weights else None
     path = export_model_dir(net, args.out, name=args.name or f"canonnav-{cfg.name}", trained=trained,
                             provenance=provenance, quantize=("encoder",) if args.quantize_encoder else ())
     print(path)

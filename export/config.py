@@ -54,6 +54,9 @@ class ModelConfig:
     # --- image normalization applied inside the encoder graph (DINOv3 / ImageNet statistics) ---
     image_mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
     image_std: tuple[float, float, float] = (0.229, 0.224, 0.225)
+    # Table 2 ablation "no canonicalization": the raw image is resized to the input size and goals and
+    # trajectories stay metric. The runtime follows the manifest's "input" block.
+    canonicalize: bool = True
     # --- backbone and LoRA ---
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     lora_rank: int = 3

@@ -97,6 +97,8 @@ def build_manifest(cfg: ModelConfig, specs: list[GraphSpec], out_dir: Path, *, n
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "canonical_camera": {"fx": cfg.canonical_fx, "fy": cfg.canonical_fy, "cx": cfg.canonical_cx,
                              "cy": cfg.canonical_cy, "width": cfg.canonical_width, "height": cfg.canonical_height},
+        "input": {"canonicalize": cfg.canonicalize, "height_normalize": cfg.canonicalize,
+                  "description": "true: Eq. 3 warp and Eq. 4 height normalization; false: resize, metric"},
         "image_input": {"layout": "NHWC", "dtype": "uint8", "color": "RGB",
                         "normalization_in_graph": {"mean": list(cfg.image_mean), "std": list(cfg.image_std)}},
         "goal_input": {"components": ["r / height_m", "atan2(y, x) rad"]},

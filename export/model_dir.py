@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -12,7 +14,7 @@ from .manifest import build_manifest, write_manifest
 from .network import CanonNav
 from .onnx_export import GRAPH_NAMES, export_graphs
 
-__all__ = ["build_network", "export_model_dir"]
+__all__ = ["build_network", "export_model_dir", "resolve_checkpoint"]
 
 log = logging.getLogger(__name__)
 
@@ -73,3 +75,29 @@ def export_model_dir(net: CanonNav, out_dir: str | Path, *, name: str, trained: 
     path = write_manifest(manifest, out)
     log.info("wrote model directory %s", out)
     return path
+
+
+def resolve_checkpoint(path: str | Path) -> tuple[Path, ModelConfig | None, dict[str, Any]]:
+    """A training run dir, one of its checkpoint dirs, or a weights file -> (weights, config, provenance).
+
+    Run layout (``canonnav.training.checkpoint``): ``RUN/config.json``, ``RUN/latest.json``,
+    ``RUN/checkpoints/step_N/{ema,model}.safetensors``; a run or checkpoint dir exports the EMA weights.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    if path.is_dir() and (path / "latest.json").is_file():
+        path = path / json.loads((path / "latest.json").read_text())["path"]
+    if path.is_dir():
+        path = path / "ema.safetensors"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path.parent}: no ema.safetensors")
+    for run in (path.parent.parent.parent, path.parent):
+        if (run / "config.json").is_file():
+            cfg = json.loads((run / "config.json").read_text())
+            state = path.parent / "state.json"
+            prov = {"run": str(run), "weights": path.name, "training": cfg.get("train", {}),
+                    "data": cfg.get("data_summary", {}),
+                    "step": json.loads(state.read_text())["step"] if state.is_file() else None}
+            return path, ModelConfig.from_dict(cfg["model"]), prov
+    return path, None, {"weights": str(path)}

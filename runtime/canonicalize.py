@@ -178,7 +178,7 @@ def canonical_maps(
     return _cached_maps(camera, canonical, _as_float("yaw_deg", yaw_deg))
 
 
-def _check_image(image: object) -> np.ndarray:
+def check_image(image: object) -> np.ndarray:
     """Accept only a non-empty (H, W, 3) uint8 numpy array (8-bit colour, any channel order)."""
     if not isinstance(image, np.ndarray):
         raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
@@ -197,7 +197,7 @@ def canonicalize(
     image: (H, W, 3) uint8 only (float images are refused, not converted).
     Returns the canonical image (H~, W~, 3) uint8 (0 where invalid) and valid (H~, W~) bool.
     """
-    image = _check_image(image)
+    image = check_image(image)
     camera = camera.with_image_size(image.shape[1], image.shape[0])
     map_x, map_y, valid = canonical_maps(camera, canonical, yaw_deg)
     out = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)

@@ -5,6 +5,8 @@
     canonnav info [--model DIR]
     canonnav bench [--model DIR] [--runs 20] [--warmup 3] [--profile prof.json]
     canonnav export --out DIR ...          (needs the export extra: torch)
+    canonnav serve [--model DIR] [--host 127.0.0.1] [--port 8000] [--threads N] [--max-concurrency K]
+                                           (needs the server extra: FastAPI + uvicorn)
 
 User errors (bad camera values, unreadable files, a broken model directory) exit with status 2 and
 one ``canonnav: error: ...`` line on stderr.
@@ -37,6 +39,7 @@ PROG = "canonnav"
 CAMERA_FIELDS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "pitch_deg": "--pitch-deg",
                  "height_m": "--height", "dist": "--dist"}
 EXPORT_HINT = "canonnav export needs the export extra: pip install 'canonnav-edge[export]'"
+SERVER_HINT = "canonnav serve needs the server extra: pip install 'canonnav-edge[server]'"
 BENCH_CAMERA = {"width": 640, "height": 480, "hfov_deg": 80.0, "pitch_deg": 12.0, "height_m": 0.6}
 BENCH_GOAL = (4.0, 0.0)
 
@@ -94,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``canonnav`` argument parser (``export`` is parsed by ``canonnav.export.cli``)."""
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{plan,info,bench,export}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="{plan,info,bench,export,serve}")
     plan = sub.add_parser("plan", help="plan a path from one image and print it as JSON")
     plan.add_argument("--image", type=Path, required=True, help="image file (read with OpenCV)")
     _camera_args(plan)
@@ -118,6 +121,16 @@ def build_parser() -> argparse.ArgumentParser:
                        help="benchmark image (needs a camera); default: a synthetic 640x480 one")
     _camera_args(bench)
     sub.add_parser("export", help="export a model directory (canonnav export --help)", add_help=False)
+    serve = sub.add_parser("serve", help="run the HTTP planning service (needs the server extra)",
+                           description="Settings not given as flags come from CANONNAV_* environment "
+                                       "variables (docs/server.md).")
+    _common(serve)
+    serve.add_argument("--host", default=None, help="bind address (default 127.0.0.1)")
+    serve.add_argument("--port", type=_count(0), default=None, help="TCP port (default 8000; 0: any free port)")
+    serve.add_argument("--max-concurrency", dest="max_concurrency", type=_count(1), default=None, metavar="K",
+                       help="plans running at once (default 1)")
+    serve.add_argument("--max-queue", dest="max_queue", type=_count(0), default=None,
+                       help="requests waiting for a plan slot before 503 (default 8)")
     return parser
 
 
@@ -259,7 +272,19 @@ def cmd_export(argv: list[str]) -> int:
         return 2
 
 
-COMMANDS = {"plan": cmd_plan, "info": cmd_info, "bench": cmd_bench}
+def cmd_serve(args: argparse.Namespace) -> int:
+    """``canonnav serve``: the FastAPI service (``canonnav.server``), imported only here."""
+    try:
+        from canonnav.server.app import serve
+        from canonnav.server.settings import Settings
+    except ImportError as exc:
+        raise CliError(f"{SERVER_HINT} ({exc})") from None
+    flags = {"model_dir": args.model, "host": args.host, "port": args.port, "threads": args.threads,
+             "max_concurrency": args.max_concurrency, "max_queue": args.max_queue}
+    return serve(Settings(**{k: v for k, v in flags.items() if v is not None}))
+
+
+COMMANDS = {"plan": cmd_plan, "info": cmd_info, "bench": cmd_bench, "serve": cmd_serve}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,11 +13,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import onnxruntime as ort
 
 from .camera import Camera
-from .canonicalize import CanonicalCamera, canonicalize
+from .canonicalize import CanonicalCamera, canonicalize, check_image
 from .geometry import goal_to_canonical
 from .manifest import Manifest, ModelError, load_manifest
 from .sampler import DiffusionSampler, TrajectoryNormalization
@@ -115,6 +116,7 @@ class Planner:
         self.threads = threads
         m = manifest.data
         self.canonical = CanonicalCamera.from_manifest(m["canonical_camera"])
+        self.canonicalizes = bool(m["input"]["canonicalize"])  # False only for the Table 2 ablation models
         self.num_waypoints = int(m["num_waypoints"])
         self.num_candidates = int(m["num_candidates"])
         self.sampler = DiffusionSampler.from_manifest(m["diffusion"])
@@ -157,8 +159,17 @@ class Planner:
         self.plan(np.zeros((c.height, c.width, 3), np.uint8), camera, (3.0, 0.0), seed=0)
 
     def canonicalize(self, image_rgb: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-        """Eq. 3 into this model's canonical camera: (H~, W~, 3) uint8 image and (H~, W~) validity mask."""
-        return canonicalize(image_rgb, camera, self.canonical)
+        """Eq. 3 into this model's canonical camera: (H~, W~, 3) uint8 image and (H~, W~) validity mask.
+
+        A model exported without canonicalization (ablation) gets the image resized instead.
+        """
+        if self.canonicalizes:
+            return canonicalize(image_rgb, camera, self.canonical)
+        image = check_image(image_rgb)
+        camera.with_image_size(image.shape[1], image.shape[0])  # same validation as canonicalize
+        size = (self.canonical.width, self.canonical.height)
+        resized = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+        return resized, np.ones(resized.shape[:2], bool)
 
     def _run(self, name: str, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
         return self.sessions[name].run(None, feeds)
@@ -194,7 +205,7 @@ class Planner:
 
         canon, valid = self.canonicalize(image_rgb, camera)
         lap("canonicalize")
-        h = camera.height_m
+        h = camera.height_m if self.canonicalizes else 1.0  # Eq. 4 scale; metric for the ablation
         g_tilde = goal_to_canonical(goal, h).astype(np.float32)[None]  # (1, 2), Eq. 4
         f_image, f_cond = self._run("encoder", {"image": canon[None], "goal": g_tilde})
         lap("encoder")

@@ -1,0 +1,221 @@
+"""On-disk dataset format ``canonnav-dataset`` v1: image-goal-trajectory samples from many platforms.
+
+Layout::
+
+    DATASET/
+      dataset.json            {"format": "canonnav-dataset", "version": 1, "shards": [...], "description": ...}
+      shards/NAME.npz         one episode or chunk per file (numpy .npz, no pickles)
+      labels/NAME.npz         pseudo-labels written by ``canonnav labels`` (see training/labels.py)
+
+A shard holds S samples recorded by one platform (one robot footprint). Arrays in ``shards/NAME.npz``:
+
+    meta           () str       JSON: format, version, platform, episode, footprint {kind: disc, radius_m} |
+                                {kind: polygon, points: [[x, y], ...]} (robot frame, metres)
+    image_bytes    (T,) uint8   PNG-encoded RGB images, concatenated; image i is
+    image_offsets  (S+1,) int64 image_bytes[image_offsets[i]:image_offsets[i+1]]
+    mask_bytes     (T',) uint8  PNG-encoded traversability masks (255 traversable, 0 not), same image size
+    mask_offsets   (S+1,) int64
+    image_size     (S, 2) int32 (width, height) of image and mask
+    K              (S, 3, 3)    pinhole intrinsics (pixels)
+    dist           (S, D)       OpenCV distortion coefficients (D = 0 when undistorted)
+    pitch_deg      (S,)         camera pitch, positive = down
+    height_m       (S,)         camera height above the ground
+    traj           (S, M, 2)    expert trajectory in the robot frame at the sample time (x fwd, y left,
+                                metres), dense enough to resample; NaN rows after traj_len[i]
+    traj_len       (S,) int32
+    goal           (S, 2)       goal in the robot frame, metres
+
+Numbers only; no torch here, so datasets can be written and checked on any machine.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "Footprint", "Sample", "Shard", "write_shard", "write_index",
+           "open_dataset", "DatasetIndex"]
+
+FORMAT_NAME = "canonnav-dataset"
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """Robot footprint in the robot frame: a disc of ``radius_m`` or a polygon (P, 2)."""
+
+    kind: str
+    radius_m: float | None = None
+    points: tuple[tuple[float, float], ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind == "disc":
+            if self.radius_m is None or not np.isfinite(self.radius_m) or self.radius_m <= 0:
+                raise ValueError(f"footprint radius_m must be a positive number, got {self.radius_m!r}")
+        elif self.kind == "polygon":
+            pts = np.asarray(self.points, dtype=np.float64)
+            if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 3 or not np.all(np.isfinite(pts)):
+                raise ValueError(f"footprint points must be (P>=3, 2) finite, got {self.points!r}")
+        else:
+            raise ValueError(f"footprint kind must be 'disc' or 'polygon', got {self.kind!r}")
+
+    def to_json(self) -> dict[str, Any]:
+        if self.kind == "disc":
+            return {"kind": "disc", "radius_m": self.radius_m}
+        return {"kind": "polygon", "points": [list(p) for p in self.points or ()]}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> Footprint:
+        if d.get("kind") == "polygon":
+            return cls("polygon", points=tuple(tuple(map(float, p)) for p in d["points"]))
+        return cls(d.get("kind", "?"), radius_m=d.get("radius_m"))
+
+    def cell_mask(self, resolution_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """Offsets (K, 2) in metres of the grid cells (centres) the footprint covers, robot at the origin,
+        x forward, y left; and their (row, col) offsets (K, 2) in cells."""
+        extent = self.radius_m if self.kind == "disc" else float(np.abs(np.asarray(self.points)).max())
+        n = int(np.ceil(extent / resolution_m))
+        idx = np.arange(-n, n + 1)
+        di, dj = np.meshgrid(idx, idx, indexing="ij")
+        xy = np.stack([di.ravel(), dj.ravel()], -1) * resolution_m
+        if self.kind == "disc":
+            inside = np.hypot(xy[:, 0], xy[:, 1]) <= self.radius_m
+        else:
+            poly = np.asarray(self.points, np.float32)
+            inside = np.array([cv2.pointPolygonTest(poly, (float(x), float(y)), False) >= 0 for x, y in xy])
+        return xy[inside], np.stack([di.ravel(), dj.ravel()], -1)[inside]
+
+
+@dataclass
+class Sample:
+    """One training sample (arrays as described in the module docstring)."""
+
+    image: np.ndarray  # (H, W, 3) uint8 RGB
+    mask: np.ndarray  # (H, W) bool, True = traversable
+    K: np.ndarray  # (3, 3)
+    pitch_deg: float
+    height_m: float
+    trajectory: np.ndarray  # (M, 2) metres, robot frame
+    goal: np.ndarray  # (2,)
+    dist: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (D,)
+
+
+def _encode(images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    chunks = []
+    for img in images:
+        ok, buf = cv2.imencode(".png", img)
+        if not ok:
+            raise ValueError("could not PNG-encode an image")
+        chunks.append(buf.ravel())
+    offsets = np.cumsum([0] + [len(c) for c in chunks]).astype(np.int64)
+    return (np.concatenate(chunks) if chunks else np.zeros(0, np.uint8)), offsets
+
+
+def write_shard(path: str | Path, samples: list[Sample], footprint: Footprint, **meta: Any) -> Path:
+    """Write ``samples`` (one platform) to ``path`` (.npz). ``meta`` keys (platform, episode, ...) go to meta."""
+    if not samples:
+        raise ValueError("a shard needs at least one sample")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    m = max(len(s.trajectory) for s in samples)
+    d = max(len(s.dist) for s in samples)
+    traj = np.full((len(samples), m, 2), np.nan, np.float32)
+    dist = np.zeros((len(samples), d))
+    for i, s in enumerate(samples):
+        traj[i, : len(s.trajectory)] = s.trajectory
+        dist[i, : len(s.dist)] = s.dist
+    image_bytes, image_offsets = _encode([cv2.cvtColor(s.image, cv2.COLOR_RGB2BGR) for s in samples])
+    mask_bytes, mask_offsets = _encode([np.where(s.mask, 255, 0).astype(np.uint8) for s in samples])
+    header = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "footprint": footprint.to_json(), **meta}
+    np.savez(
+        path, meta=np.array(json.dumps(header)), image_bytes=image_bytes, image_offsets=image_offsets,
+        mask_bytes=mask_bytes, mask_offsets=mask_offsets,
+        image_size=np.array([[s.image.shape[1], s.image.shape[0]] for s in samples], np.int32),
+        K=np.stack([np.asarray(s.K, np.float64) for s in samples]), dist=dist,
+        pitch_deg=np.array([s.pitch_deg for s in samples], np.float64),
+        height_m=np.array([s.height_m for s in samples], np.float64),
+        traj=traj, traj_len=np.array([len(s.trajectory) for s in samples], np.int32),
+        goal=np.stack([np.asarray(s.goal, np.float32) for s in samples]),
+    )
+    return path
+
+
+class Shard:
+    """Read access to one shard; images are decoded on demand."""
+
+    ARRAYS = ("image_bytes", "image_offsets", "mask_bytes", "mask_offsets", "image_size", "K", "dist",
+              "pitch_deg", "height_m", "traj", "traj_len", "goal")
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        with np.load(self.path, allow_pickle=False) as z:
+            missing = [k for k in ("meta", *self.ARRAYS) if k not in z.files]
+            if missing:
+                raise ValueError(f"{self.path}: not a {FORMAT_NAME} shard, missing arrays {missing}")
+            self.meta: dict[str, Any] = json.loads(str(z["meta"]))
+            self.arrays = {k: z[k] for k in self.ARRAYS}
+        if self.meta.get("format") != FORMAT_NAME or self.meta.get("version") != FORMAT_VERSION:
+            raise ValueError(f"{self.path}: format {self.meta.get('format')!r} v{self.meta.get('version')!r}, "
+                             f"expected {FORMAT_NAME} v{FORMAT_VERSION}")
+        self.footprint = Footprint.from_json(self.meta["footprint"])
+
+    def __len__(self) -> int:
+        return len(self.arrays["traj_len"])
+
+    def _decode(self, name: str, i: int, flags: int) -> np.ndarray:
+        off = self.arrays[f"{name}_offsets"]
+        buf = self.arrays[f"{name}_bytes"][off[i]: off[i + 1]]
+        img = cv2.imdecode(buf, flags) if len(buf) else None
+        if img is None:
+            raise ValueError(f"{self.path}: sample {i}: {name} does not decode")
+        return img
+
+    def sample(self, i: int) -> Sample:
+        a = self.arrays
+        image = cv2.cvtColor(self._decode("image", i, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        mask = self._decode("mask", i, cv2.IMREAD_GRAYSCALE) > 127
+        n = int(a["traj_len"][i])
+        dist = a["dist"][i]
+        return Sample(image=image, mask=mask, K=a["K"][i], pitch_deg=float(a["pitch_deg"][i]),
+                      height_m=float(a["height_m"][i]), trajectory=a["traj"][i, :n].astype(np.float64),
+                      goal=a["goal"][i].astype(np.float64), dist=dist if np.any(dist) else np.zeros(0))
+
+
+def write_index(root: str | Path, description: str = "", **extra: Any) -> Path:
+    """Write ``root/dataset.json`` listing every ``shards/*.npz`` (sorted)."""
+    root = Path(root)
+    shards = sorted(p.relative_to(root).as_posix() for p in (root / "shards").glob("*.npz"))
+    index = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "description": description, "shards": shards,
+             **extra}
+    path = root / "dataset.json"
+    path.write_text(json.dumps(index, indent=2) + "\n")
+    return path
+
+
+@dataclass
+class DatasetIndex:
+    """A dataset root with its shard paths (in index order)."""
+
+    root: Path
+    shards: list[Path]
+    info: dict[str, Any]
+
+    def label_path(self, shard: Path) -> Path:
+        return self.root / "labels" / shard.name
+
+
+def open_dataset(root: str | Path) -> DatasetIndex:
+    root = Path(root)
+    path = root / "dataset.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{root}: no dataset.json (not a {FORMAT_NAME} dataset)")
+    info = json.loads(path.read_text())
+    if info.get("format") != FORMAT_NAME or info.get("version") != FORMAT_VERSION:
+        raise ValueError(f"{path}: format {info.get('format')!r} v{info.get('version')!r} is not "
+                         f"{FORMAT_NAME} v{FORMAT_VERSION}")
+    return DatasetIndex(root=root, shards=[root / s for s in info["shards"]], info=info)
