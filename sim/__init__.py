@@ -1,0 +1,1 @@
+"""CanonNav simulator (MuJoCo): procedural worlds, cameras, expert demonstrations and the closed-loop benchmark."""
