@@ -84,7 +84,7 @@ class Footprint:
         di, dj = np.meshgrid(idx, idx, indexing="ij")
         xy = np.stack([di.ravel(), dj.ravel()], -1) * resolution_m
         if self.kind == "disc":
-            inside = np.hypot(xy[:, 0], xy[:, 1]) <= self.radius_m
+            inside = np.hypot(xy[:, 0], xy[:, 1]) <= self.radius_m + 1e-9  # cells on the rim count
         else:
             poly = np.asarray(self.points, np.float32)
             inside = np.array([cv2.pointPolygonTest(poly, (float(x), float(y)), False) >= 0 for x, y in xy])

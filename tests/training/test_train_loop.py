@@ -1,0 +1,95 @@
+"""End to end on a tiny fixed set: labels -> a short training run whose loss falls -> export -> runtime plan."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import warnings
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from canonnav.export.cli import main as export_main  # noqa: E402
+from canonnav.runtime import Camera, Planner  # noqa: E402
+from canonnav.training.cli import main as train_main  # noqa: E402
+from canonnav.training.labels_cli import main as labels_main  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def labelled(synthetic_dataset, tmp_path_factory):
+    root = tmp_path_factory.mktemp("labelled") / "data"
+    shutil.copytree(synthetic_dataset, root)
+    assert labels_main([str(root)]) == 0
+    return root
+
+
+def _rows(run):
+    with open(run / "metrics.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def test_short_training_run_loss_falls_and_exports(labelled, tmp_path):
+    run = tmp_path / "run"
+    args = ["--data", str(labelled), "--out", str(run), "--config", "tiny", "--epochs", "40", "--batch-size", "4",
+            "--lr", "1e-3", "--log-every", "1", "--no-augment", "--seed", "0"]
+    assert train_main(args) == 0
+    rows = _rows(run)
+    totals = np.array([float(r["total"]) for r in rows])
+    assert set(rows[0]) >= {"diff", "coll", "trav", "pred", "neg", "cons", "smooth", "total", "ema_decay"}
+    assert totals[-10:].mean() < 0.7 * totals[:10].mean()
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["model"]["name"] == "tiny" and cfg["data_summary"]["samples"] == 12
+    # export the run (latest EMA) and plan with it in the runtime
+    out = tmp_path / "model"
+    assert export_main(["--checkpoint", str(run), "--out", str(out), "--name", "synthetic"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["trained"] is True and manifest["provenance"]["step"] == len(rows)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # a trained model loads without the untrained warning
+        planner = Planner.load(out, threads=2)
+    image = np.full((120, 160, 3), 100, np.uint8)
+    plan = planner.plan(image, Camera.from_hfov(160, 120, 80.0, 12.0, 0.55), (6.0, 0.0), seed=0)
+    assert plan.path.shape == (16, 2) and np.all(np.isfinite(plan.path))
+
+
+def test_resume_continues_from_the_latest_checkpoint(labelled, tmp_path):
+    run = tmp_path / "run"
+    base = ["--data", str(labelled), "--out", str(run), "--config", "tiny", "--batch-size", "6", "--log-every", "1"]
+    assert train_main(base + ["--epochs", "1"]) == 0
+    first = _rows(run)
+    assert train_main(base + ["--epochs", "2"]) == 0
+    rows = _rows(run)
+    assert [int(r["step"]) for r in rows] == list(range(1, len(rows) + 1))
+    assert len(rows) == 2 * len(first) and int(rows[len(first)]["epoch"]) == 1
+
+
+@pytest.mark.parametrize("flags", [["--no-canonicalization"], ["--no-safety", "--no-progress"],
+                                   ["--backbone", "scratch"]])
+def test_ablation_switches_train(labelled, tmp_path, flags):
+    run = tmp_path / "run"
+    args = ["--data", str(labelled), "--out", str(run), "--config", "tiny", "--epochs", "1", "--batch-size", "6",
+            "--max-steps", "2", "--log-every", "1", *flags]
+    assert train_main(args) == 0
+    rows = _rows(run)
+    assert len(rows) == 2 and all(np.isfinite(float(r["total"])) for r in rows)
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["model"]["canonicalize"] is ("--no-canonicalization" not in flags)
+
+
+def test_two_process_gloo_training(labelled, tmp_path):
+    """torchrun with 2 CPU processes on the gloo backend: DDP, a distributed sampler, rank-0 checkpoints."""
+    import subprocess
+    import sys
+
+    run = tmp_path / "ddp"
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+           "-m", "canonnav.training.cli", "--data", str(labelled), "--out", str(run), "--config", "tiny",
+           "--epochs", "1", "--batch-size", "4", "--max-steps", "2", "--log-every", "1"]
+    env = {**__import__("os").environ, "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert len(_rows(run)) == 2  # only rank 0 logs
+    assert (run / "latest.json").is_file()

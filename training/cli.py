@@ -1,0 +1,81 @@
+"""``canonnav train --data DIR --config tiny|paper --out RUN``; then ``canonnav export --checkpoint RUN``.
+
+Multi-GPU / multi-machine: ``torchrun --nproc_per_node K -m canonnav.training.cli --data ... --out ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+from canonnav.export.config import CONFIG_NAMES, get_config
+
+from .data import DataConfig
+from .losses import EmbodimentParams
+from .objective import ObjectiveConfig
+from .trainer import TrainConfig, train
+
+__all__ = ["build_parser", "run", "main"]
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    p = parser or argparse.ArgumentParser(prog="canonnav train", description=__doc__)
+    p.add_argument("--data", type=Path, required=True, help="canonnav-dataset root (labels computed)")
+    p.add_argument("--out", type=Path, required=True, help="run directory (resumes if it has checkpoints)")
+    p.add_argument("--config", choices=CONFIG_NAMES, default="tiny")
+    p.add_argument("--epochs", type=int, default=70)
+    p.add_argument("--batch-size", type=int, default=256, help="total over all processes")
+    p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--lr", type=float, default=5e-3, help="learning rate of everything but LoRA")
+    p.add_argument("--lr-lora", type=float, default=1e-4)
+    p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--checkpoint-every", type=int, default=0, help="steps (0: every epoch)")
+    p.add_argument("--log-every", type=int, default=10)
+    p.add_argument("--waypoint-spacing", type=float, default=None, help="metres (default 0.33)")
+    g = p.add_argument_group("backbone")
+    g.add_argument("--backbone", choices=("lora", "scratch"), default="lora",
+                   help="lora: DINOv3 frozen + LoRA (pretrained with --backbone-weights); scratch: train it all")
+    g.add_argument("--backbone-weights", type=Path, default=None, help="official DINOv3 checkpoint (local)")
+    a = p.add_argument_group("ablations (paper Table 2) and embodiment")
+    a.add_argument("--no-canonicalization", action="store_true", help="resize images, metric targets")
+    a.add_argument("--no-safety", action="store_true", help="drop L_coll and L_trav")
+    a.add_argument("--no-progress", action="store_true", help="drop L_pred, L_neg and L_cons")
+    a.add_argument("--no-augment", action="store_true", help="no yaw / flip augmentation")
+    a.add_argument("--d-robot", type=float, default=0.25, help="robot radius for L_trav targets (m)")
+    a.add_argument("--d-safe", type=float, default=0.75, help="safety margin of L_coll (m)")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    overrides: dict = {"canonicalize": not args.no_canonicalization}
+    if args.waypoint_spacing is not None:
+        overrides["waypoint_spacing_m"] = args.waypoint_spacing
+    cfg = get_config(args.config, **overrides)
+    objective = ObjectiveConfig(embodiment=EmbodimentParams(d_robot=args.d_robot, d_safe=args.d_safe),
+                                safety=not args.no_safety, progress=not args.no_progress)
+    tc = TrainConfig(
+        epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, lr_lora=args.lr_lora,
+        backbone=args.backbone, backbone_weights=str(args.backbone_weights) if args.backbone_weights else None,
+        num_workers=args.workers, seed=args.seed, max_steps=args.max_steps, log_every=args.log_every,
+        checkpoint_every=args.checkpoint_every, objective=objective, data=DataConfig(augment=not args.no_augment),
+    )
+    last = train(args.data, args.out, cfg, tc)
+    print(last)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except (FileNotFoundError, ValueError) as exc:
+        print(f"canonnav train: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

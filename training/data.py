@@ -1,0 +1,140 @@
+"""Training samples: a shard sample plus its pseudo-labels, canonicalized and augmented, as tensors.
+
+Canonicalization goes through the runtime's own code (``canonnav.runtime.canonicalize``), so training and
+deployment see identical images. Each item:
+
+    image       (H~, W~, 3) uint8   canonical (or, in the no-canonicalization ablation, resized) image
+    valid       (H~, W~) bool       pixels the source camera saw
+    goal        (2,)                (r / s, theta), s = camera height (Eq. 4) or 1 in the metric ablation
+    waypoints   (N, 2)              expert waypoints / s, augmented frame
+    sor_target  (2,)                Scope-of-Reach target / s, augmented frame
+    scale       ()                  s;  height ()  camera height in metres
+    sdf, coll   (Hx, Wy)            label maps in the ORIGINAL robot frame (float32 metres, int8)
+    yaw, flip   ()                  augmentation (radians, bool) to map waypoints back onto the maps
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from canonnav.export.config import ModelConfig
+from canonnav.runtime.camera import Camera
+from canonnav.runtime.canonicalize import CanonicalCamera, canonicalize
+from canonnav.runtime.geometry import goal_to_canonical
+
+from .augment import Augmentation, augment_points, flip_canonical, resample_waypoints
+from .dataset_format import Shard, open_dataset
+from .labels import load_labels
+
+__all__ = ["DataConfig", "TrainingDataset", "canonical_camera"]
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Augmentation switches. (The no-canonicalization ablation is a model property: ``cfg.canonicalize``.)"""
+
+    max_yaw_deg: float = 15.0
+    flip_probability: float = 0.5
+    augment: bool = True
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.max_yaw_deg < 45.0:
+            raise ValueError(f"max_yaw_deg must be in [0, 45), got {self.max_yaw_deg!r}")
+        if not 0.0 <= self.flip_probability <= 1.0:
+            raise ValueError(f"flip_probability must be in [0, 1], got {self.flip_probability!r}")
+
+
+def canonical_camera(cfg: ModelConfig) -> CanonicalCamera:
+    return CanonicalCamera(cfg.canonical_fx, cfg.canonical_fy, cfg.canonical_cx, cfg.canonical_cy,
+                           cfg.canonical_width, cfg.canonical_height)
+
+
+@lru_cache(maxsize=8)
+def _shard(path: Path) -> Shard:
+    return Shard(path)
+
+
+@lru_cache(maxsize=8)
+def _labels(path: Path):
+    return load_labels(path)
+
+
+class TrainingDataset(Dataset):
+    """All samples of a ``canonnav-dataset`` (labels required), prepared for ``cfg``."""
+
+    def __init__(self, root: str | Path, cfg: ModelConfig, data: DataConfig | None = None, seed: int = 0) -> None:
+        self.index = open_dataset(root)
+        self.cfg = cfg
+        self.data = data or DataConfig()
+        self.canonical = canonical_camera(cfg)
+        self.seed = seed
+        self.epoch = 0
+        self.items: list[tuple[Path, int]] = []
+        for shard_path in self.index.shards:
+            label_path = self.index.label_path(shard_path)
+            if not label_path.is_file():
+                raise FileNotFoundError(f"{label_path}: no pseudo-labels; run `canonnav labels {self.index.root}`")
+            self.items += [(shard_path, i) for i in range(len(_shard(shard_path)))]
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Different augmentation draws every epoch, reproducible for a given seed."""
+        self.epoch = epoch
+
+    def _augmentation(self, index: int) -> Augmentation:
+        if not self.data.augment:
+            return Augmentation()
+        rng = np.random.default_rng((self.seed, self.epoch, index))
+        return Augmentation.draw(rng, self.data.max_yaw_deg, self.data.flip_probability)
+
+    def _image(self, sample, camera: Camera, aug: Augmentation) -> tuple[np.ndarray, np.ndarray]:
+        c = self.canonical
+        if self.cfg.canonicalize:
+            image, valid = canonicalize(sample.image, camera, c, yaw_deg=aug.yaw_deg)
+        else:
+            image = cv2.resize(sample.image, (c.width, c.height), interpolation=cv2.INTER_AREA)
+            valid = np.ones(image.shape[:2], bool)
+        if aug.flip:
+            image, valid = flip_canonical(image, c), flip_canonical(valid, c)
+        return image, valid
+
+    def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
+        shard_path, i = self.items[index]
+        sample = _shard(shard_path).sample(i)
+        labels = _labels(self.index.label_path(shard_path))
+        h, w = sample.image.shape[:2]
+        k = sample.K
+        camera = Camera(k[0, 0], k[1, 1], k[0, 2], k[1, 2], sample.pitch_deg, sample.height_m,
+                        dist=tuple(sample.dist) if len(sample.dist) else None, image_size=(w, h))
+        aug = self._augmentation(index)
+        if not self.cfg.canonicalize:
+            aug = Augmentation(0.0, aug.flip)  # yaw needs the rotation of Eq. 3; a flip of a resize is exact
+        image, valid = self._image(sample, camera, aug)
+        scale = sample.height_m if self.cfg.canonicalize else 1.0
+        cfg = self.cfg
+        waypoints = resample_waypoints(sample.trajectory, cfg.num_waypoints, cfg.waypoint_spacing_m)
+        goal = augment_points(sample.goal, aug)
+        sor = augment_points(labels.sor_target[i].astype(np.float64), aug)
+        return {
+            "image": torch.from_numpy(np.ascontiguousarray(image)),
+            "valid": torch.from_numpy(np.array(valid, dtype=bool)),  # writable copy of a cached map
+            "goal": torch.from_numpy(goal_to_canonical(goal, scale).astype(np.float32)),
+            "waypoints": torch.from_numpy((augment_points(waypoints, aug) / scale).astype(np.float32)),
+            "sor_target": torch.from_numpy((sor / scale).astype(np.float32)),
+            "scale": torch.tensor(scale, dtype=torch.float32),
+            "height": torch.tensor(sample.height_m, dtype=torch.float32),
+            "sdf": torch.from_numpy(labels.sdf[i].astype(np.float32)),
+            "coll": torch.from_numpy(labels.coll[i].astype(np.int8)),
+            "yaw": torch.tensor(math.radians(aug.yaw_deg), dtype=torch.float32),
+            "flip": torch.tensor(aug.flip),
+        }

@@ -1,0 +1,100 @@
+"""One training step's losses (Sec. 3.3): diffusion, safety (collision, traversability), local progress
+(SoR prediction, negative mass, consistency) and smoothness, on a batch from ``TrainingDataset``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+from canonnav.export.network import CanonNav, project_canonical
+from canonnav.export.schedule import ddpm_schedule
+
+from . import losses as L
+from .bev import BevGrid, cell_value, inverse_augment, sample_map
+
+__all__ = ["Objective", "ObjectiveConfig"]
+
+
+@dataclass(frozen=True)
+class ObjectiveConfig:
+    """Loss weights (Table S2), embodiment (d_robot, d_safe) and the Table 2 ablation switches."""
+
+    weights: L.LossWeights = field(default_factory=L.LossWeights)
+    embodiment: L.EmbodimentParams = field(default_factory=L.EmbodimentParams)
+    sharpness: L.Sharpness = field(default_factory=L.Sharpness)
+    safety: bool = True  # S: L_coll + L_trav
+    progress: bool = True  # P: L_pred + L_neg + L_cons
+
+    def effective_weights(self) -> L.LossWeights:
+        w = self.weights
+        zero_s = {} if self.safety else {"coll": 0.0, "trav": 0.0}
+        zero_p = {} if self.progress else {"pred": 0.0, "neg": 0.0, "cons": 0.0}
+        return L.LossWeights(**{**w.__dict__, **zero_s, **zero_p})
+
+
+def _in_valid_pixels(uv: torch.Tensor, in_view: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """in_view (B, N) and the canonical validity mask (B, H, W) at the nearest pixel of uv (B, N, 2)."""
+    b, h, w = valid.shape
+    u = uv[..., 0].floor().long().clamp(0, w - 1)
+    v = uv[..., 1].floor().long().clamp(0, h - 1)
+    seen = valid[torch.arange(b)[:, None], v, u]
+    return in_view & seen
+
+
+class Objective(nn.Module):
+    """The network plus every loss term; ``forward(batch)`` -> (weighted total, unweighted terms).
+
+    A module, so DistributedDataParallel wraps the whole step and its gradient hooks see the forward.
+    """
+
+    def __init__(self, net: CanonNav, cfg: ObjectiveConfig, grid: BevGrid) -> None:
+        super().__init__()
+        self.net = net
+        self.cfg = cfg
+        self.grid = grid
+        self.weights = cfg.effective_weights()
+        sched = ddpm_schedule(net.cfg.num_diffusion_steps, net.cfg.beta_schedule)
+        self.register_buffer("alphas_cumprod", torch.tensor(sched["alphas_cumprod"], dtype=torch.float32),
+                             persistent=False)
+
+    def forward(self, batch: dict[str, torch.Tensor],
+                generator: torch.Generator | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+        net = self.net
+        mcfg = net.cfg
+        f_image, f_cond = net.encoder(batch["image"], batch["goal"])
+        b = f_cond.shape[0]
+        abar = self.alphas_cumprod
+        # --- diffusion (L_diff) and the denoised estimate (Eq. 6) ---
+        x0 = (batch["waypoints"] / mcfg.trajectory_scale).clamp(-mcfg.clip_sample_range, mcfg.clip_sample_range)
+        k = torch.randint(0, len(abar), (b,), generator=generator, device=x0.device)
+        eps = torch.randn(x0.shape, generator=generator, device=x0.device)
+        a = abar[k][:, None, None]
+        x_k = a.sqrt() * x0 + (1 - a).sqrt() * eps
+        eps_pred = net.denoiser(x_k, k, f_cond)
+        p_hat = L.denoised_estimate(x_k, eps_pred, abar, k) * mcfg.trajectory_scale  # (B, N, 2) normalized
+        terms = {"diff": L.diffusion_loss(eps_pred, eps)}
+        # --- safety: SDF at the metric waypoints, mapped back onto the un-augmented label maps ---
+        scale = batch["scale"][:, None, None]
+        metric = inverse_augment(p_hat * scale, batch["yaw"], batch["flip"])
+        sdf_wp = sample_map(self.grid, batch["sdf"], metric)
+        emb, sh = self.cfg.embodiment, self.cfg.sharpness
+        terms["coll"] = L.collision_loss(sdf_wp, emb.d_safe, sh.eta, sh.gamma)
+        with torch.no_grad():
+            uv, in_view = project_canonical(p_hat, mcfg)
+            in_view = _in_valid_pixels(uv, in_view, batch["valid"])
+            unknown = cell_value(self.grid, batch["coll"], metric) < 0
+            targets = L.traversability_targets(sdf_wp, unknown, in_view, emb.d_robot, mcfg.trav_out_of_view)
+        q = net.traversability(p_hat.detach(), f_image.detach())  # stop-gradient: trains the head only
+        terms["trav"] = L.traversability_loss(q, targets)
+        # --- local progress: Scope-of-Reach ---
+        mu, sigma = net.sor_head(f_cond)
+        terms["pred"] = L.sor_prediction_loss(mu, sigma, batch["sor_target"])
+        mu_m = inverse_augment((mu * batch["scale"][:, None])[:, None, :], batch["yaw"], batch["flip"])[:, 0]
+        # yaw <= 15 deg: the axis-aligned sigma is kept in the un-augmented frame (exact without yaw)
+        terms["neg"] = L.sor_negative_loss(mu_m, sigma * batch["scale"][:, None], batch["coll"], self.grid)
+        terms["cons"] = L.sor_consistency_loss(p_hat, mu, sigma, sh.rho)
+        terms["smooth"] = L.smoothness_loss(p_hat)
+        total, _ = L.total_loss(terms, self.weights)
+        return total, {name: float(v.detach()) for name, v in terms.items()} | {"total": float(total.detach())}
