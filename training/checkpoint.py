@@ -17,7 +17,6 @@ from typing import Any
 import torch
 from safetensors.torch import load_file, save_file
 
-
 __all__ = ["save_checkpoint", "latest_checkpoint", "load_weights"]
 
 

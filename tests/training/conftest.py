@@ -50,7 +50,8 @@ def synthetic_dataset(tmp_path_factory):
     """Two shards (two platforms / cameras), 6 samples each; labels NOT computed."""
     root = tmp_path_factory.mktemp("dataset")
     rng = np.random.default_rng(0)
-    platforms = [(Camera.from_hfov(160, 120, 80.0, 12.0, 0.55), 0.25), (Camera.from_hfov(160, 120, 90.0, 5.0, 0.4), 0.2)]
+    platforms = [(Camera.from_hfov(160, 120, 80.0, 12.0, 0.55), 0.25),
+                 (Camera.from_hfov(160, 120, 90.0, 5.0, 0.4), 0.2)]
     for k, (camera, radius) in enumerate(platforms):
         samples = [make_sample(rng, camera, 160, 120, box_y=rng.uniform(-0.4, 0.4)) for _ in range(6)]
         write_shard(root / "shards" / f"platform{k}.npz", samples, Footprint("disc", radius_m=radius),
