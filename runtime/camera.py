@@ -25,6 +25,8 @@ import numpy as np
 logger = logging.getLogger(__name__)
 
 MAX_ABS_PITCH_DEG = 80.0
+MIN_HEIGHT_M = 0.01  # below this, height-normalized coordinates overflow float32
+MAX_HEIGHT_M = 20.0
 """Pitches at or beyond this magnitude (degrees) are rejected: the level view degenerates."""
 
 DIST_LENGTHS = (4, 5, 8, 12, 14)
@@ -101,8 +103,10 @@ class Camera:
             if values[name] <= 0.0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         values["height_m"] = _as_float("height_m", self.height_m)
-        if values["height_m"] <= 0.0:
-            raise ValueError(f"height_m must be > 0, got {self.height_m!r}")
+        if not MIN_HEIGHT_M <= values["height_m"] <= MAX_HEIGHT_M:
+            raise ValueError(
+                f"height_m must be in [{MIN_HEIGHT_M}, {MAX_HEIGHT_M}] m (a ground robot's camera), got {self.height_m!r}"
+            )
         values["pitch_deg"] = _as_float("pitch_deg", self.pitch_deg)
         if abs(values["pitch_deg"]) >= MAX_ABS_PITCH_DEG:
             raise ValueError(

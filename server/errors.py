@@ -112,9 +112,13 @@ def install_error_handlers(app: FastAPI) -> None:
 
 
 def _media_type(request: Request) -> str:
+    """``type/subtype`` of the request's Content-Type, lower case, parameters dropped ('' when absent)."""
+    header = request.headers.get("content-type")
+    if not header:
+        return ""
     message = email.message.Message()
-    message["content-type"] = request.headers.get("content-type", "")
-    return message.get_content_type() if request.headers.get("content-type") else ""
+    message["content-type"] = header
+    return message.get_content_type()
 
 
 class MediaTypeRoute(APIRoute):

@@ -25,6 +25,7 @@ __all__ = ["Metrics", "MetricsMiddleware"]
 REQUEST_BUCKETS = (0.005, 0.01, 0.025, 0.05, 0.075, 0.1, 0.15, 0.2, 0.3, 0.5, 0.75, 1.0, 2.5, 5.0, 10.0)
 STAGE_BUCKETS = (0.0005, 0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5)
 DENOISE_STEP = re.compile(r"denoise_\d+$")
+METHODS = frozenset({"GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS"})
 
 
 class Metrics:
@@ -103,5 +104,6 @@ class MetricsMiddleware:
         finally:
             self.metrics.in_flight.dec()
             route = _route_label(scope)
-            self.metrics.requests.labels(scope.get("method", ""), route, str(status["code"])).inc()
+            method = scope.get("method", "") if scope.get("method") in METHODS else "other"
+            self.metrics.requests.labels(method, route, str(status["code"])).inc()
             self.metrics.duration.labels(route).observe(time.perf_counter() - start)

@@ -7,6 +7,7 @@ Every field is one environment variable, e.g. ``CANONNAV_MAX_CONCURRENCY=2``; li
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -29,7 +30,8 @@ class Settings(BaseSettings):
     # Binding.
     host: str = Field("127.0.0.1", description="bind address (loopback by default)")
     port: int = Field(8000, ge=0, le=65535, description="TCP port (0: any free port)")
-    log_level: str = Field("info", description="uvicorn / canonnav log level")
+    log_level: Literal["critical", "error", "warning", "info", "debug"] = Field(
+        "info", description="uvicorn / canonnav log level")
     access_log: bool = Field(True, description="uvicorn access log, one line per request")
 
     # Load shedding: K plans run at once, up to max_queue wait behind them, the rest get 503.
@@ -45,5 +47,6 @@ class Settings(BaseSettings):
     api_token: SecretStr | None = Field(None, description="bearer token; unset: no auth")
 
     # NavDP adapter: camera pose when /navigator_reset does not give one.
-    navdp_pitch_deg: float = Field(0.0, gt=-MAX_ABS_PITCH_DEG, lt=MAX_ABS_PITCH_DEG, description="NavDP camera pitch, degrees down")
-    navdp_height_m: float = Field(0.5, gt=0.0, le=100.0, description="NavDP camera height above ground, m")
+    navdp_pitch_deg: float = Field(0.0, gt=-MAX_ABS_PITCH_DEG, lt=MAX_ABS_PITCH_DEG,
+                                   description="NavDP camera pitch, degrees down")
+    navdp_height_m: float = Field(0.5, ge=0.01, le=100.0, description="NavDP camera height above ground, m")

@@ -1,0 +1,251 @@
+"""NavDP-compatible adapter: the planner-server calls of InternRobotics/NavDP, so CanonNav drops into its
+evaluation harness (``utils_tasks/client_utils.py``) unchanged.
+
+    POST /navigator_reset      JSON {intrinsic: 3x3, stop_threshold, batch_size[, pitch_deg, height_m, seed]}
+    POST /navigator_reset_env  JSON {env_id}
+    POST /pointgoal_step       multipart: image (JPEG, batch_size frames stacked vertically), depth (ignored),
+                               goal_data = JSON {"goal_x": [...], "goal_y": [...]}
+                               -> {trajectory (B, T, 3), all_trajectory (B, K, T, 3), all_values (B, K)}
+
+Differences from NavDP: RGB only (depth is accepted and ignored), T = the model's 16 waypoints, K = its
+30 candidates, values are CanonNav's selection scores (higher is better, not a critic value), and
+``stop_threshold`` is stored but not used. Waypoints are (x, y, yaw) in the robot frame with yaw from
+consecutive waypoint differences. Each environment's last selected path feeds the temporal-consistency
+score of its next step (as-is, or moved by the optional ``odometry`` field); the resets clear it.
+Like NavDP's servers, the decoded frame keeps the channel order of the client's array (its clients
+encode RGB arrays with ``cv2.imencode``), so no BGR/RGB swap is made here.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Annotated, Any
+
+import numpy as np
+from fastapi import APIRouter, Depends, Form, UploadFile
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+
+from canonnav.runtime import Camera, Plan, Planner, path_to_current_frame
+from canonnav.runtime.camera import MAX_ABS_PITCH_DEG
+
+from .errors import ERROR_RESPONSES, ApiError, ErrorResponse, MediaTypeRoute
+from .imaging import ImageHeader, check_pixels, check_upload_type, decode_image, read_header, read_upload
+from .schemas import MAX_GOAL_M, MAX_HEIGHT_M, MIN_HEIGHT_M, Finite, StrictFinite, parse_json_field
+from .service import Service, get_service, plan_or_422
+
+__all__ = ["NavdpSession", "router", "with_yaw"]
+
+ALGO = "canonnav"
+MAX_BATCH = 64
+YAW_EPS_M = 1e-6  # steps shorter than this keep the previous yaw
+
+NAVDP_RESPONSES = {**ERROR_RESPONSES, 409: {"model": ErrorResponse, "description": "no /navigator_reset yet"}}
+
+router = APIRouter(route_class=MediaTypeRoute, tags=["navdp"], responses=NAVDP_RESPONSES)
+ServiceDep = Annotated[Service, Depends(get_service)]
+Row = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+Bounded = Annotated[StrictFinite, Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M)]
+Batch = Annotated[list[Bounded], Field(max_length=MAX_BATCH)]
+
+
+class NavdpReset(BaseModel):
+    """``/navigator_reset`` body; unknown keys are ignored, as NavDP's servers do."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    intrinsic: Annotated[list[Row], Field(min_length=3, max_length=3)] = Field(
+        description="3x3 pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] of ONE stacked frame, pixels")
+    stop_threshold: Finite = Field(-0.5, description="accepted and stored; CanonNav does not use it")
+    batch_size: int = Field(1, ge=1, le=MAX_BATCH, description="frames stacked vertically per step")
+    pitch_deg: Finite | None = Field(None, gt=-MAX_ABS_PITCH_DEG, lt=MAX_ABS_PITCH_DEG,
+                                     description="camera pitch, degrees down (default CANONNAV_NAVDP_PITCH_DEG)")
+    height_m: Finite | None = Field(None, ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M,
+                                    description="camera height, m (default CANONNAV_NAVDP_HEIGHT_M)")
+    seed: int | None = Field(None, ge=0, le=2**63 - 1, description="seeds the sampler noise of the episode")
+
+
+class NavdpResetEnv(BaseModel):
+    """``/navigator_reset_env`` body."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    env_id: int = Field(ge=0, lt=MAX_BATCH, description="environment (batch entry) to reset")
+
+
+class NavdpStepForm(BaseModel):
+    """``/pointgoal_step`` multipart form (``depth_time``, ``rgb_time`` and other extra fields are ignored)."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    image: UploadFile = Field(description="JPEG (or PNG): batch_size frames stacked vertically")
+    depth: UploadFile | None = Field(None, description="16-bit PNG depth; accepted and ignored (RGB only)")
+    goal_data: str = Field(max_length=65536, description='JSON {"goal_x": [...], "goal_y": [...]}, m, robot '
+                                                         "frame, one entry per frame")
+    odometry: str | None = Field(None, max_length=65536,
+                                 description='extension: JSON {"dx": [...], "dy": [...], "dyaw": [...]}, each '
+                                             "robot's pose in its previous step's frame (m, rad)")
+
+
+class GoalData(BaseModel):
+    goal_x: Batch
+    goal_y: Batch
+
+
+class Odometry(BaseModel):
+    dx: Batch
+    dy: Batch
+    dyaw: Batch
+
+
+GOALS, ODOMETRY = TypeAdapter(GoalData), TypeAdapter(Odometry)
+
+
+class NavdpAlgo(BaseModel):
+    algo: str = ALGO
+
+
+class NavdpStepResponse(BaseModel):
+    """Trajectories as (x, y, yaw): metres and radians in each robot's frame."""
+
+    trajectory: list[list[list[float]]] = Field(description="(B, T, 3) selected trajectory per frame")
+    all_trajectory: list[list[list[list[float]]]] = Field(description="(B, K, T, 3) all candidates")
+    all_values: list[list[float]] = Field(description="(B, K) selection scores (higher is better)")
+
+
+@dataclass
+class NavdpSession:
+    """One ``/navigator_reset``: the camera of every frame, the batch, each environment's last path."""
+
+    camera: Camera
+    batch_size: int
+    stop_threshold: float
+    rng: np.random.Generator | None
+    previous: list[np.ndarray | None] = field(default_factory=list)
+    epochs: list[int] = field(default_factory=list)  # bumped by reset_env: a step in flight must not write back
+
+    def __post_init__(self) -> None:
+        self.previous = [None] * self.batch_size
+        self.epochs = [0] * self.batch_size
+
+
+def with_yaw(paths: np.ndarray) -> np.ndarray:
+    """(..., T, 2) waypoints -> (..., T, 3) with yaw = atan2 of the step from the previous waypoint
+    (the first from the origin); a step shorter than YAW_EPS_M keeps the previous yaw (0 at the start)."""
+    steps = np.diff(paths, axis=-2, prepend=np.zeros_like(paths[..., :1, :]))
+    raw = np.arctan2(steps[..., 1], steps[..., 0])
+    moving = np.hypot(steps[..., 0], steps[..., 1]) > YAW_EPS_M
+    yaw = np.zeros(raw.shape)
+    for t in range(raw.shape[-1]):
+        yaw[..., t] = np.where(moving[..., t], raw[..., t], yaw[..., t - 1] if t else 0.0)
+    return np.concatenate([paths, yaw[..., None]], axis=-1)
+
+
+def camera_from_intrinsic(body: NavdpReset, pitch_deg: float, height_m: float) -> Camera:
+    """The pinhole camera of one frame; 422 for a non-pinhole matrix or values the runtime rejects."""
+    k = np.asarray(body.intrinsic, dtype=np.float64)
+    if k[1, 0] != 0.0 or k[2, 0] != 0.0 or k[2, 1] != 0.0 or k[2, 2] != 1.0 or abs(k[0, 1]) > 1e-9 * abs(k[0, 0]):
+        raise ApiError(422, "invalid_field", f"intrinsic must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], got "
+                       f"{k.tolist()}", "intrinsic")
+    try:
+        return Camera(k[0, 0], k[1, 1], k[0, 2], k[1, 2], pitch_deg, height_m)
+    except ValueError as exc:
+        raise ApiError(422, "invalid_field", f"intrinsic: {exc}", "intrinsic") from None
+
+
+@router.post("/navigator_reset", response_model=NavdpAlgo,
+             summary="NavDP: start an episode (camera, batch size); clears every environment's state")
+async def navigator_reset(body: NavdpReset, service: ServiceDep) -> NavdpAlgo:
+    s = service.settings
+    pitch = s.navdp_pitch_deg if body.pitch_deg is None else body.pitch_deg
+    height = s.navdp_height_m if body.height_m is None else body.height_m
+    camera = camera_from_intrinsic(body, pitch, height)
+    rng = None if body.seed is None else np.random.default_rng(body.seed)
+    service.navdp = NavdpSession(camera, body.batch_size, body.stop_threshold, rng)
+    return NavdpAlgo()
+
+
+def current_session(service: Service) -> NavdpSession:
+    if service.navdp is None:
+        raise ApiError(409, "navdp_not_reset", "call /navigator_reset first")
+    return service.navdp
+
+
+@router.post("/navigator_reset_env", response_model=NavdpAlgo,
+             summary="NavDP: clear one environment's previous path")
+async def navigator_reset_env(body: NavdpResetEnv, service: ServiceDep) -> NavdpAlgo:
+    session = current_session(service)
+    if body.env_id >= session.batch_size:
+        raise ApiError(422, "invalid_field", f"env_id {body.env_id} is outside the batch of "
+                       f"{session.batch_size}", "env_id")
+    session.previous[body.env_id] = None
+    session.epochs[body.env_id] += 1
+    return NavdpAlgo()
+
+
+def batch_geometry(header: ImageHeader, session: NavdpSession) -> Camera:
+    """The per-frame camera for ``batch_size`` frames stacked vertically (422 if the image does not split)."""
+    b = session.batch_size
+    if header.height % b:
+        raise ApiError(422, "invalid_field", f"image: height {header.height} does not split into batch_size "
+                       f"{b} frames stacked vertically", "image")
+    try:
+        return session.camera.with_image_size(header.width, header.height // b)
+    except ValueError as exc:
+        raise ApiError(422, "invalid_field", f"intrinsic does not fit one {header.width}x{header.height // b} "
+                       f"frame: {exc}", "intrinsic") from None
+
+
+def batch_inputs(form: NavdpStepForm, session: NavdpSession) -> tuple[np.ndarray, list[np.ndarray | None]]:
+    """Goals (B, 2) and each environment's previous path in its current frame."""
+    goals = parse_json_field(GOALS, "goal_data", form.goal_data)
+    b = session.batch_size
+    if len(goals.goal_x) != b or len(goals.goal_y) != b:
+        raise ApiError(422, "invalid_field", f"goal_data: {len(goals.goal_x)} goal_x and {len(goals.goal_y)} "
+                       f"goal_y for batch_size {b}", "goal_data")
+    previous = list(session.previous)
+    if form.odometry is not None:
+        odo = parse_json_field(ODOMETRY, "odometry", form.odometry)
+        if not len(odo.dx) == len(odo.dy) == len(odo.dyaw) == b:
+            raise ApiError(422, "invalid_field", f"odometry: dx, dy, dyaw need {b} entries each", "odometry")
+        previous = [None if p is None else path_to_current_frame(p, odo.dx[i], odo.dy[i], odo.dyaw[i])
+                    for i, p in enumerate(previous)]
+    return np.stack([goals.goal_x, goals.goal_y], axis=1), previous
+
+
+def plan_batch(planner: Planner, data: bytes, header: ImageHeader, max_pixels: int, camera: Camera,
+               goals: np.ndarray, previous: list[np.ndarray | None], seeds: list[int | None]
+               ) -> tuple[list[Plan], float]:
+    """Worker thread: decode the stacked image, plan each frame; returns the plans and the decode seconds."""
+    start = time.perf_counter()
+    stacked = decode_image(data, header, max_pixels, "image", to_rgb=False)
+    decode_s = time.perf_counter() - start
+    h = camera.image_size[1]  # type: ignore[index]
+    plans = [plan_or_422(planner, stacked[i * h:(i + 1) * h], camera, goals[i], previous_path=previous[i],
+                         seed=seeds[i]) for i in range(len(goals))]
+    return plans, decode_s
+
+
+@router.post("/pointgoal_step", response_model=NavdpStepResponse,
+             summary="NavDP: plan every environment of the batch toward its point goal")
+async def pointgoal_step(form: Annotated[NavdpStepForm, Form(media_type="multipart/form-data")],
+                         service: ServiceDep) -> dict[str, Any]:
+    session = current_session(service)
+    s = service.settings
+    check_upload_type(form.image, "image")
+    data = await read_upload(form.image, "image", s.max_upload_bytes)
+    header = read_header(data, "image")
+    check_pixels(header, s.max_pixels, "image")
+    camera = batch_geometry(header, session)
+    goals, previous = batch_inputs(form, session)
+    epochs = list(session.epochs)
+    seeds = [None if session.rng is None else int(session.rng.integers(2**63)) for _ in range(len(goals))]
+    (plans, decode_s), waited_s = await service.limiter.run(
+        plan_batch, service.planner, data, header, s.max_pixels, camera, goals, previous, seeds)
+    for i, plan in enumerate(plans):
+        service.metrics.observe_plan(plan.timings_ms, waited_s, decode_s / len(plans))
+        if service.navdp is session and session.epochs[i] == epochs[i]:  # not reset meanwhile
+            session.previous[i] = plan.path
+    return {"trajectory": np.stack([with_yaw(p.path) for p in plans]).tolist(),
+            "all_trajectory": np.stack([with_yaw(p.candidates) for p in plans]).tolist(),
+            "all_values": np.stack([p.scores for p in plans]).tolist()}

@@ -1,0 +1,104 @@
+"""Native API routes: ``POST /v1/plan``, ``GET /v1/model``, ``/healthz``, ``/readyz``, ``/metrics``.
+
+A plan request is checked on the event loop in this order, cheapest first: content type, part type,
+size, image header (format and pixel count), JSON fields, camera. Only then does it take a plan slot,
+and the image is decoded and planned in a worker thread.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Annotated, Any
+
+import numpy as np
+from fastapi import APIRouter, Depends, Form, Request, Response
+
+from canonnav.runtime import Camera, Plan, Planner
+
+from .errors import ERROR_RESPONSES, ApiError, ErrorResponse, MediaTypeRoute
+from .imaging import ImageHeader, check_pixels, check_upload_type, decode_image, read_header, read_upload
+from .schemas import (
+    DIST_ADAPTER,
+    PATH_ADAPTER,
+    Health,
+    ModelSummary,
+    PlanForm,
+    PlanResponse,
+    Ready,
+    parse_json_field,
+)
+from .service import Service, get_service, plan_or_422, runtime_field
+
+__all__ = ["router"]
+
+router = APIRouter(route_class=MediaTypeRoute)
+ServiceDep = Annotated[Service, Depends(get_service)]
+NOT_READY = {401: ERROR_RESPONSES[401], 503: {"model": ErrorResponse, "description": "the model is not loaded yet"}}
+
+
+@router.get("/healthz", response_model=Health, tags=["ops"], summary="The process is alive (never needs auth)")
+async def healthz() -> Health:
+    return Health()
+
+
+@router.get("/readyz", response_model=Ready, responses=NOT_READY, tags=["ops"],
+            summary="The model is loaded and warmed up")
+async def readyz(service: ServiceDep) -> Ready:
+    return Ready(model=service.planner.manifest["name"], trained=service.planner.trained)
+
+
+@router.get("/v1/model", response_model=ModelSummary, responses=NOT_READY, tags=["model"],
+            summary="Manifest summary of the loaded model")
+async def model_summary(service: ServiceDep) -> dict[str, Any]:
+    return {**service.planner.manifest.summary(), "providers": list(service.planner.providers)}
+
+
+@router.get("/metrics", tags=["ops"], summary="Prometheus metrics (text exposition format)",
+            response_class=Response, responses={200: {"content": {"text/plain": {"schema": {"type": "string"}}},
+                                                      "description": "Prometheus text format"}})
+async def metrics(request: Request) -> Response:
+    body, content_type = request.app.state.metrics.render()
+    return Response(body, media_type=content_type)
+
+
+def camera_from_form(form: PlanForm, dist: list[float] | None, header: ImageHeader) -> Camera:
+    """The request's Camera, validated against the image size from its header (422 naming the field)."""
+    try:
+        return Camera(form.fx, form.fy, form.cx, form.cy, form.pitch_deg, form.height_m, dist=dist,
+                      image_size=(header.width, header.height))
+    except ValueError as exc:
+        raise ApiError(422, "invalid_field", str(exc), runtime_field(exc)) from None
+
+
+def decode_and_plan(planner: Planner, data: bytes, header: ImageHeader, max_pixels: int, camera: Camera,
+                    goal: tuple[float, float], previous: np.ndarray | None, seed: int | None
+                    ) -> tuple[Plan, float]:
+    """Worker thread: decode the image, plan; returns the plan and the decode time in seconds."""
+    start = time.perf_counter()
+    image = decode_image(data, header, max_pixels)
+    decoded = time.perf_counter()
+    plan = plan_or_422(planner, image, camera, goal, previous_path=previous, seed=seed)
+    return plan, decoded - start
+
+
+@router.post("/v1/plan", response_model=PlanResponse, responses=ERROR_RESPONSES, tags=["plan"],
+             summary="Plan a trajectory toward a goal from one RGB image")
+async def plan(form: Annotated[PlanForm, Form(media_type="multipart/form-data")],
+               service: ServiceDep) -> dict[str, Any]:
+    settings = service.settings
+    check_upload_type(form.image, "image")
+    data = await read_upload(form.image, "image", settings.max_upload_bytes)
+    header = read_header(data, "image")
+    check_pixels(header, settings.max_pixels, "image")
+    dist = None if form.dist is None else parse_json_field(DIST_ADAPTER, "dist", form.dist)
+    previous = None if form.previous_path is None else np.asarray(
+        parse_json_field(PATH_ADAPTER, "previous_path", form.previous_path), dtype=np.float64)
+    camera = camera_from_form(form, dist, header)
+    (result, decode_s), waited_s = await service.limiter.run(
+        decode_and_plan, service.planner, data, header, settings.max_pixels, camera,
+        (form.goal_x, form.goal_y), previous, form.seed)
+    service.metrics.observe_plan(result.timings_ms, waited_s, decode_s)
+    out = result.to_dict(include_candidates=form.include_candidates)
+    out.update(model=service.model_block(), warning=service.warning(),
+               server_timings_ms={"queue_wait": round(waited_s * 1e3, 3), "decode": round(decode_s * 1e3, 3)})
+    return out

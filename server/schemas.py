@@ -1,0 +1,143 @@
+"""Pydantic request/response models of the native API; they are the contract ``/openapi.json`` documents.
+
+Units: pixels for intrinsics, degrees (positive = tilted down) for pitch, metres in the robot frame
+(x forward, y left) for height, goal and paths.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import UploadFile
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+
+from canonnav.runtime.camera import MAX_ABS_PITCH_DEG
+
+from .errors import ApiError
+
+__all__ = ["DIST_ADAPTER", "PATH_ADAPTER", "Health", "ModelBlock", "ModelSummary", "PlanForm", "PlanResponse",
+           "Ready", "parse_json_field"]
+
+MAX_PIXELS_COORD = 1e6  # |fx|, |fy|, |cx|, |cy| bound (pixels): beyond it no real camera, only overflow
+MAX_GOAL_M = 1000.0  # |goal_x|, |goal_y| bound (metres)
+MIN_HEIGHT_M = 0.01  # 1 cm: below it the height-normalized goal r / h overflows the network's float32
+MAX_HEIGHT_M = 100.0
+MAX_DIST_COEFF = 1e3
+MAX_PATH_M = 1e4
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+StrictFinite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
+DIST_ADAPTER = TypeAdapter(list[Annotated[StrictFinite, Field(ge=-MAX_DIST_COEFF, le=MAX_DIST_COEFF)]])
+PATH_ADAPTER = TypeAdapter(list[tuple[Annotated[StrictFinite, Field(ge=-MAX_PATH_M, le=MAX_PATH_M)],
+                                      Annotated[StrictFinite, Field(ge=-MAX_PATH_M, le=MAX_PATH_M)]]])
+
+
+def parse_json_field(adapter: TypeAdapter[Any], name: str, text: str) -> Any:
+    """Validate a form field holding JSON; 422 naming the field (and the element) when it is malformed."""
+    try:
+        return adapter.validate_json(text)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        where = ".".join(str(p) for p in (name, *err.get("loc", ())))
+        raise ApiError(422, "invalid_field", f"{where}: {err.get('msg')} (got {text[:80]!r})", name) from None
+
+
+class PlanForm(BaseModel):
+    """``POST /v1/plan`` multipart form: one image, its camera, and a goal."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    image: UploadFile = Field(description="the RGB image, PNG or JPEG (size and pixel limits apply)")
+    fx: Finite = Field(gt=0, le=MAX_PIXELS_COORD, description="focal length x, pixels")
+    fy: Finite = Field(gt=0, le=MAX_PIXELS_COORD, description="focal length y, pixels")
+    cx: Finite = Field(ge=-MAX_PIXELS_COORD, le=MAX_PIXELS_COORD,
+                       description="principal point x, pixels (must lie inside the image)")
+    cy: Finite = Field(ge=-MAX_PIXELS_COORD, le=MAX_PIXELS_COORD,
+                       description="principal point y, pixels (must lie inside the image)")
+    pitch_deg: Finite = Field(gt=-MAX_ABS_PITCH_DEG, lt=MAX_ABS_PITCH_DEG,
+                              description="camera pitch, degrees, positive = tilted down")
+    height_m: Finite = Field(ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M, description="camera height above flat ground, m")
+    goal_x: Finite = Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M, description="goal, m forward (robot frame)")
+    goal_y: Finite = Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M, description="goal, m to the left (robot frame)")
+    dist: str | None = Field(None, max_length=1024,
+                             description="JSON list of OpenCV distortion coefficients (4, 5, 8, 12 or 14)")
+    previous_path: str | None = Field(None, max_length=16384,
+                                      description="JSON list of [x, y]: last selected path in the current "
+                                                  "robot frame, for the temporal-consistency score")
+    seed: int | None = Field(None, ge=0, le=2**63 - 1, description="sampler seed; unset: fresh noise")
+    include_candidates: bool = Field(True, description="false: leave out candidates, traversability, scores")
+
+
+class ScoreComponents(BaseModel):
+    """Selection scores per candidate (Supplementary S1): the total and its components, shape (B,)."""
+
+    total: list[float]
+    goal: list[float]
+    disp: list[float]
+    temp: list[float]
+
+
+class ScopeOfReach(BaseModel):
+    """Scope-of-Reach Gaussian, metres, robot frame."""
+
+    mean: list[float] = Field(description="(2,) mean")
+    std: list[float] = Field(description="(2,) standard deviation")
+
+
+class ModelBlock(BaseModel):
+    """Which model planned."""
+
+    name: str
+    schema_version: int
+    manifest_sha256: str
+    trained: bool
+
+
+class PlanResponse(BaseModel):
+    """One plan; metric values in the robot frame (x forward, y left, metres)."""
+
+    path: list[list[float]] = Field(description="(N, 2) the selected trajectory")
+    selected: int = Field(description="index of the selected candidate")
+    score: float = Field(description="total selection score of the selected candidate")
+    reach_point: list[float] = Field(description="(2,) expected reach point of the selected candidate")
+    scope_of_reach: ScopeOfReach
+    timings_ms: dict[str, float] = Field(description="planner stages: canonicalize, encoder, sor_head, "
+                                                     "denoise_0..9, traversability, selection, total")
+    server_timings_ms: dict[str, float] = Field(description="queue_wait, decode")
+    candidates: list[list[list[float]]] | None = Field(None, description="(B, N, 2) all candidates")
+    traversability: list[list[float]] | None = Field(None, description="(B, N) q per waypoint")
+    reach_points: list[list[float]] | None = Field(None, description="(B, 2) expected reach points")
+    scores: ScoreComponents | None = None
+    model: ModelBlock
+    warning: str | None = Field(None, description="set when the model is untrained (plans not meaningful)")
+
+
+class Health(BaseModel):
+    """Liveness."""
+
+    status: str = "ok"
+
+
+class Ready(BaseModel):
+    """Readiness: the model is loaded and warmed up."""
+
+    status: str = "ready"
+    model: str
+    trained: bool
+
+
+class ModelSummary(BaseModel):
+    """``Manifest.summary()`` of the loaded model plus the execution providers it runs on."""
+
+    model_config = ConfigDict(extra="allow")
+
+    name: str
+    config: str
+    schema_version: int
+    trained: bool
+    manifest_sha256: str
+    num_waypoints: int
+    num_candidates: int
+    canonical_camera: dict[str, float]
+    graphs: dict[str, dict[str, Any]]
+    providers: list[str]

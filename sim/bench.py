@@ -1,0 +1,277 @@
+"""The closed-loop benchmark (paper Sec. 4.1-4.3): subgoals along reference paths, replanning, pure pursuit.
+
+Per family, reference paths are split into subgoals at fixed intervals (outdoor 6 / 12 / 20 m, indoor
+6 / 9 / 12 m). The robot replans at ``replan_hz``, follows the selected path with pure pursuit at
+``control_hz`` and succeeds on a subgoal when it comes within ``success_radius_m`` before the timeout;
+after a failure it is respawned at that subgoal and goes on to the next. Metrics per interval: subgoal
+success rate (SR, %) and collisions per 100 m travelled, over every camera configuration and seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from .camera import CameraConfig
+from .control import pure_pursuit
+from .expert import Expert, ExpertConfig
+from .planners import Observation
+from .robot import Robot, RobotConfig, to_robot_frame, to_world_frame
+from .routes import Subgoal, reference_paths, split_subgoals
+from .worlds import World, make_world
+
+__all__ = ["INTERVALS_M", "HEIGHTS_M", "BenchConfig", "SubgoalResult", "EpisodeFrame", "paper_cameras",
+           "quick_cameras", "preset_config", "run_benchmark", "run_route", "summarize", "sr_by"]
+
+log = logging.getLogger(__name__)
+
+INTERVALS_M = {"outdoor": (6.0, 12.0, 20.0), "indoor": (6.0, 9.0, 12.0)}
+HEIGHTS_M = {"outdoor": (0.55, 0.75), "indoor": (0.45, 0.65)}
+PAPER_HFOV_DEG, PAPER_PITCH_DEG = (70.0, 80.0, 90.0), (0.0, 10.0, 20.0)
+
+
+def paper_cameras(family: str) -> tuple[CameraConfig, ...]:
+    """The paper's 18 configurations: hFoV 70 / 80 / 90 x pitch 0 / 10 / 20 x the family's two heights."""
+    return tuple(CameraConfig(f, p, h) for f, p, h in itertools.product(PAPER_HFOV_DEG, PAPER_PITCH_DEG,
+                                                                         HEIGHTS_M[family]))
+
+
+def quick_cameras(family: str) -> tuple[CameraConfig, ...]:
+    lo, hi = HEIGHTS_M[family]
+    return CameraConfig(70.0, 0.0, lo), CameraConfig(90.0, 20.0, hi)
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """One family's benchmark: world, reference paths, cameras, protocol constants."""
+
+    family: str
+    cameras: tuple[CameraConfig, ...]
+    intervals_m: tuple[float, ...]
+    routes: int = 10  # reference paths
+    route_length_m: float = 60.0
+    world_seed: int = 1000  # benchmark worlds are seeded apart from the generator's (0, 1, ...)
+    seeds: int = 1  # repeats of every case (planner sampling noise, start heading jitter)
+    resolution: tuple[int, int] = (320, 240)
+    control_hz: float = 10.0
+    replan_hz: float = 2.0
+    success_radius_m: float = 1.0
+    timeout_base_s: float = 10.0
+    timeout_factor: float = 2.5  # timeout = base + factor * interval / max speed
+    lookahead_m: float = 0.8
+    start_jitter_deg: float = 5.0
+    robot: RobotConfig = RobotConfig()
+    expert: ExpertConfig = ExpertConfig()
+    preset: str = "custom"
+
+    def timeout_s(self, interval_m: float) -> float:
+        return self.timeout_base_s + self.timeout_factor * interval_m / self.robot.max_speed
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def preset_config(family: str, preset: str, cameras: tuple[CameraConfig, ...] | None = None,
+                  seeds: int = 1, **overrides: Any) -> BenchConfig:
+    """``paper`` (18 cameras, 10 paths) or ``quick`` (2 cameras, one short path: seconds, a CI test)."""
+    if family not in INTERVALS_M:
+        raise ValueError(f"family must be one of {tuple(INTERVALS_M)}, got {family!r}")
+    if preset == "paper":
+        base = dict(routes=10, route_length_m=60.0 if family == "outdoor" else 48.0)
+        cams = paper_cameras(family)
+    elif preset == "quick":
+        base = dict(routes=1, route_length_m=20.0 if family == "outdoor" else 12.0)
+        cams = quick_cameras(family)
+    else:
+        raise ValueError(f"configs must be 'paper' or 'quick', got {preset!r}")
+    base.update(overrides)
+    return BenchConfig(family=family, cameras=tuple(cameras) if cameras else cams, intervals_m=INTERVALS_M[family],
+                       seeds=seeds, preset=preset, **base)
+
+
+@dataclass
+class SubgoalResult:
+    planner: str
+    family: str
+    camera: str
+    hfov_deg: float
+    pitch_deg: float
+    height_m: float
+    interval_m: float
+    route: int
+    index: int
+    seed: int
+    success: bool
+    collisions: int
+    distance_m: float
+    time_s: float
+
+
+@dataclass
+class EpisodeFrame:
+    """One replanning step of a recorded episode (for the image strip)."""
+
+    pose: tuple[float, float, float]
+    goal: tuple[float, float]
+    image: np.ndarray | None
+    path: np.ndarray  # (M, 2) robot frame at this pose
+    candidates: np.ndarray | None
+    trajectory: list[tuple[float, float]] = field(default_factory=list)  # executed so far, world
+
+
+@dataclass
+class _Context:
+    world: World
+    expert: Expert
+    cfg: BenchConfig
+    renderer: Any  # render.WorldRenderer or None
+
+
+def _plan_once(ctx: _Context, planner, robot: Robot, sg: Subgoal, cam, prev_world, seed: int, record):
+    pose = robot.pose
+    needs = planner.needs_image or record is not None
+    image = ctx.renderer.render(pose, cam, mask=False).rgb if needs else None
+    prev = None
+    if prev_world is not None and len(prev_world) == 16:
+        prev = to_robot_frame(prev_world, pose)
+    obs = Observation(pose=pose, goal_world=sg.goal, goal_xy=to_robot_frame(np.array(sg.goal), pose), camera=cam,
+                      image=image if planner.needs_image else None, previous_path=prev, seed=seed)
+    dec = planner.plan(obs)
+    if record is not None:
+        record(EpisodeFrame(pose=pose, goal=sg.goal, image=image, path=dec.path, candidates=dec.candidates))
+    return to_world_frame(dec.path, pose)
+
+
+def run_subgoal(ctx: _Context, planner, robot: Robot, sg: Subgoal, cam, rng: np.random.Generator,
+                record: Callable[[EpisodeFrame], None] | None = None,
+                trace: list | None = None) -> tuple[bool, int, float, float]:
+    """Drive toward one subgoal: (success, collisions, distance m, time s)."""
+    cfg = ctx.cfg
+    dt, every = 1.0 / cfg.control_hz, max(1, round(cfg.control_hz / cfg.replan_hz))
+    c0, d0 = robot.collisions, robot.distance_m
+    goal = np.array(sg.goal)
+    path_world, steps = None, int(math.ceil(cfg.timeout_s(sg.interval_m) / dt))
+    success, k = False, 0
+    for k in range(steps + 1):
+        if math.hypot(robot.pose[0] - goal[0], robot.pose[1] - goal[1]) <= cfg.success_radius_m:
+            success = True
+            break
+        if k == steps:
+            break
+        if k % every == 0:
+            path_world = _plan_once(ctx, planner, robot, sg, cam, path_world, int(rng.integers(2**31)), record)
+        v, w = pure_pursuit(to_robot_frame(path_world, robot.pose), cfg.lookahead_m, cfg.robot.max_speed,
+                            cfg.robot.max_turn)
+        robot.step(v, w, dt)
+        if trace is not None:
+            trace.append(robot.pose[:2])
+    return success, robot.collisions - c0, robot.distance_m - d0, k * dt
+
+
+def run_route(ctx: _Context, planner, path: np.ndarray, route: int, interval_m: float, camera: CameraConfig,
+              seed: int, record: Callable[[EpisodeFrame], None] | None = None,
+              trace: list | None = None) -> list[SubgoalResult]:
+    """All subgoals of one reference path at one interval, with respawns after failures."""
+    cfg = ctx.cfg
+    cam = camera.camera(*cfg.resolution)
+    rng = np.random.default_rng([seed, route, int(round(interval_m * 100)), int(round(camera.hfov_deg * 10)),
+                                 int(round(camera.pitch_deg * 10)), int(round(camera.height_m * 100))])
+    subgoals = split_subgoals(path, interval_m)
+    x, y, yaw = subgoals[0].start
+    robot = Robot(ctx.world, (x, y, yaw + math.radians(rng.normal(0.0, cfg.start_jitter_deg))), cfg.robot)
+    out = []
+    for sg in subgoals:
+        ok, coll, dist, t = run_subgoal(ctx, planner, robot, sg, cam, rng, record, trace)
+        out.append(SubgoalResult(planner=planner.name, family=cfg.family, camera=camera.label,
+                                 hfov_deg=camera.hfov_deg, pitch_deg=camera.pitch_deg, height_m=camera.height_m,
+                                 interval_m=interval_m, route=route, index=sg.index, seed=seed, success=ok,
+                                 collisions=coll, distance_m=dist, time_s=t))
+        if not ok:
+            robot.reset(sg.respawn)
+            if trace is not None:
+                trace.append(None)  # a respawn: the drawn trajectory breaks here
+    return out
+
+
+def setup(cfg: BenchConfig, need_images: bool) -> tuple[_Context, list[np.ndarray]]:
+    """World, expert, reference paths and (if needed) a renderer for ``cfg``."""
+    world = make_world(cfg.family, cfg.world_seed)
+    expert = Expert(world, cfg.expert)
+    paths = reference_paths(expert, cfg.routes, cfg.route_length_m, seed=cfg.world_seed)
+    renderer = None
+    if need_images:
+        from .render import WorldRenderer
+
+        renderer = WorldRenderer(world, *cfg.resolution)
+    return _Context(world, expert, cfg, renderer), paths
+
+
+def run_benchmark(cfg: BenchConfig, planners: list, progress: bool = True, record_episode: bool = True,
+                  context: tuple[_Context, list[np.ndarray]] | None = None) -> dict[str, Any]:
+    """Every planner x camera x interval x reference path x seed. Returns results, one recorded episode
+    (the first planner with candidates, else the first; camera 0, path 0, the longest interval) and timings."""
+    ctx, paths = context or setup(cfg, need_images=record_episode or any(p.needs_image for p in planners))
+    for p in planners:
+        p.bind(ctx.world, ctx.expert)
+    rec_planner = next((p for p in planners if p.needs_image), planners[0]) if record_episode else None
+    n_sub = {d: sum(len(split_subgoals(p, d)) for p in paths) for d in cfg.intervals_m}
+    total = len(planners) * len(cfg.cameras) * cfg.seeds * sum(n_sub.values())
+    results: list[SubgoalResult] = []
+    episode: dict[str, Any] = {"frames": [], "trace": [], "path": paths[0].tolist(), "planner": None}
+    t0 = time.perf_counter()
+    with tqdm(total=total, desc=f"{cfg.family} eval", unit="subgoal", disable=not progress) as bar:
+        for planner, (ci, cam), d, (ri, path), seed in itertools.product(
+                planners, enumerate(cfg.cameras), cfg.intervals_m, enumerate(paths), range(cfg.seeds)):
+            chosen = planner is rec_planner and ci == 0 and ri == 0 and seed == 0 and d == max(cfg.intervals_m)
+            rec = episode["frames"].append if chosen else None
+            out = run_route(ctx, planner, path, ri, d, cam, seed, record=rec, trace=episode["trace"] if chosen else None)
+            if chosen:
+                episode.update(planner=planner.name, camera=cam.to_json(), interval_m=d,
+                               subgoals=[sg.goal for sg in split_subgoals(path, d)])
+            results += out
+            bar.update(len(out))
+            bar.set_postfix(planner=planner.name[:20], sr=f"{100 * np.mean([r.success for r in results]):.0f}%")
+    wall = time.perf_counter() - t0
+    if ctx.renderer is not None and context is None:
+        ctx.renderer.close()
+    return {"config": cfg, "results": results, "episode": episode, "wall_s": wall, "world": ctx.world,
+            "paths": paths}
+
+
+def summarize(results: list[SubgoalResult]) -> dict[str, dict[str, dict[str, float]]]:
+    """planner -> interval ('6m') -> {sr, sr_std (over cameras), coll_per_100m, cases, distance_m}."""
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for (planner, d), rows in _group(results, lambda r: (r.planner, r.interval_m)).items():
+        per_cam = [100.0 * np.mean([r.success for r in g]) for g in _group(rows, lambda r: r.camera).values()]
+        dist = sum(r.distance_m for r in rows)
+        coll = sum(r.collisions for r in rows)
+        out.setdefault(planner, {})[f"{d:g}m"] = {
+            "sr": 100.0 * float(np.mean([r.success for r in rows])), "sr_std": float(np.std(per_cam)),
+            "coll_per_100m": 100.0 * coll / dist if dist > 0 else 0.0, "collisions": coll,
+            "cases": len(rows), "distance_m": dist}
+    return out
+
+
+def sr_by(results: list[SubgoalResult], key: str) -> dict[str, dict[str, dict[float, float]]]:
+    """planner -> interval -> value of ``key`` (hfov_deg, pitch_deg, height_m) -> SR %."""
+    out: dict[str, dict[str, dict[float, float]]] = {}
+    for (planner, d, v), rows in _group(results, lambda r: (r.planner, r.interval_m, getattr(r, key))).items():
+        out.setdefault(planner, {}).setdefault(f"{d:g}m", {})[float(v)] = 100.0 * float(np.mean([r.success for r in rows]))
+    return out
+
+
+def _group(rows, key) -> dict:
+    """Rows grouped by ``key(row)``, groups in first-seen order (the benchmark's loop order)."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault(key(r), []).append(r)
+    return groups

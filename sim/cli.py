@@ -1,0 +1,183 @@
+"""``canonnav sim``: the closed-loop benchmark and the demonstration generator.
+
+    canonnav sim eval --family outdoor indoor --configs quick --planner straight oracle [--json OUT]
+    canonnav sim eval --model models/default --family outdoor --configs paper --planner canonnav \\
+                      --seeds 3 --out bench_out [--cameras cams.json] [--threads 2]
+    canonnav sim generate --out data/sim --worlds 40 --cameras-per-world 8 --family outdoor indoor --seed 0 \\
+                          [--samples-per-camera 32] [--resolution 320x240] [--workers 2]
+
+``build_parser(parser)`` fills an existing (sub)parser and ``run(args)`` executes it, so the main
+``canonnav`` CLI can mount this as a subcommand; ``main(argv)`` runs it standalone. User errors exit
+with status 2 and one ``canonnav sim: error: ...`` line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+__all__ = ["build_parser", "run", "main"]
+
+PROG = "canonnav sim"
+
+
+class CliError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WxH such as 320x240, got {text!r}") from None
+    if w < 16 or h < 16:
+        raise argparse.ArgumentTypeError(f"resolution must be at least 16x16, got {text!r}")
+    return w, h
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the ``eval`` and ``generate`` subcommands to ``parser``."""
+    sub = parser.add_subparsers(dest="sim_command", required=True)
+    e = sub.add_parser("eval", help="closed-loop benchmark (paper Sec. 4.1-4.3)")
+    e.add_argument("--model", nargs="+", default=[None], help="model directories for --planner canonnav "
+                   "(default: the embedded model); each becomes a row")
+    e.add_argument("--family", nargs="+", choices=["outdoor", "indoor"], default=["outdoor"])
+    e.add_argument("--configs", choices=["paper", "quick"], default="quick",
+                   help="camera set and path count: paper (18 cameras, 10 paths) or quick (2 cameras, 1 path)")
+    e.add_argument("--cameras", type=Path, default=None,
+                   help="JSON list of {hfov_deg, pitch_deg, height_m} replacing the preset's cameras")
+    e.add_argument("--planner", nargs="+", choices=["canonnav", "straight", "oracle"], default=["canonnav"])
+    e.add_argument("--seeds", type=_positive, default=1, help="repeats of every case")
+    e.add_argument("--routes", type=_positive, default=None, help="reference paths (overrides the preset)")
+    e.add_argument("--world-seed", type=int, default=None, help="benchmark world seed (default 1000)")
+    e.add_argument("--resolution", type=_resolution, default=(320, 240), help="render size WxH")
+    e.add_argument("--threads", type=_positive, default=None, help="onnxruntime intra-op threads")
+    e.add_argument("--json", type=Path, default=None, help="write the summary and every subgoal result")
+    e.add_argument("--out", type=Path, default=None,
+                   help="folder for table.md, delta_sr_hfov.png, delta_sr_pitch.png, episode_<family>.png")
+    e.add_argument("--no-progress", action="store_true")
+    g = sub.add_parser("generate", help="write a demonstration dataset (canonnav-dataset v1)")
+    g.add_argument("--out", type=Path, required=True)
+    g.add_argument("--worlds", type=_positive, required=True, help="worlds per family")
+    g.add_argument("--cameras-per-world", type=_positive, required=True)
+    g.add_argument("--samples-per-camera", type=_positive, default=32)
+    g.add_argument("--family", nargs="+", choices=["outdoor", "indoor"], default=["outdoor"])
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--resolution", type=_resolution, default=(320, 240))
+    g.add_argument("--workers", type=_positive, default=1, help="processes (each renders its own worlds)")
+    g.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
+    g.add_argument("--no-progress", action="store_true")
+    return parser
+
+
+def _cameras(path: Path | None):
+    if path is None:
+        return None
+    from .camera import parse_cameras
+
+    try:
+        return tuple(parse_cameras(json.loads(path.read_text())))
+    except OSError as exc:
+        raise CliError(f"--cameras {path}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise CliError(f"--cameras {path}: not JSON ({exc})") from None
+    except ValueError as exc:
+        raise CliError(f"--cameras {path}: {exc}") from None
+
+
+def _planners(args: argparse.Namespace) -> list:
+    from canonnav.runtime import ModelError
+
+    from .planners import make_planner
+
+    out = []
+    for name in args.planner:
+        for model in args.model if name == "canonnav" else [None]:
+            try:
+                out.append(make_planner(name, model, threads=args.threads))
+            except (ModelError, FileNotFoundError, ValueError) as exc:
+                raise CliError(f"--model {model}: {exc}") from None
+    return out
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from .bench import preset_config, run_benchmark, sr_by, summarize
+    from .report import draw_episode_strip, format_table, markdown_table, plot_delta_sr
+
+    cameras, planners = _cameras(args.cameras), _planners(args)
+    summaries, by_hfov, by_pitch, report = {}, {}, {}, {"families": {}}
+    for family in args.family:
+        overrides: dict[str, Any] = {"resolution": args.resolution}
+        if args.routes:
+            overrides["routes"] = args.routes
+        if args.world_seed is not None:
+            overrides["world_seed"] = args.world_seed
+        cfg = preset_config(family, args.configs, cameras=cameras, seeds=args.seeds, **overrides)
+        res = run_benchmark(cfg, planners, progress=not args.no_progress, record_episode=args.out is not None)
+        summaries[family] = summarize(res["results"])
+        by_hfov[family], by_pitch[family] = sr_by(res["results"], "hfov_deg"), sr_by(res["results"], "pitch_deg")
+        report["families"][family] = {"config": cfg.to_json(), "summary": summaries[family], "wall_s": res["wall_s"],
+                                      "results": [vars(r) for r in res["results"]]}
+        if args.out is not None and res["episode"]["frames"]:
+            cam = cfg.cameras[0].camera(*cfg.resolution)
+            draw_episode_strip(res["episode"], res["world"], cam, args.out / f"episode_{family}.png")
+    print(format_table(summaries))
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "table.md").write_text(markdown_table(summaries) + "\n")
+        plot_delta_sr(by_hfov, "hfov_deg", args.out / "delta_sr_hfov.png")
+        plot_delta_sr(by_pitch, "pitch_deg", args.out / "delta_sr_pitch.png")
+        print(f"wrote {args.out}/table.md, delta_sr_hfov.png, delta_sr_pitch.png, episode_<family>.png")
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=1) + "\n")
+    return 0
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from .generate import GenerateConfig, generate_dataset
+
+    cfg = GenerateConfig(families=tuple(args.family), worlds=args.worlds, cameras_per_world=args.cameras_per_world,
+                         samples_per_camera=args.samples_per_camera, seed=args.seed, resolution=args.resolution)
+    try:
+        info = generate_dataset(cfg, args.out, workers=args.workers, progress=not args.no_progress,
+                                overwrite=args.overwrite)
+    except FileExistsError as exc:
+        raise CliError(str(exc)) from None
+    print(json.dumps({"out": str(args.out), "samples": info["samples"], "shards": sum(len(w["shards"]) for w in
+                                                                                     info["worlds"]),
+                      "wall_s": info["wall_s"], "samples_per_s": info["samples_per_s"]}))
+    return 0
+
+
+def run(args: argparse.Namespace) -> int:
+    """Execute parsed ``canonnav sim`` arguments; a user error prints one line and returns 2."""
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return _eval(args) if args.sim_command == "eval" else _generate(args)
+    except CliError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser(argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n")[0]))
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,107 @@
+"""Planners the benchmark drives, behind one interface: observation in, path in the robot frame out.
+
+``canonnav``: the runtime :class:`~canonnav.runtime.Planner` on the rendered RGB image (any model
+directory: the default, a trained one, its no-canonicalization twin). ``straight``: the straight line to
+the goal. ``oracle``: the expert on the true occupancy (the upper bound; it needs no image).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from canonnav.runtime import Camera
+
+from .expert import Expert
+from .robot import to_robot_frame
+
+__all__ = ["Observation", "Decision", "StraightPlanner", "OraclePlanner", "CanonNavPlanner", "make_planner",
+           "PLANNERS"]
+
+PLANNERS = ("canonnav", "straight", "oracle")
+NUM_WAYPOINTS, SPACING_M = 16, 0.33
+
+
+@dataclass
+class Observation:
+    pose: tuple[float, float, float]  # world (x, y, yaw): only the oracle may look
+    goal_world: tuple[float, float]  # only the oracle may look
+    goal_xy: np.ndarray  # (2,) robot frame
+    camera: Camera
+    image: np.ndarray | None  # (H, W, 3) uint8 RGB when the planner needs one
+    previous_path: np.ndarray | None  # (N, 2) last selected path in the current robot frame
+    seed: int
+
+
+@dataclass
+class Decision:
+    path: np.ndarray  # (M, 2) robot frame
+    candidates: np.ndarray | None = None  # (B, N, 2)
+    traversability: np.ndarray | None = None  # (B, N)
+
+
+def straight_path(goal_xy: np.ndarray, n: int = NUM_WAYPOINTS, spacing: float = SPACING_M) -> np.ndarray:
+    """n waypoints every ``spacing`` m toward the goal, stopping at it: (n, 2)."""
+    goal = np.asarray(goal_xy, np.float64)
+    r = math.hypot(*goal)
+    s = np.minimum(spacing * np.arange(1, n + 1), r)
+    return goal[None] * (s / max(r, 1e-9))[:, None]
+
+
+class StraightPlanner:
+    name, needs_image = "straight", False
+
+    def bind(self, world, expert: Expert) -> None:
+        pass
+
+    def plan(self, obs: Observation) -> Decision:
+        return Decision(path=straight_path(obs.goal_xy))
+
+
+class OraclePlanner:
+    name, needs_image = "oracle", False
+
+    def bind(self, world, expert: Expert) -> None:
+        self.expert = expert
+
+    def plan(self, obs: Observation) -> Decision:
+        path = self.expert.plan(np.array(obs.pose[:2]), np.array(obs.goal_world))
+        if path is None:  # goal walled off: head for it anyway
+            return Decision(path=straight_path(obs.goal_xy))
+        return Decision(path=to_robot_frame(path, obs.pose))
+
+
+class CanonNavPlanner:
+    needs_image = True
+
+    def __init__(self, model_dir: str | Path | None = None, threads: int | None = None) -> None:
+        from canonnav.runtime import Planner, UntrainedModelWarning
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UntrainedModelWarning)
+            self.planner = Planner.load(model_dir, threads=threads)
+        m = self.planner.manifest
+        self.name = f"canonnav:{m['name']}"
+        self.model_dir = str(model_dir) if model_dir is not None else "default"
+
+    def bind(self, world, expert: Expert) -> None:
+        pass
+
+    def plan(self, obs: Observation) -> Decision:
+        p = self.planner.plan(obs.image, obs.camera, obs.goal_xy, previous_path=obs.previous_path, seed=obs.seed)
+        return Decision(path=p.path, candidates=p.candidates, traversability=p.traversability)
+
+
+def make_planner(name: str, model_dir: str | Path | None = None, threads: int | None = None):
+    """``canonnav`` (with ``model_dir``), ``straight`` or ``oracle``."""
+    if name == "canonnav":
+        return CanonNavPlanner(model_dir, threads=threads)
+    if name == "straight":
+        return StraightPlanner()
+    if name == "oracle":
+        return OraclePlanner()
+    raise ValueError(f"planner must be one of {PLANNERS}, got {name!r}")

@@ -1,0 +1,98 @@
+"""Headless rendering of a world from the robot camera: RGB and the traversability mask.
+
+The mask comes from MuJoCo's segmentation render: a pixel is traversable when the geom it sees is the
+ground or a ground patch (``scene.traversable_geom_names``); obstacles, the ceiling and the sky are not.
+``MUJOCO_GL`` defaults to ``egl`` (set before mujoco is imported anywhere in this package).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from dataclasses import dataclass  # noqa: E402
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+
+from canonnav.runtime import Camera  # noqa: E402
+
+from .camera import mujoco_intrinsics, mujoco_quat  # noqa: E402
+from .scene import CAMERA_NAME, build_mjcf, traversable_geom_names  # noqa: E402
+from .worlds import World  # noqa: E402
+
+__all__ = ["Frame", "WorldRenderer"]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One rendered view: RGB (H, W, 3) uint8, traversable mask (H, W) bool, geom id per pixel (H, W)."""
+
+    rgb: np.ndarray | None
+    mask: np.ndarray | None
+    geom: np.ndarray | None  # -1 where no geom (sky)
+
+
+class WorldRenderer:
+    """Renders one world at one image size. Use as a context manager (it owns a GL context)."""
+
+    def __init__(self, world: World, width: int, height: int) -> None:
+        self.world, self.width, self.height = world, int(width), int(height)
+        self.model = mujoco.MjModel.from_xml_string(build_mjcf(world, self.width, self.height))
+        self.data = mujoco.MjData(self.model)
+        self.camera_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, CAMERA_NAME)
+        self.mocap_id = int(self.model.body_mocapid[self.model.cam_bodyid[self.camera_id]])
+        names = traversable_geom_names(world)
+        self.traversable_ids = np.array([mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in names])
+        self._lut = np.zeros(self.model.ngeom + 1, bool)  # index geom id + 1: -1 (nothing) -> False
+        self._lut[self.traversable_ids + 1] = True
+        self.renderer = mujoco.Renderer(self.model, self.height, self.width)
+        self._segmenting = False
+
+    def geom_id(self, name: str) -> int:
+        return int(mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, name))
+
+    def _place(self, pose: tuple[float, float, float], camera: Camera) -> None:
+        if camera.image_size != (self.width, self.height):
+            raise ValueError(f"camera image_size {camera.image_size!r} differs from the renderer's "
+                             f"{(self.width, self.height)!r}")
+        res, sensor, intrinsic = mujoco_intrinsics(camera)
+        c = self.camera_id
+        self.model.cam_resolution[c], self.model.cam_sensorsize[c], self.model.cam_intrinsic[c] = res, sensor, intrinsic
+        x, y, yaw = pose
+        self.data.mocap_pos[self.mocap_id] = (x, y, camera.height_m)
+        self.data.mocap_quat[self.mocap_id] = mujoco_quat(yaw, camera.pitch_deg)
+        mujoco.mj_kinematics(self.model, self.data)
+        mujoco.mj_camlight(self.model, self.data)
+
+    def _render(self, segmentation: bool) -> np.ndarray:
+        if segmentation != self._segmenting:
+            if segmentation:
+                self.renderer.enable_segmentation_rendering()
+            else:
+                self.renderer.disable_segmentation_rendering()
+            self._segmenting = segmentation
+        self.renderer.update_scene(self.data, camera=self.camera_id)
+        return self.renderer.render().copy()
+
+    def render(self, pose: tuple[float, float, float], camera: Camera, rgb: bool = True,
+               mask: bool = True) -> Frame:
+        """Render from a robot at ``pose`` = (x, y, yaw) (world, m, rad) with the robot camera ``camera``."""
+        self._place(pose, camera)
+        image = self._render(False) if rgb else None
+        geom = traversable = None
+        if mask:
+            seg = self._render(True)
+            geom = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
+            traversable = self._lut[geom + 1]
+        return Frame(rgb=image, mask=traversable, geom=geom)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+    def __enter__(self) -> WorldRenderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

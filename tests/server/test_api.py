@@ -1,0 +1,121 @@
+"""The native API over FastAPI's TestClient: every endpoint, the plan contract, metrics, the OpenAPI schema."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from fastapi.testclient import TestClient
+from prometheus_client.parser import text_string_to_metric_families
+
+from canonnav.models import default_model_dir
+from canonnav.runtime import Camera
+from canonnav.runtime.manifest import load_manifest
+
+MANIFEST = load_manifest(default_model_dir())
+B, N = MANIFEST["num_candidates"], MANIFEST["num_waypoints"]
+STAGES = {"canonicalize", "encoder", "sor_head", *(f"denoise_{j}" for j in range(10)), "traversability",
+          "selection", "total"}
+
+
+def post_plan(client: TestClient, image: bytes, form: dict[str, str], name: str = "scene.png",
+              content_type: str = "image/png"):
+    return client.post("/v1/plan", files={"image": (name, image, content_type)}, data=form)
+
+
+def test_healthz_readyz_model(client: TestClient) -> None:
+    assert client.get("/healthz").json() == {"status": "ok"}
+    ready = client.get("/readyz")
+    assert ready.status_code == 200
+    assert ready.json() == {"status": "ready", "model": MANIFEST["name"], "trained": MANIFEST["trained"]}
+    summary = client.get("/v1/model").json()
+    assert summary["manifest_sha256"] == MANIFEST.sha256
+    assert summary["num_candidates"] == B and summary["num_waypoints"] == N
+    assert set(summary["graphs"]) == {"encoder", "sor_head", "denoiser", "traversability"}
+    assert summary["providers"] == ["CPUExecutionProvider"]
+
+
+def test_plan_example(client: TestClient, example_png: bytes, example_form: dict[str, str]) -> None:
+    r = post_plan(client, example_png, example_form)
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert np.asarray(out["path"]).shape == (N, 2)
+    assert np.asarray(out["candidates"]).shape == (B, N, 2)
+    assert np.asarray(out["traversability"]).shape == (B, N)
+    assert np.asarray(out["reach_points"]).shape == (B, 2)
+    assert set(out["scores"]) == {"total", "goal", "disp", "temp"}
+    assert all(len(v) == B for v in out["scores"].values())
+    assert out["path"] == out["candidates"][out["selected"]]
+    assert out["score"] == out["scores"]["total"][out["selected"]] == max(out["scores"]["total"])
+    assert len(out["reach_point"]) == 2 and set(out["scope_of_reach"]) == {"mean", "std"}
+    assert set(out["timings_ms"]) == STAGES
+    assert set(out["server_timings_ms"]) == {"queue_wait", "decode"}
+    assert out["model"] == {"name": MANIFEST["name"], "schema_version": MANIFEST["schema_version"],
+                            "manifest_sha256": MANIFEST.sha256, "trained": False}
+    assert "untrained" in out["warning"]
+
+
+def test_plan_matches_direct_call(client: TestClient, default_planner, example_png: bytes,
+                                  example_form: dict[str, str]) -> None:
+    """Same image, camera, goal and seed: the HTTP plan is the direct Planner.plan result."""
+    out = post_plan(client, example_png, example_form).json()
+    rgb = cv2.cvtColor(cv2.imdecode(np.frombuffer(example_png, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    f = {k: float(v) for k, v in example_form.items()}
+    camera = Camera(f["fx"], f["fy"], f["cx"], f["cy"], f["pitch_deg"], f["height_m"])
+    direct = default_planner.plan(rgb, camera, (f["goal_x"], f["goal_y"]), seed=0)
+    np.testing.assert_allclose(out["candidates"], direct.candidates, rtol=1e-6, atol=1e-9)
+    assert out["selected"] == direct.selected
+
+
+def test_plan_options(client: TestClient, example_png: bytes, example_form: dict[str, str]) -> None:
+    lean = post_plan(client, example_png, {**example_form, "include_candidates": "false"}).json()
+    assert lean["candidates"] is None and lean["scores"] is None and lean["traversability"] is None
+    full = post_plan(client, example_png, example_form).json()
+    assert lean["path"] == full["path"]  # same seed, same plan
+    other = post_plan(client, example_png, {**example_form, "seed": "1"}).json()
+    assert other["candidates"] != full["candidates"]
+    assert not any(full["scores"]["temp"])  # no previous path: temporal term 0
+    previous = str(full["path"])
+    follow = post_plan(client, example_png, {**example_form, "previous_path": previous}).json()
+    assert any(follow["scores"]["temp"])
+    dist = post_plan(client, example_png, {**example_form, "dist": "[-0.1, 0.01, 0, 0, 0]"})
+    assert dist.status_code == 200 and dist.json()["candidates"] != full["candidates"]
+
+
+def test_plan_jpeg_and_octet_stream(client: TestClient, example_png: bytes, example_form: dict[str, str]) -> None:
+    bgr = cv2.imdecode(np.frombuffer(example_png, np.uint8), cv2.IMREAD_COLOR)
+    jpeg = cv2.imencode(".jpg", bgr)[1].tobytes()
+    assert post_plan(client, jpeg, example_form, "scene.jpg", "image/jpeg").status_code == 200
+    assert post_plan(client, jpeg, example_form, "blob", "application/octet-stream").status_code == 200
+
+
+def test_metrics_text_format(client: TestClient, example_png: bytes, example_form: dict[str, str]) -> None:
+    post_plan(client, example_png, example_form)
+    client.get("/no-such-route")
+    r = client.get("/metrics")
+    assert r.status_code == 200 and r.headers["content-type"].startswith("text/plain")
+    families = {f.name: f for f in text_string_to_metric_families(r.text)}
+    requests = {(s.labels["route"], s.labels["status"]): s.value for s in families["canonnav_http_requests"].samples
+                if s.name.endswith("_total")}
+    assert requests[("/v1/plan", "200")] >= 1 and requests[("other", "404")] >= 1
+    stages = {s.labels["stage"] for s in families["canonnav_plan_stage_seconds"].samples}
+    assert {"encoder", "denoise", "traversability", "total", "queue_wait", "decode"} <= stages
+    for name in ("canonnav_http_requests_in_flight", "canonnav_plans_running", "canonnav_plans_queued",
+                 "canonnav_http_request_duration_seconds", "canonnav_model_info"):
+        assert name in families, name
+    assert families["canonnav_http_requests_in_flight"].samples[0].value == 1  # this request
+
+
+def test_openapi_documents_the_contract(client: TestClient) -> None:
+    schema = client.get("/openapi.json").json()
+    assert {"/v1/plan", "/v1/model", "/healthz", "/readyz", "/metrics", "/navigator_reset",
+            "/navigator_reset_env", "/pointgoal_step"} <= set(schema["paths"])
+    plan = schema["paths"]["/v1/plan"]["post"]
+    assert "multipart/form-data" in plan["requestBody"]["content"]
+    assert {"200", "413", "415", "422", "503"} <= set(plan["responses"])
+    components = schema["components"]["schemas"]
+    assert {"path", "candidates", "traversability", "scores", "reach_point", "scope_of_reach", "timings_ms",
+            "model"} <= set(components["PlanResponse"]["properties"])
+    assert set(components["ErrorResponse"]["properties"]) == {"error", "detail", "field"}
+    form = components["PlanForm"]["properties"]
+    assert {"image", "fx", "fy", "cx", "cy", "pitch_deg", "height_m", "goal_x", "goal_y", "dist",
+            "previous_path", "seed", "include_candidates"} <= set(form)

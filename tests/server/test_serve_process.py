@@ -1,0 +1,164 @@
+"""``canonnav serve`` as a real process: plans over loopback HTTP; a bad model directory exits non-zero with
+one clear line; the CLI and the server never import torch, and the CLI imports FastAPI only for ``serve``."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+
+from canonnav.models import default_model_dir
+
+ROOT = Path(__file__).resolve().parents[2]
+SERVE = [sys.executable, "-m", "canonnav.runtime.cli", "serve"]
+BLOCK = textwrap.dedent("""
+    import importlib.abc, sys
+
+    class Block(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path=None, target=None):
+            if name.split(".")[0] in BLOCKED:
+                raise ImportError(f"{name} is blocked in this test")
+            return None
+
+    sys.meta_path.insert(0, Block())
+""")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def clean_env(**extra: str) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("CANONNAV_")}
+    return {**env, **extra}
+
+
+def wait_ready(proc: subprocess.Popen, url: str, timeout_s: float = 90.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(f"server exited with {proc.returncode}: {proc.stderr.read()}")
+        try:
+            if httpx.get(f"{url}/readyz", timeout=1.0).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        time.sleep(0.2)
+    raise AssertionError("server not ready in time")
+
+
+def test_serve_plans_over_http(example_png: bytes, example_form: dict[str, str]) -> None:
+    port = free_port()
+    url = f"http://127.0.0.1:{port}"
+    proc = subprocess.Popen([*SERVE, "--port", str(port), "--threads", "2", "--max-concurrency", "1"],
+                            env=clean_env(CANONNAV_MAX_QUEUE="3", CANONNAV_ACCESS_LOG="false"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_ready(proc, url)
+        with httpx.Client(base_url=url, timeout=30) as client:
+            assert client.get("/healthz").json() == {"status": "ok"}
+            assert client.get("/v1/model").json()["name"] == "canonnav-tiny-untrained"
+            r = client.post("/v1/plan", files={"image": ("scene.png", example_png, "image/png")}, data=example_form)
+            assert r.status_code == 200, r.text
+            out = r.json()
+            assert np.asarray(out["candidates"]).shape[1:] == (16, 2) and out["model"]["trained"] is False
+            bad = client.post("/v1/plan", files={"image": ("scene.png", example_png, "image/png")},
+                              data={**example_form, "pitch_deg": "85"})
+            assert bad.status_code == 422 and bad.json()["field"] == "pitch_deg"
+            metrics = client.get("/metrics").text
+            assert 'canonnav_http_requests_total{method="POST",route="/v1/plan",status="200"} 1.0' in metrics
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert "untrained" in err  # the warning is logged once at startup
+    assert "1 plan slot(s), queue 3" in err  # flags and CANONNAV_* variables both reached the settings
+
+
+def corrupted_model(tmp: Path) -> Path:
+    model = tmp / "corrupted"
+    shutil.copytree(default_model_dir(), model)
+    data = bytearray((model / "denoiser.onnx").read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    (model / "denoiser.onnx").write_bytes(bytes(data))
+    return model
+
+
+def bad_manifest(tmp: Path) -> Path:
+    model = tmp / "bad_manifest"
+    shutil.copytree(default_model_dir(), model)
+    (model / "manifest.json").write_text("{not json")
+    return model
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda tmp: tmp / "missing", "no manifest.json"),
+    (corrupted_model, "sha256"),
+    (bad_manifest, "not valid JSON"),
+], ids=["missing", "corrupted", "bad-manifest"])
+def test_serve_refuses_a_bad_model(tmp_path: Path, make, message: str) -> None:
+    model = make(tmp_path)
+    proc = subprocess.run([*SERVE, "--model", str(model), "--port", str(free_port())], env=clean_env(),
+                          capture_output=True, text=True, timeout=90)
+    assert proc.returncode == 2, proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("canonnav: error: ") and message in last, proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def run_blocked(blocked: set[str], body: str) -> subprocess.CompletedProcess:
+    script = f"BLOCKED = {sorted(blocked)!r}\n" + BLOCK + textwrap.dedent(body)
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                          env=clean_env(), cwd=ROOT)
+
+
+def test_serve_without_the_server_extra() -> None:
+    proc = run_blocked({"fastapi", "uvicorn"}, """
+        from canonnav.runtime.cli import main
+        raise SystemExit(main(["serve"]))
+    """)
+    assert proc.returncode == 2, proc.stderr
+    assert "needs the server extra: pip install 'canonnav-edge[server]'" in proc.stderr
+
+
+def test_server_never_imports_torch(example_png: bytes, example_form: dict[str, str]) -> None:
+    proc = run_blocked({"torch"}, f"""
+        import sys, warnings
+        import canonnav.runtime.cli
+        assert "fastapi" not in sys.modules, "the CLI imports FastAPI at import time"
+        warnings.simplefilter("ignore")
+        from fastapi.testclient import TestClient
+        from canonnav.server.app import create_app
+        with TestClient(create_app()) as client:
+            r = client.post("/v1/plan", files={{"image": ("a.png", open({str(ROOT / 'examples/outdoor_path.png')!r},
+                            "rb").read(), "image/png")}}, data={json.dumps(example_form)})
+            assert r.status_code == 200, r.text
+        heavy = [m for m in ("torch", "transformers", "onnx") if m in sys.modules]
+        assert not heavy, heavy
+        print("OK")
+    """)
+    assert proc.returncode == 0 and proc.stdout.strip() == "OK", proc.stderr
+
+
+def test_serve_help_and_unavailable_provider(capsys: pytest.CaptureFixture[str]) -> None:
+    from canonnav.runtime.cli import main
+
+    assert main(["serve", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert all(flag in out for flag in ("--model", "--host", "--port", "--threads", "--max-concurrency"))
+    proc = subprocess.run([*SERVE, "--port", str(free_port())], capture_output=True, text=True, timeout=90,
+                          env=clean_env(CANONNAV_PROVIDERS='["NoSuchExecutionProvider"]'))
+    assert proc.returncode == 2 and "canonnav: error: providers" in proc.stderr, proc.stderr
