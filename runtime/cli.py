@@ -7,6 +7,8 @@
     canonnav export --out DIR ...          (needs the export extra: torch)
     canonnav serve [--model DIR] [--host 127.0.0.1] [--port 8000] [--threads N] [--max-concurrency K]
                                            (needs the server extra: FastAPI + uvicorn)
+    canonnav train | labels | validate | labels-picture ...   (the train extra)
+    canonnav sim generate | eval ...                          (the sim extra)
 
 User errors (bad camera values, unreadable files, a broken model directory) exit with status 2 and
 one ``canonnav: error: ...`` line on stderr.
@@ -38,7 +40,6 @@ __all__ = ["build_parser", "main"]
 PROG = "canonnav"
 CAMERA_FIELDS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "pitch_deg": "--pitch-deg",
                  "height_m": "--height", "dist": "--dist"}
-EXPORT_HINT = "canonnav export needs the export extra: pip install 'canonnav-edge[export]'"
 SERVER_HINT = "canonnav serve needs the server extra: pip install 'canonnav-edge[server]'"
 BENCH_CAMERA = {"width": 640, "height": 480, "hfov_deg": 80.0, "pitch_deg": 12.0, "height_m": 0.6}
 BENCH_GOAL = (4.0, 0.0)
@@ -97,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     """The ``canonnav`` argument parser (``export`` is parsed by ``canonnav.export.cli``)."""
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{plan,info,bench,export,serve}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="{plan,info,bench,serve," + ",".join(DELEGATED) + "}")
     plan = sub.add_parser("plan", help="plan a path from one image and print it as JSON")
     plan.add_argument("--image", type=Path, required=True, help="image file (read with OpenCV)")
     _camera_args(plan)
@@ -120,7 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--image", type=Path, default=None,
                        help="benchmark image (needs a camera); default: a synthetic 640x480 one")
     _camera_args(bench)
-    sub.add_parser("export", help="export a model directory (canonnav export --help)", add_help=False)
+    for name, (_, extra, text) in DELEGATED.items():
+        sub.add_parser(name, help=f"{text} (needs the {extra} extra; canonnav {name} --help)", add_help=False)
     serve = sub.add_parser("serve", help="run the HTTP planning service (needs the server extra)",
                            description="Settings not given as flags come from CANONNAV_* environment "
                                        "variables (docs/server.md).")
@@ -257,19 +259,32 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_export(argv: list[str]) -> int:
-    """``canonnav export ...``: ``canonnav.export.cli`` (torch side), imported only here."""
-    try:
-        from canonnav.export import cli as export_cli
+# Commands whose code lives in an optional extra: module (with build_parser(parser) and run(args)), extra.
+DELEGATED = {
+    "export": ("canonnav.export.cli", "export", "export a model directory (torch)"),
+    "train": ("canonnav.training.cli", "train", "train a network on a canonnav dataset"),
+    "labels": ("canonnav.training.labels_cli", "train", "compute pseudo-labels of a dataset"),
+    "validate": ("canonnav.training.validate", "train", "report every bad sample of a dataset"),
+    "labels-picture": ("canonnav.training.picture", "train", "draw a sample's pseudo-labels (Fig. S3)"),
+    "sim": ("canonnav.sim.cli", "sim", "simulator: generate demonstrations, closed-loop benchmark"),
+}
 
-        parser = export_cli.build_parser(argparse.ArgumentParser(prog=f"{PROG} export",
-                                                                 description=export_cli.__doc__))
-        args = parser.parse_args(argv)
-        getattr(export_cli, "quiet_exporter_logs", lambda: None)()  # torch.onnx / onnxscript pass logs
-        return int(export_cli.run(args))
+
+def cmd_delegated(command: str, argv: list[str]) -> int:
+    """``canonnav <command> ...`` for the commands of an optional extra, imported only here."""
+    module_name, extra, _ = DELEGATED[command]
+    try:
+        import importlib
+
+        module = importlib.import_module(module_name)
     except ImportError as exc:
-        print(f"{EXPORT_HINT} ({exc})", file=sys.stderr)
+        print(f"canonnav {command} needs the {extra} extra: pip install 'canonnav-edge[{extra}]' ({exc})",
+              file=sys.stderr)
         return 2
+    parser = module.build_parser(argparse.ArgumentParser(prog=f"{PROG} {command}", description=module.__doc__))
+    args = parser.parse_args(argv)
+    getattr(module, "quiet_exporter_logs", lambda: None)()  # torch.onnx / onnxscript pass logs
+    return int(module.run(args))
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
@@ -291,10 +306,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``canonnav`` console script; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        if argv[:1] == ["export"]:
+        if argv[:1] and argv[0] in DELEGATED:
             logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-            logging.getLogger("canonnav").setLevel(logging.INFO)  # the exporter's progress, not onnxscript's
-            return cmd_export(argv[1:])
+            logging.getLogger("canonnav").setLevel(logging.INFO)  # our progress, not onnxscript's passes
+            return cmd_delegated(argv[0], argv[1:])
         args = build_parser().parse_args(argv)
         level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
         logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
