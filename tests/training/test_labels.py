@@ -16,27 +16,21 @@ import numpy as np
 import pytest
 
 from canonnav.runtime.camera import Camera
+from canonnav.training.bev_labels import Extent, bev_collision_map, crop, signed_distance
 from canonnav.training.dataset_format import Footprint, Sample, open_dataset, write_index, write_shard
-from canonnav.training.labels import (
-    SOR_COLLISION,
-    SOR_END,
-    SOR_OUT_OF_VIEW,
-    Extent,
-    LabelConfig,
-    bev_collision_map,
-    crop,
-    footprint_fraction,
-    in_blind_region,
-    label_sample,
-    labels_are_current,
-    load_labels,
-    resample_path,
-    signed_distance,
-    sor_target,
-)
+from canonnav.training.labels import LabelConfig, label_sample, labels_are_current, load_labels
 from canonnav.training.labels_cli import main as labels_main
 from canonnav.training.picture import draw_labels
 from canonnav.training.picture import main as picture_main
+from canonnav.training.sor_labels import (
+    SOR_COLLISION,
+    SOR_END,
+    SOR_OUT_OF_VIEW,
+    footprint_fraction,
+    in_blind_region,
+    resample_path,
+    sor_target,
+)
 
 W, H, F, PITCH, HEIGHT = 640, 480, 400.0, 15.0, 0.6
 CFG = LabelConfig()

@@ -1,0 +1,104 @@
+"""The Scope-of-Reach target (Supplementary S3): walk the resampled expert path with the robot footprint
+until a pose collides (>= 30 % of its cells occupied) or leaves the camera's view."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from canonnav.runtime.camera import Camera
+from canonnav.runtime.canonicalize import BEHIND_EPS
+
+from .bev_labels import OCCUPIED, UNKNOWN, Extent, ground_in_camera
+from .dataset_format import Footprint
+
+__all__ = ["SOR_END", "SOR_COLLISION", "SOR_OUT_OF_VIEW", "SoR", "resample_path", "footprint_fraction",
+           "in_blind_region", "sor_target"]
+
+SOR_END, SOR_COLLISION, SOR_OUT_OF_VIEW = 0, 1, 2
+
+
+def resample_path(traj: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Poses every ``step`` m of arc length along traj (M, 2), measured from its first point (at or near
+    the robot, which is not itself a pose): s = step, 2 step, ... <= length. Non-finite rows are dropped.
+    Returns positions (K, 2) and headings (K,) radians, the direction of the polyline segment at each."""
+    pts = np.asarray(traj, np.float64)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if len(pts) < 2:
+        return np.zeros((0, 2)), np.zeros(0)
+    seg = np.diff(pts, axis=0)  # (M-1, 2)
+    length = np.hypot(seg[:, 0], seg[:, 1])
+    keep = length > 1e-9
+    seg, length, starts = seg[keep], length[keep], pts[:-1][keep]
+    if not len(seg):
+        return np.zeros((0, 2)), np.zeros(0)
+    s0 = np.concatenate([[0.0], np.cumsum(length)])  # arc length at each segment start, (M'+1,)
+    q = step * np.arange(1, int(np.floor(s0[-1] / step + 1e-9)) + 1)  # (K,)
+    k = np.clip(np.searchsorted(s0, q, side="right") - 1, 0, len(seg) - 1)
+    poses = starts[k] + ((q - s0[k]) / length[k])[:, None] * seg[k]
+    return poses, np.arctan2(seg[k, 1], seg[k, 0])
+
+
+def footprint_fraction(poses: np.ndarray, headings: np.ndarray, coll: np.ndarray, extent: Extent,
+                       footprint: Footprint) -> np.ndarray:
+    """Occupied share (K,) of the footprint's cells at each pose (K, 2) with heading (K,).
+
+    The denominator is ALL footprint cells: cells off the map or unknown count as not occupied."""
+    offsets, _ = footprint.cell_mask(extent.resolution_m)  # (F, 2) metres
+    c, s = np.cos(headings)[:, None], np.sin(headings)[:, None]  # (K, 1)
+    x = poses[:, :1] + c * offsets[:, 0] - s * offsets[:, 1]  # (K, F)
+    y = poses[:, 1:] + s * offsets[:, 0] + c * offsets[:, 1]
+    i, j, on = extent.cell_of(np.stack([x, y], axis=-1))
+    occupied = on & (coll[np.where(on, i, 0), np.where(on, j, 0)] == OCCUPIED)
+    return occupied.sum(axis=1) / max(len(offsets), 1)
+
+
+def in_blind_region(points: np.ndarray, camera: Camera) -> np.ndarray:
+    """True (N,) where ground points (N, 2) are in front of the camera but below the image's bottom edge
+    (v > H - 0.5, between its left and right ends): the near-field blind region."""
+    width, height = camera.image_size  # type: ignore[misc]
+    pts = ground_in_camera(np.asarray(points, np.float64).reshape(-1, 2), camera)  # (N, 3)
+    front = pts[:, 2] / np.linalg.norm(pts, axis=1) > BEHIND_EPS
+    xn, yn = (pts[:, :2] / np.where(front, pts[:, 2], 1.0)[:, None]).T
+    bottom = np.stack([np.linspace(-0.5, width - 0.5, 64), np.full(64, height - 0.5)], axis=-1)  # (64, 2) pixels
+    if camera.dist is None:
+        edge = (bottom - [camera.cx, camera.cy]) / [camera.fx, camera.fy]
+    else:
+        edge = cv2.undistortPoints(bottom.reshape(-1, 1, 2), camera.K(), camera.dist_array()).reshape(-1, 2)
+    edge = edge[np.argsort(edge[:, 0])]
+    within = (xn >= edge[0, 0]) & (xn <= edge[-1, 0])
+    return front & within & (yn > np.interp(xn, edge[:, 0], edge[:, 1]))
+
+
+class SoR(NamedTuple):
+    target: np.ndarray  # (2,) metres
+    index: int  # index among the resampled poses, -1 = robot origin
+    reason: int  # SOR_END, SOR_COLLISION or SOR_OUT_OF_VIEW
+
+
+def sor_target(poses: np.ndarray, headings: np.ndarray, coll: np.ndarray, extent: Extent, footprint: Footprint,
+               collision_fraction: float = 0.3, blind: np.ndarray | None = None) -> SoR:
+    """Scope-of-Reach target (S3) of resampled poses (K, 2) with headings (K,) on coll (Hx, Wy).
+
+    Walk the poses until one collides (>= collision_fraction of its footprint cells occupied; checked
+    first) or leaves the view (its own cell unknown or off the map). The target is the last pose before
+    it, the robot origin (index -1) when the first pose fails, the final pose when none fails. Leading
+    poses flagged in ``blind`` (K,) bool, the near-field blind region the robot drives through before the
+    ground becomes visible, are excluded from the view test (S3), not treated as leaving the view."""
+    if not len(poses):
+        return SoR(np.zeros(2), -1, SOR_END)
+    collides = footprint_fraction(poses, headings, coll, extent, footprint) >= collision_fraction - 1e-9
+    i, j, on = extent.cell_of(poses)
+    unseen = ~on | (coll[np.where(on, i, 0), np.where(on, j, 0)] == UNKNOWN)
+    if blind is not None:
+        unseen &= ~np.logical_and.accumulate(blind & unseen)  # only the leading run is excused
+    fails = collides | unseen
+    if not fails.any():
+        return SoR(poses[-1].copy(), len(poses) - 1, SOR_END)
+    k = int(np.argmax(fails))
+    target = poses[k - 1].copy() if k > 0 else np.zeros(2)
+    return SoR(target, k - 1, SOR_COLLISION if collides[k] else SOR_OUT_OF_VIEW)
+
+
