@@ -28,6 +28,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--epochs", type=int, default=70)
     p.add_argument("--batch-size", type=int, default=256, help="total over all processes")
     p.add_argument("--max-steps", type=int, default=None)
+    p.add_argument("--max-minutes", type=float, default=None, help="wall-clock budget; checkpoints when reached")
     p.add_argument("--lr", type=float, default=5e-3, help="learning rate of everything but LoRA")
     p.add_argument("--lr-lora", type=float, default=1e-4)
     p.add_argument("--workers", type=int, default=0, help="DataLoader worker processes")
@@ -59,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     tc = TrainConfig(
         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, lr_lora=args.lr_lora,
         backbone=args.backbone, backbone_weights=str(args.backbone_weights) if args.backbone_weights else None,
-        num_workers=args.workers, seed=args.seed, max_steps=args.max_steps, log_every=args.log_every,
+        num_workers=args.workers, seed=args.seed, max_steps=args.max_steps, max_minutes=args.max_minutes, log_every=args.log_every,
         checkpoint_every=args.checkpoint_every, objective=objective, data=DataConfig(augment=not args.no_augment),
     )
     last = train(args.data, args.out, cfg, tc)

@@ -26,6 +26,7 @@ class ObjectiveConfig:
     sharpness: L.Sharpness = field(default_factory=L.Sharpness)
     safety: bool = True  # S: L_coll + L_trav
     progress: bool = True  # P: L_pred + L_neg + L_cons
+    min_abar: float = 0.01  # estimate-based terms (coll, trav, cons, smooth) skip steps with abar_k below this
 
     def effective_weights(self) -> L.LossWeights:
         w = self.weights
@@ -73,28 +74,42 @@ class Objective(nn.Module):
         a = abar[k][:, None, None]
         x_k = a.sqrt() * x0 + (1 - a).sqrt() * eps
         eps_pred = net.denoiser(x_k, k, f_cond)
-        p_hat = L.denoised_estimate(x_k, eps_pred, abar, k) * mcfg.trajectory_scale  # (B, N, 2) normalized
+        # Eq. 6, clipped to the sample range as the sampler does at inference: at k = T-1 the squared-cosine
+        # schedule has abar ~ 2e-5, so the raw estimate amplifies the noise-prediction error ~200x.
+        x0_hat = L.denoised_estimate(x_k, eps_pred, abar, k).clamp(-mcfg.clip_sample_range, mcfg.clip_sample_range)
+        p_hat = x0_hat * mcfg.trajectory_scale  # (B, N, 2) height-normalized
         terms = {"diff": L.diffusion_loss(eps_pred, eps)}
-        # --- safety: SDF at the metric waypoints, mapped back onto the un-augmented label maps ---
-        scale = batch["scale"][:, None, None]
-        metric = inverse_augment(p_hat * scale, batch["yaw"], batch["flip"])
-        sdf_wp = sample_map(self.grid, batch["sdf"], metric)
+        # The estimate-based terms skip steps where the estimate is essentially noise (abar_k < min_abar: only
+        # k = T-1 of the squared-cosine schedule, abar ~ 2e-5, whose estimate amplifies errors ~200x).
+        use = abar[k] >= self.cfg.min_abar
         emb, sh = self.cfg.embodiment, self.cfg.sharpness
-        terms["coll"] = L.collision_loss(sdf_wp, emb.d_safe, sh.eta, sh.gamma)
-        with torch.no_grad():
-            uv, in_view = project_canonical(p_hat, mcfg)
-            in_view = _in_valid_pixels(uv, in_view, batch["valid"])
-            unknown = cell_value(self.grid, batch["coll"], metric) < 0
-            targets = L.traversability_targets(sdf_wp, unknown, in_view, emb.d_robot, mcfg.trav_out_of_view)
-        q = net.traversability(p_hat.detach(), f_image.detach())  # stop-gradient: trains the head only
-        terms["trav"] = L.traversability_loss(q, targets)
+        sub = {key: batch[key][use] for key in ("scale", "yaw", "flip", "sdf", "coll", "valid")}
+        p_use = p_hat[use]
+        if p_use.shape[0] == 0:
+            zero = p_hat.sum() * 0.0
+            terms.update(coll=zero, trav=zero, smooth=zero)
+        else:
+            # --- safety: SDF at the metric waypoints, mapped back onto the un-augmented label maps ---
+            metric = inverse_augment(p_use * sub["scale"][:, None, None], sub["yaw"], sub["flip"])
+            sdf_wp = sample_map(self.grid, sub["sdf"], metric)
+            terms["coll"] = L.collision_loss(sdf_wp, emb.d_safe, sh.eta, sh.gamma)
+            with torch.no_grad():
+                uv, in_view = project_canonical(p_use, mcfg)
+                in_view = _in_valid_pixels(uv, in_view, sub["valid"])
+                unknown = cell_value(self.grid, sub["coll"], metric) < 0
+                targets = L.traversability_targets(sdf_wp, unknown, in_view, emb.d_robot, mcfg.trav_out_of_view)
+            q = net.traversability(p_use.detach(), f_image[use].detach())  # stop-gradient: trains the head only
+            terms["trav"] = L.traversability_loss(q, targets)
+            # L_smooth on the diffusion-space estimate (tau~ / scale). The paper leaves its units open; taken on
+            # tau~ (up to ~35 units) at lambda 0.05 it outweighed L_diff 12:1 at init and drove L_diff up.
+            terms["smooth"] = L.smoothness_loss(x0_hat[use])
         # --- local progress: Scope-of-Reach ---
         mu, sigma = net.sor_head(f_cond)
         terms["pred"] = L.sor_prediction_loss(mu, sigma, batch["sor_target"])
         mu_m = inverse_augment((mu * batch["scale"][:, None])[:, None, :], batch["yaw"], batch["flip"])[:, 0]
         # yaw <= 15 deg: the axis-aligned sigma is kept in the un-augmented frame (exact without yaw)
         terms["neg"] = L.sor_negative_loss(mu_m, sigma * batch["scale"][:, None], batch["coll"], self.grid)
-        terms["cons"] = L.sor_consistency_loss(p_hat, mu, sigma, sh.rho)
-        terms["smooth"] = L.smoothness_loss(p_hat)
+        terms["cons"] = (L.sor_consistency_loss(p_use, mu[use], sigma[use], sh.rho) if p_use.shape[0]
+                         else mu.sum() * 0.0)
         total, _ = L.total_loss(terms, self.weights)
         return total, {name: float(v.detach()) for name, v in terms.items()} | {"total": float(total.detach())}

@@ -51,6 +51,7 @@ class TrainConfig:
     num_workers: int = 0
     seed: int = 0
     max_steps: int | None = None
+    max_minutes: float | None = None  # stop (and checkpoint) after this much wall-clock training time
     log_every: int = 10
     checkpoint_every: int = 0  # steps; 0 = at the end of each epoch
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
@@ -146,11 +147,12 @@ def train(data_root: str | Path, run: str | Path, cfg: ModelConfig, tc: TrainCon
     metrics = _Metrics(run / "metrics.csv", rank == 0)
     gen = torch.Generator().manual_seed(tc.seed * 1000 + rank + step)
     ckpt = last
+    deadline = None if tc.max_minutes is None else time.monotonic() + 60.0 * tc.max_minutes
     for epoch in range(start_epoch, tc.epochs):
         dataset.set_epoch(epoch)
         if sampler is not None:
             sampler.set_epoch(epoch)
-        step, done = _epoch(model, net, ema, optimizer, loader, metrics, gen, tc, epoch, step, rank)
+        step, done = _epoch(model, net, ema, optimizer, loader, metrics, gen, tc, epoch, step, rank, deadline)
         if rank == 0 and (tc.checkpoint_every == 0 or done):
             ckpt = save_checkpoint(run, step, net, ema.model, optimizer,
                                    {"epoch": epoch, "ema_step": ema.step})
@@ -162,7 +164,7 @@ def train(data_root: str | Path, run: str | Path, cfg: ModelConfig, tc: TrainCon
 
 
 def _epoch(model, net, ema, optimizer, loader, metrics, gen, tc: TrainConfig, epoch: int,
-           step: int, rank: int) -> tuple[int, bool]:
+           step: int, rank: int, deadline: float | None = None) -> tuple[int, bool]:
     from tqdm import tqdm
 
     bar = tqdm(loader, desc=f"epoch {epoch + 1}/{tc.epochs}", disable=rank != 0, leave=False)
@@ -184,5 +186,7 @@ def _epoch(model, net, ema, optimizer, loader, metrics, gen, tc: TrainConfig, ep
             save_checkpoint(Path(metrics.path).parent, step, net, ema.model, optimizer,
                             {"epoch": epoch, "ema_step": ema.step})
         if tc.max_steps is not None and step >= tc.max_steps:
+            return step, True
+        if deadline is not None and time.monotonic() >= deadline:
             return step, True
     return step, False
