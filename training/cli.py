@@ -60,7 +60,8 @@ def run(args: argparse.Namespace) -> int:
     tc = TrainConfig(
         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, lr_lora=args.lr_lora,
         backbone=args.backbone, backbone_weights=str(args.backbone_weights) if args.backbone_weights else None,
-        num_workers=args.workers, seed=args.seed, max_steps=args.max_steps, max_minutes=args.max_minutes, log_every=args.log_every,
+        num_workers=args.workers, seed=args.seed, max_steps=args.max_steps, max_minutes=args.max_minutes,
+        log_every=args.log_every,
         checkpoint_every=args.checkpoint_every, objective=objective, data=DataConfig(augment=not args.no_augment),
     )
     last = train(args.data, args.out, cfg, tc)
