@@ -30,7 +30,7 @@ from .routes import Subgoal, reference_paths, split_subgoals
 from .worlds import World, make_world
 
 __all__ = ["INTERVALS_M", "HEIGHTS_M", "BenchConfig", "SubgoalResult", "EpisodeFrame", "paper_cameras",
-           "quick_cameras", "preset_config", "run_benchmark", "run_route", "summarize", "sr_by"]
+           "quick_cameras", "preset_config", "setup", "run_benchmark", "run_route", "summarize", "sr_by"]
 
 log = logging.getLogger(__name__)
 
@@ -138,7 +138,7 @@ class _Context:
 
 def _plan_once(ctx: _Context, planner, robot: Robot, sg: Subgoal, cam, prev_world, seed: int, record):
     pose = robot.pose
-    needs = planner.needs_image or record is not None
+    needs = planner.needs_image or (record is not None and ctx.renderer is not None)
     image = ctx.renderer.render(pose, cam, mask=False).rgb if needs else None
     prev = None
     if prev_world is not None and len(prev_world) == 16:
@@ -202,11 +202,15 @@ def run_route(ctx: _Context, planner, path: np.ndarray, route: int, interval_m: 
     return out
 
 
-def setup(cfg: BenchConfig, need_images: bool) -> tuple[_Context, list[np.ndarray]]:
-    """World, expert, reference paths and (if needed) a renderer for ``cfg``."""
-    world = make_world(cfg.family, cfg.world_seed)
+def setup(cfg: BenchConfig, need_images: bool, world: World | None = None,
+          paths: list[np.ndarray] | None = None) -> tuple[_Context, list[np.ndarray]]:
+    """World (``make_world(cfg.family, cfg.world_seed)`` unless given), expert, reference paths (laid by
+    ``reference_paths`` unless given) and, if needed, a renderer."""
+    world = world or make_world(cfg.family, cfg.world_seed)
     expert = Expert(world, cfg.expert)
-    paths = reference_paths(expert, cfg.routes, cfg.route_length_m, seed=cfg.world_seed)
+    if paths is None:
+        paths = reference_paths(expert, cfg.routes, cfg.route_length_m, seed=cfg.world_seed,
+                                intervals_m=cfg.intervals_m)
     renderer = None
     if need_images:
         from .render import WorldRenderer
@@ -217,23 +221,29 @@ def setup(cfg: BenchConfig, need_images: bool) -> tuple[_Context, list[np.ndarra
 
 def run_benchmark(cfg: BenchConfig, planners: list, progress: bool = True, record_episode: bool = True,
                   context: tuple[_Context, list[np.ndarray]] | None = None) -> dict[str, Any]:
-    """Every planner x camera x interval x reference path x seed. Returns results, one recorded episode
-    (the first planner with candidates, else the first; camera 0, path 0, the longest interval) and timings."""
+    """Every planner x interval x reference path x camera x seed. Returns results, one recorded episode
+    (the first image planner, else the oracle, else the first; camera 0, path 0, the longest interval), the
+    world, its paths and the wall time."""
     ctx, paths = context or setup(cfg, need_images=record_episode or any(p.needs_image for p in planners))
+    if ctx.renderer is None and any(p.needs_image for p in planners):
+        raise ValueError("a planner needs images but the benchmark context has no renderer")
     for p in planners:
         p.bind(ctx.world, ctx.expert)
-    rec_planner = next((p for p in planners if p.needs_image), planners[0]) if record_episode else None
+    fallback = next((p for p in planners if p.name == "oracle"), planners[0])
+    rec_planner = next((p for p in planners if p.needs_image), fallback) if record_episode else None
     n_sub = {d: sum(len(split_subgoals(p, d)) for p in paths) for d in cfg.intervals_m}
     total = len(planners) * len(cfg.cameras) * cfg.seeds * sum(n_sub.values())
     results: list[SubgoalResult] = []
     episode: dict[str, Any] = {"frames": [], "trace": [], "path": paths[0].tolist(), "planner": None}
     t0 = time.perf_counter()
     with tqdm(total=total, desc=f"{cfg.family} eval", unit="subgoal", disable=not progress) as bar:
-        for planner, (ci, cam), d, (ri, path), seed in itertools.product(
-                planners, enumerate(cfg.cameras), cfg.intervals_m, enumerate(paths), range(cfg.seeds)):
+        # cameras vary fastest after seeds: consecutive runs share subgoals (the oracle's fields stay cached)
+        for planner, d, (ri, path), (ci, cam), seed in itertools.product(
+                planners, cfg.intervals_m, enumerate(paths), enumerate(cfg.cameras), range(cfg.seeds)):
             chosen = planner is rec_planner and ci == 0 and ri == 0 and seed == 0 and d == max(cfg.intervals_m)
             rec = episode["frames"].append if chosen else None
-            out = run_route(ctx, planner, path, ri, d, cam, seed, record=rec, trace=episode["trace"] if chosen else None)
+            trace = episode["trace"] if chosen else None
+            out = run_route(ctx, planner, path, ri, d, cam, seed, record=rec, trace=trace)
             if chosen:
                 episode.update(planner=planner.name, camera=cam.to_json(), interval_m=d,
                                subgoals=[sg.goal for sg in split_subgoals(path, d)])
@@ -265,7 +275,8 @@ def sr_by(results: list[SubgoalResult], key: str) -> dict[str, dict[str, dict[fl
     """planner -> interval -> value of ``key`` (hfov_deg, pitch_deg, height_m) -> SR %."""
     out: dict[str, dict[str, dict[float, float]]] = {}
     for (planner, d, v), rows in _group(results, lambda r: (r.planner, r.interval_m, getattr(r, key))).items():
-        out.setdefault(planner, {}).setdefault(f"{d:g}m", {})[float(v)] = 100.0 * float(np.mean([r.success for r in rows]))
+        sr = 100.0 * float(np.mean([r.success for r in rows]))
+        out.setdefault(planner, {}).setdefault(f"{d:g}m", {})[float(v)] = sr
     return out
 
 

@@ -104,6 +104,8 @@ def _planners(args: argparse.Namespace) -> list:
 
     from .planners import make_planner
 
+    if args.model != [None] and "canonnav" not in args.planner:
+        raise CliError("--model needs --planner canonnav")
     out = []
     for name in args.planner:
         for model in args.model if name == "canonnav" else [None]:
@@ -111,6 +113,11 @@ def _planners(args: argparse.Namespace) -> list:
                 out.append(make_planner(name, model, threads=args.threads))
             except (ModelError, FileNotFoundError, ValueError) as exc:
                 raise CliError(f"--model {model}: {exc}") from None
+    seen: dict[str, int] = {}
+    for p in out:  # two model folders of one name still get their own rows
+        seen[p.name] = seen.get(p.name, 0) + 1
+        if seen[p.name] > 1:
+            p.name = f"{p.name}#{seen[p.name]}"
     return out
 
 

@@ -22,6 +22,7 @@ from .worlds import World
 __all__ = ["ExpertConfig", "Expert", "GoalField", "resample_polyline", "polyline_length"]
 
 NEIGHBOURS = ((1, 0), (0, 1), (1, 1), (1, -1))  # each undirected 8-neighbour edge once
+SDF_CAP_M = 3.0  # the grid's obstacle distance is exact up to here (hard + safety band + sampling needs)
 
 
 @dataclass(frozen=True)
@@ -86,7 +87,8 @@ class Expert:
         self.shape = (max(1, int(round((x1 - x0) / res))), max(1, int(round((y1 - y0) / res))))
         ii, jj = np.meshgrid(np.arange(self.shape[0]), np.arange(self.shape[1]), indexing="ij")
         self.centres = self.origin + (np.stack([ii, jj], -1) + 0.5) * res  # (nx, ny, 2)
-        self.sdf = world.distance(self.centres)  # (nx, ny)
+        # (nx, ny) exact to SDF_CAP_M (everything the costs and the samplers look at), capped beyond
+        self.sdf = world.distance_grid(self.origin, res, self.shape, SDF_CAP_M)
         hard = config.robot_radius_m + config.margin_m
         self.allowed = self.sdf > hard
         band = np.clip((hard + config.safety_m - self.sdf) / config.safety_m, 0.0, 1.0)
@@ -167,13 +169,13 @@ class Expert:
     def smooth(self, raw: np.ndarray) -> np.ndarray:
         """Gaussian-smoothed polyline, as much as the footprint's clearance allows; endpoints kept."""
         dense = resample_polyline(raw, self.config.resolution_m / 2)
-        clear_raw = self.world.distance(dense)
-        need = np.minimum(clear_raw, self.config.robot_radius_m + 0.5 * self.config.margin_m)
+        clear_raw = self.world.distance(dense, cap_m=1.0)
+        need = np.minimum(clear_raw, self.config.robot_radius_m + self.config.margin_m)
         sigma = self.config.smoothing_m / (self.config.resolution_m / 2)
         while sigma >= 1.0 and len(dense) > 3:
             out = np.stack([ndimage.gaussian_filter1d(dense[:, k], sigma, mode="nearest") for k in range(2)], -1)
             out[0], out[-1] = dense[0], dense[-1]
-            if np.all(self.world.distance(out) >= need - 1e-9):
+            if np.all(self.world.distance(out, cap_m=1.0) >= need - 1e-9):
                 return out
             sigma /= 2
         return dense

@@ -229,6 +229,44 @@ def _room_furniture(rng: np.random.Generator, placer: _Placer, room: tuple[float
             placer.add(o)
 
 
+def _room_row(rng: np.random.Generator, placer: _Placer, bounds: tuple, side: int, y_wall: float, t: float,
+              h: float, furn: list[str]) -> tuple[list[dict], list[dict]]:
+    """Rooms between the corridor wall at ``y_wall`` and the outer wall on ``side`` (+1 north, -1 south):
+    a doorway (or an open lounge) into each, partitions with an occasional inner door, rugs, furniture."""
+    x0, x1, y0, y1 = bounds
+    y_far = y1 if side > 0 else y0
+    lo_y, hi_y = min(y_wall, y_far), max(y_wall, y_far)
+    cuts = [x0]
+    while x1 - cuts[-1] > 8.0:
+        cuts.append(cuts[-1] + _u(rng, 4.0, 7.0))
+    cuts.append(x1)
+    walls, patches, doors = [], [], []
+    for i, (a, b) in enumerate(zip(cuts[:-1], cuts[1:])):
+        if rng.random() < 0.15:  # an open lounge: no wall to the corridor
+            doors.append((a, b))
+        else:
+            w = _u(rng, 0.9, 1.4)
+            lo = _u(rng, a + 0.4, b - 0.4 - w)
+            doors.append((lo, lo + w))
+        door_mid = (doors[-1][0] + doors[-1][1]) / 2
+        placer.keep_out += [(door_mid, y_wall + side * 1.0, 1.1), (door_mid, y_wall - side * 1.0, 1.1)]
+        if i > 0:  # the partition between room i-1 and room i, sometimes with a door
+            inner = []
+            if rng.random() < 0.35:
+                w = _u(rng, 0.9, 1.2)
+                lo = _u(rng, lo_y + 0.4, hi_y - 0.4 - w)
+                inner = [(lo, lo + w)]
+                placer.keep_out += [(a - 1.0, lo + w / 2, 1.0), (a + 1.0, lo + w / 2, 1.0)]
+            walls += _wall_with_doors(lo_y, hi_y, a, inner, t, h, "wall_b", vertical=True)
+        ry0, ry1 = sorted((y_wall + side * (t / 2 + 0.1), y_far - side * 0.1))
+        if rng.random() < 0.4:
+            patches.append(dict(x=round((a + b) / 2, 4), y=round((ry0 + ry1) / 2, 4), yaw=0.0,
+                                sx=round(_u(rng, 0.8, 1.6), 4), sy=round(_u(rng, 0.6, 1.2), 4), material="rug"))
+        _room_furniture(rng, placer, (a + 0.1, b - 0.1, ry0, ry1), furn)
+    walls += _wall_with_doors(x0, x1, y_wall, doors, t, h, "wall_b")
+    return walls, patches
+
+
 def indoor_layout(rng: np.random.Generator) -> dict[str, Any]:
     width, depth = _u(rng, 24.0, 32.0), _u(rng, 12.0, 18.0)
     bounds = (-width / 2, width / 2, -depth / 2, depth / 2)
@@ -244,42 +282,10 @@ def indoor_layout(rng: np.random.Generator) -> dict[str, Any]:
              _box(0.0, y0 - t / 2, 0.0, width / 2 + t, t / 2, h, "wall", "wall"),
              _box(x1 + t / 2, 0.0, 0.0, t / 2, depth / 2, h, "wall", "wall"),
              _box(x0 - t / 2, 0.0, 0.0, t / 2, depth / 2, h, "wall", "wall")]
-    placer = _Placer(bounds)
-    patches = []
-    for side in (+1, -1):  # rooms north (+1) and south (-1) of the corridor
-        y_wall = yc + side * wc / 2
-        y_far = y1 if side > 0 else y0
-        cuts = [x0]
-        while x1 - cuts[-1] > 8.0:
-            cuts.append(cuts[-1] + _u(rng, 4.0, 7.0))
-        cuts.append(x1)
-        doors = []
-        for i, (a, b) in enumerate(zip(cuts[:-1], cuts[1:])):
-            if rng.random() < 0.15:  # an open lounge: no wall to the corridor
-                doors.append((a, b))
-            else:
-                w = _u(rng, 0.9, 1.4)
-                lo = _u(rng, a + 0.4, b - 0.4 - w)
-                doors.append((lo, lo + w))
-            door_mid = (doors[-1][0] + doors[-1][1]) / 2
-            for yy in (y_wall + side * 1.0, y_wall - side * 1.0):
-                placer.keep_out.append((door_mid, yy, 1.1))
-            if i > 0:  # partition between room i-1 and room i, sometimes with a door
-                inner = []
-                if rng.random() < 0.35:
-                    w = _u(rng, 0.9, 1.2)
-                    lo = _u(rng, min(y_wall, y_far) + 0.4, max(y_wall, y_far) - 0.4 - w)
-                    inner = [(lo, lo + w)]
-                    for xx in (a - 1.0, a + 1.0):
-                        placer.keep_out.append((xx, lo + w / 2, 1.0))
-                walls += _wall_with_doors(min(y_wall, y_far), max(y_wall, y_far), a, inner, t, h, "wall_b",
-                                          vertical=True)
-            ry0, ry1 = sorted((y_wall + side * (t / 2 + 0.1), y_far - side * 0.1))
-            if rng.random() < 0.4:
-                patches.append(dict(x=round((a + b) / 2, 4), y=round((ry0 + ry1) / 2, 4), yaw=0.0,
-                                    sx=round(_u(rng, 0.8, 1.6), 4), sy=round(_u(rng, 0.6, 1.2), 4), material="rug"))
-            _room_furniture(rng, placer, (a + 0.1, b - 0.1, ry0, ry1), furn)
-        walls += _wall_with_doors(x0, x1, y_wall, doors, t, h, "wall_b")
+    placer, patches = _Placer(bounds), []
+    for side in (+1, -1):
+        row_walls, row_patches = _room_row(rng, placer, bounds, side, yc + side * wc / 2, t, h, furn)
+        walls, patches = walls + row_walls, patches + row_patches
     for _ in range(int(rng.integers(3, 9))):  # corridor clutter along the walls
         side = float(rng.choice([-1.0, 1.0]))
         o = _prop(rng, INDOOR_PROPS, str(rng.choice(["bench", "cart", "plant", "chair"])), _u(rng, x0, x1), 0.0,

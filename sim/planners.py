@@ -84,9 +84,8 @@ class CanonNavPlanner:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UntrainedModelWarning)
             self.planner = Planner.load(model_dir, threads=threads)
-        m = self.planner.manifest
-        self.name = f"canonnav:{m['name']}"
         self.model_dir = str(model_dir) if model_dir is not None else "default"
+        self.name = f"canonnav:{Path(self.model_dir).name}"  # the table row; the manifest name is in .planner
 
     def bind(self, world, expert: Expert) -> None:
         pass

@@ -16,6 +16,8 @@ from .worlds import World
 
 __all__ = ["RobotConfig", "Robot", "to_robot_frame", "to_world_frame", "wrap_angle"]
 
+CAP_M = 2.0  # obstacle distances beyond this do not matter to one step (faster look-ups)
+
 
 def wrap_angle(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
@@ -67,7 +69,7 @@ class Robot:
 
     def _allowed(self, x: float, y: float, d0: float) -> bool:
         """A position is allowed when free, or (spawned overlapping) when it moves out of the overlap."""
-        d = float(self.world.distance(np.array([x, y])))
+        d = float(self.world.distance(np.array([x, y]), cap_m=CAP_M))
         return d >= self.config.radius_m or d > d0
 
     def step(self, v: float, omega: float, dt: float) -> bool:
@@ -83,8 +85,8 @@ class Robot:
             nx, ny = x + r * (math.sin(new_yaw) - math.sin(yaw)), y - r * (math.cos(new_yaw) - math.cos(yaw))
         else:
             nx, ny = x + v * dt * math.cos(yaw), y + v * dt * math.sin(yaw)
-        d0 = float(self.world.distance(np.array([x, y])))
-        contact = float(self.world.distance(np.array([nx, ny]))) < cfg.radius_m
+        d0 = float(self.world.distance(np.array([x, y]), cap_m=CAP_M))
+        contact = float(self.world.distance(np.array([nx, ny]), cap_m=CAP_M)) < cfg.radius_m
         if contact and not self._allowed(nx, ny, d0):
             if self._allowed(nx, y, d0):  # slide along the contact
                 ny = y

@@ -14,7 +14,7 @@ import numpy as np
 
 from .expert import Expert, polyline_length, resample_polyline
 
-__all__ = ["Subgoal", "reference_path", "reference_paths", "split_subgoals", "heading_at"]
+__all__ = ["Subgoal", "reference_path", "reference_paths", "blocked_fraction", "split_subgoals", "heading_at"]
 
 
 @dataclass(frozen=True)
@@ -84,21 +84,37 @@ def _chord_blocked(expert: Expert, a: np.ndarray, b: np.ndarray) -> bool:
     """Does the robot's disc, moved straight from a to b, overlap an obstacle?"""
     n = max(2, int(np.hypot(*(b - a)) / 0.1))
     t = np.linspace(0.0, 1.0, n)[:, None]
-    return bool(np.any(expert.world.distance(a + t * (b - a)) < expert.config.robot_radius_m))
+    return bool(np.any(expert.world.distance(a + t * (b - a), cap_m=1.0) < expert.config.robot_radius_m))
 
 
-def reference_paths(expert: Expert, n: int, length_m: float, seed: int) -> list[np.ndarray]:
-    """``n`` reference paths (seeded) of about ``length_m`` each."""
+def blocked_fraction(expert: Expert, path: np.ndarray, intervals_m: tuple[float, ...]) -> float:
+    """Share of the subgoals (over ``intervals_m``) whose straight line from the previous one is blocked."""
+    hits = [_chord_blocked(expert, np.array(sg.start[:2]), np.array(sg.goal))
+            for d in intervals_m for sg in split_subgoals(path, d)]
+    return float(np.mean(hits)) if hits else 0.0
+
+
+def reference_paths(expert: Expert, n: int, length_m: float, seed: int,
+                    intervals_m: tuple[float, ...] | None = None, pool: int = 3) -> list[np.ndarray]:
+    """``n`` reference paths (seeded) of ``length_m`` each.
+
+    With ``intervals_m``, ``pool`` x ``n`` candidates are laid and the ``n`` whose subgoals are most often
+    hidden behind an obstacle are kept (the paper's paths were designed through cluttered regions).
+    """
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7]))
+    want = n * (pool if intervals_m else 1)
     out: list[np.ndarray] = []
-    for _ in range(20 * n):
-        if len(out) == n:
+    for _ in range(20 * want):
+        if len(out) == want:
             break
         path = reference_path(expert, rng, length_m)
         if path is not None:
             out.append(path)
     if len(out) < n:
         raise ValueError(f"could only lay {len(out)} of {n} reference paths of {length_m} m in this world")
+    if intervals_m:
+        score = [blocked_fraction(expert, p, intervals_m) for p in out]
+        out = [out[k] for k in sorted(np.argsort(score, kind="stable")[::-1][:n])]
     return out
 
 

@@ -53,7 +53,7 @@ def _bodies(world: World, materials: tuple[Material, ...]) -> list[str]:
     ground = world.ground_material if world.ground_material in names else "ground"
     out = [f'<light directional="true" castshadow="false" dir="{_f(li.direction)}" diffuse="{_f(li.diffuse)}" '
            f'specular="{_f([li.specular] * 3)}"/>' for li in world.lights]
-    out.append(f'<geom name="ground" type="plane" size="{_f((hx, hy, 0.1))}" pos="{_f((cx, cy, 0))}" '
+    out.append(f'<geom name="ground" type="plane" size="{_f((hx, hy, 2.0))}" pos="{_f((cx, cy, 0))}" '
                f'material="{ground}"/>')
     for i, p in enumerate(world.patches):
         z = (i + 1) * PATCH_STEP_M / 2  # half height = centre height: the box spans 0 .. (i + 1) step

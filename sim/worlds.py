@@ -118,26 +118,34 @@ class World:
     # ------------------------------------------------------------------ 2D geometry
 
     def obstacle_arrays(self) -> dict[str, np.ndarray]:
-        """Obstacle parameters as arrays (K,): x, y, cos, sin, sx, sy, and is_box (bool)."""
+        """Obstacle parameters as arrays (K,): x, y, cos, sin, sx, sy, is_box (bool), bounding radius r."""
         obs = self.obstacles
         return {
             "x": np.array([o.x for o in obs], np.float64), "y": np.array([o.y for o in obs], np.float64),
             "cos": np.array([math.cos(o.yaw) for o in obs]), "sin": np.array([math.sin(o.yaw) for o in obs]),
             "sx": np.array([o.sx for o in obs]), "sy": np.array([o.sy for o in obs]),
             "is_box": np.array([o.kind == "box" for o in obs], bool),
+            "r": np.array([o.bounding_radius for o in obs], np.float64),
         }
 
-    def distance(self, points: np.ndarray, chunk: int = 32) -> np.ndarray:
+    def distance(self, points: np.ndarray, cap_m: float | None = None) -> np.ndarray:
         """Signed distance (m) from ground points (..., 2) to the nearest obstacle footprint (< 0 inside).
 
-        +inf where there are no obstacles.
+        +inf where there are no obstacles. With ``cap_m`` the result is min(distance, cap_m), and
+        obstacles farther than that from the points' bounding box are skipped (much faster).
         """
         pts = np.asarray(points, np.float64)
         flat = pts.reshape(-1, 2)
-        best = np.full(len(flat), np.inf)
         a = self._arrays()
-        for k in range(0, len(self.obstacles), chunk):
-            s = slice(k, k + chunk)
+        keep = np.arange(len(self.obstacles))
+        best = np.full(len(flat), np.inf if cap_m is None else float(cap_m))
+        if cap_m is not None and len(flat) and len(keep):
+            lo, hi = flat.min(0) - cap_m - a["r"][:, None], flat.max(0) + cap_m + a["r"][:, None]
+            keep = np.flatnonzero((a["x"] >= lo[:, 0]) & (a["x"] <= hi[:, 0]) & (a["y"] >= lo[:, 1])
+                                  & (a["y"] <= hi[:, 1]))
+        chunk = max(1, (1 << 18) // max(1, len(flat)))  # obstacles per pass: bounded (P, k) temporaries
+        for k in range(0, len(keep), chunk):
+            s = keep[k:k + chunk]
             dx = flat[:, :1] - a["x"][None, s]  # (P, k)
             dy = flat[:, 1:] - a["y"][None, s]
             lx = np.abs(a["cos"][s] * dx + a["sin"][s] * dy) - a["sx"][s]  # box: local |q| - half size
@@ -153,6 +161,27 @@ class World:
             cached = self.obstacle_arrays()
             object.__setattr__(self, "_obstacle_arrays", cached)  # frozen: a private cache, not a field
         return cached
+
+    def distance_grid(self, origin: np.ndarray, resolution_m: float, shape: tuple[int, int],
+                      cap_m: float) -> np.ndarray:
+        """``distance`` at the centres of a grid (rows x, columns y; cell (i, j) centred at
+        origin + (i + 0.5, j + 0.5) res), exact up to ``cap_m`` and ``cap_m`` beyond: (nx, ny).
+
+        Each obstacle only touches the cells within ``cap_m`` of its bounding circle, which makes a
+        big world's grid ~20x cheaper than ``distance`` on every cell."""
+        out = np.full(shape, float(cap_m))
+        for o in self.obstacles:
+            reach = o.bounding_radius + cap_m
+            lo = np.floor((np.array([o.x, o.y]) - reach - origin) / resolution_m).astype(int)
+            hi = np.ceil((np.array([o.x, o.y]) + reach - origin) / resolution_m).astype(int)
+            (i0, j0), (i1, j1) = np.maximum(lo, 0), np.minimum(hi, shape)
+            if i0 >= i1 or j0 >= j1:
+                continue
+            ii, jj = np.meshgrid(np.arange(i0, i1), np.arange(j0, j1), indexing="ij")
+            pts = origin + (np.stack([ii, jj], -1) + 0.5) * resolution_m
+            d = World(self.family, self.seed, self.bounds, (o,)).distance(pts)
+            out[i0:i1, j0:j1] = np.minimum(out[i0:i1, j0:j1], d)
+        return out
 
     def collides(self, points: np.ndarray, radius_m: float) -> np.ndarray:
         """True where a disc of ``radius_m`` centred at the points (..., 2) overlaps an obstacle."""

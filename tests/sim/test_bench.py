@@ -1,0 +1,94 @@
+"""The closed-loop benchmark runs end to end, and the oracle beats straight-to-goal past a blocking wall."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from canonnav.sim.bench import BenchConfig, paper_cameras, preset_config, run_benchmark, setup, summarize
+from canonnav.sim.camera import CameraConfig
+from canonnav.sim.cli import main
+from canonnav.sim.expert import Expert, polyline_length, resample_polyline
+from canonnav.sim.planners import make_planner
+from canonnav.sim.routes import split_subgoals
+from canonnav.sim.worlds import Obstacle, World
+
+CAMERA = CameraConfig(80.0, 10.0, 0.55)
+
+
+@pytest.fixture(scope="module")
+def blocked():
+    """A wall across the direct line (0, 0) -> (8, 0); the route detours around it, then runs straight on."""
+    world = World("outdoor", 0, (-6, 20, -8, 8), (Obstacle("box", 4.0, 0.0, 0.0, 0.2, 3.0, 1.5, "m"),))
+    leg = Expert(world).plan(np.array([0.0, 0.0]), np.array([8.0, 0.0]))
+    first = polyline_length(leg)
+    on = resample_polyline(np.array([[8.0, 0.0], [8.0 + first, 0.0]]), 0.33)
+    return world, np.vstack([leg, on[1:]]), first
+
+
+def test_subgoals_split_at_the_interval(blocked) -> None:
+    _, path, first = blocked
+    subgoals = split_subgoals(path, first)
+    assert len(subgoals) == 2
+    np.testing.assert_allclose(subgoals[0].goal, (8.0, 0.0), atol=1e-6)
+    np.testing.assert_allclose(subgoals[1].goal, (8.0 + first, 0.0), atol=1e-6)
+    assert subgoals[1].start == subgoals[0].respawn and abs(subgoals[0].respawn[2]) < 1e-6
+
+
+def test_oracle_beats_straight_and_respawn_goes_on(blocked) -> None:
+    world, path, first = blocked
+    cfg = BenchConfig(family="outdoor", cameras=(CAMERA,), intervals_m=(first,), routes=1, start_jitter_deg=0.0)
+    context = setup(cfg, need_images=False, world=world, paths=[path])
+    res = run_benchmark(cfg, [make_planner("straight"), make_planner("oracle")], progress=False,
+                        record_episode=False, context=context)
+    summary = summarize(res["results"])
+    key = f"{first:g}m"
+    straight, oracle = summary["straight"][key], summary["oracle"][key]
+    assert oracle["sr"] == 100.0 and oracle["collisions"] == 0
+    # straight-to-goal runs into the wall (one contact event, then stuck until the timeout), is respawned
+    # at the subgoal behind it and reaches the second one
+    assert straight["sr"] == 50.0 and straight["collisions"] == 1
+    first_try = [r for r in res["results"] if r.planner == "straight"][0]
+    assert not first_try.success and first_try.time_s == pytest.approx(cfg.timeout_s(first), abs=0.11)
+
+
+def test_canonnav_planner_runs_in_the_loop(blocked) -> None:
+    world, path, first = blocked
+    cfg = BenchConfig(family="outdoor", cameras=(CAMERA,), intervals_m=(first,), routes=1, resolution=(160, 120),
+                      timeout_base_s=1.0, timeout_factor=0.3)
+    context = setup(cfg, need_images=True, world=world, paths=[path])
+    try:
+        res = run_benchmark(cfg, [make_planner("canonnav", None, threads=2)], progress=False, context=context)
+    finally:
+        context[0].renderer.close()
+    assert len(res["results"]) == 2 and all(np.isfinite(r.distance_m) for r in res["results"])
+    frames = res["episode"]["frames"]
+    assert frames and frames[0].candidates.shape == (30, 16, 2) and frames[0].image.shape == (120, 160, 3)
+
+
+def test_quick_eval_cli_end_to_end(tmp_path, capsys) -> None:
+    out, js = tmp_path / "out", tmp_path / "eval.json"
+    rc = main(["eval", "--family", "outdoor", "--configs", "quick", "--planner", "straight", "oracle",
+               "--json", str(js), "--out", str(out), "--no-progress"])
+    assert rc == 0
+    table = capsys.readouterr().out
+    assert "Outdoor" in table and "straight" in table and "oracle" in table
+    report = json.loads(js.read_text())["families"]["outdoor"]
+    for d in ("6m", "12m", "20m"):
+        assert report["summary"]["oracle"][d]["sr"] >= report["summary"]["straight"][d]["sr"]
+    assert report["summary"]["oracle"]["20m"]["sr"] > report["summary"]["straight"]["20m"]["sr"]
+    for name in ("table.md", "delta_sr_hfov.png", "delta_sr_pitch.png", "episode_outdoor.png"):
+        assert (out / name).stat().st_size > 0
+
+
+def test_presets_and_camera_file(tmp_path, capsys) -> None:
+    cams = paper_cameras("indoor")
+    assert len(cams) == 18 and {c.height_m for c in cams} == {0.45, 0.65}
+    assert preset_config("outdoor", "paper").intervals_m == (6.0, 12.0, 20.0)
+    assert len(preset_config("indoor", "quick").cameras) == 2
+    bad = tmp_path / "cams.json"
+    bad.write_text(json.dumps([{"hfov_deg": 80, "pitch_deg": 95, "height_m": 0.5}]))
+    assert main(["eval", "--planner", "straight", "--cameras", str(bad), "--no-progress"]) == 2
+    assert "cameras[0]" in capsys.readouterr().err

@@ -1,0 +1,90 @@
+"""A rendered ground marker lands on the pixel the runtime camera model predicts.
+
+The reference projection is built here from the robot-frame axes, as in tests/runtime/test_camera_geometry.py
+(independent of sim/camera.py), then moved to the robot's world pose and handed to cv2.projectPoints.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from canonnav.runtime import Camera
+from canonnav.sim.render import WorldRenderer
+from canonnav.sim.worlds import World
+
+W, H = 320, 240
+MARKERS = ((2.5, 0.0, 0.12), (3.5, 0.9, 0.15), (4.5, -1.2, 0.2), (6.0, 0.5, 0.25))
+
+
+def reference_extrinsics(pose, pitch_deg: float, height_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """X_cam = R X_world + t for a camera pitched down by p at height h on a robot at pose (x, y, yaw)."""
+    p = math.radians(pitch_deg)
+    forward = np.array([math.cos(p), 0.0, -math.sin(p)])  # robot frame
+    right = np.array([0.0, -1.0, 0.0])
+    down = np.cross(forward, right)
+    rot_cam_robot = np.stack([right, down, forward])
+    x, y, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    rot_world_robot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    rot = rot_cam_robot @ rot_world_robot.T
+    return rot, -rot @ np.array([x, y, height_m])
+
+
+def projected_disc(marker, pose, camera: Camera) -> tuple[np.ndarray, float]:
+    """Area centroid (2,) and area (px^2) of the marker disc's projected outline."""
+    mx, my, r = marker
+    a = np.linspace(0.0, 2 * math.pi, 720, endpoint=False)
+    ring = np.stack([mx + r * np.cos(a), my + r * np.sin(a), np.full_like(a, 0.001)], -1)
+    rot, t = reference_extrinsics(pose, camera.pitch_deg, camera.height_m)
+    pix, _ = cv2.projectPoints(ring, cv2.Rodrigues(rot)[0], t, camera.K(), None)
+    m = cv2.moments(pix.reshape(-1, 2).astype(np.float32))
+    return np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]]), m["m00"]
+
+
+CAMERAS = [
+    Camera.from_hfov(W, H, 70.0, 0.0, 0.55),
+    Camera.from_hfov(W, H, 90.0, 20.0, 0.75),
+    Camera.from_hfov(W, H, 80.0, 10.0, 0.45),
+    Camera(fx=230.0, fy=215.0, cx=171.3, cy=108.6, pitch_deg=12.0, height_m=0.65, image_size=(W, H)),
+]
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    world = World("outdoor", 0, (-10, 10, -10, 10), (), markers=MARKERS)
+    with WorldRenderer(world, W, H) as r:
+        yield r
+
+
+@pytest.mark.parametrize("camera", CAMERAS, ids=lambda c: f"f{c.fx:.0f}_p{c.pitch_deg:g}_h{c.height_m:g}")
+@pytest.mark.parametrize("pose", [(0.0, 0.0, 0.0), (0.7, -0.4, 0.25)])
+def test_marker_lands_on_predicted_pixel(renderer, camera: Camera, pose) -> None:
+    frame = renderer.render(pose, camera)
+    checked = 0
+    for i, marker in enumerate(MARKERS):
+        centroid, area = projected_disc(marker, pose, camera)
+        if not (8 <= centroid[0] <= W - 8 and 8 <= centroid[1] <= H - 8) or area < 12:
+            continue  # clipped by the border or too small to measure
+        ys, xs = np.nonzero(frame.geom == renderer.geom_id(f"marker{i}"))
+        assert len(xs) > 0.6 * area
+        np.testing.assert_allclose([xs.mean(), ys.mean()], centroid, atol=1.0)
+        red = frame.rgb[ys, xs].astype(int)
+        assert np.mean((red[:, 0] > 150) & (red[:, 1] < 90)) > 0.8  # RGB and segmentation agree
+        checked += 1
+    assert checked >= 2
+
+
+def test_far_ground_edge_row_matches_pitch(renderer) -> None:
+    # The ground plane ends 30 m ahead (bounds + 20 m margin): its edge sits just below the horizon
+    # v = cy - fy tan(pitch), where the reference projection puts it.
+    camera = Camera.from_hfov(W, H, 80.0, 15.0, 0.6)
+    frame = renderer.render((0.0, 0.0, 0.0), camera)
+    first_ground = int(np.argmax(frame.mask[:, W // 2]))
+    rot, t = reference_extrinsics((0.0, 0.0, 0.0), 15.0, 0.6)
+    edge, _ = cv2.projectPoints(np.array([[30.0, 0.0, 0.0]]), cv2.Rodrigues(rot)[0], t, camera.K(), None)
+    assert abs(first_ground - edge[0, 0, 1]) <= 1.0
+    assert edge[0, 0, 1] > camera.cy - camera.fy * math.tan(math.radians(15.0))

@@ -1,0 +1,72 @@
+"""The generator writes a dataset that training.dataset_format reads back, with consistent cameras."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from canonnav.runtime import Camera
+from canonnav.sim.camera import project_points
+from canonnav.sim.cli import main
+from canonnav.sim.generate import GenerateConfig, generate_dataset
+from canonnav.training.dataset_format import Shard, open_dataset
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("simdata")
+    cfg = GenerateConfig(families=("outdoor", "indoor"), worlds=1, cameras_per_world=2, samples_per_camera=4,
+                         seed=3, resolution=(160, 120))
+    info = generate_dataset(cfg, out, progress=False)
+    return out, cfg, info
+
+
+def test_dataset_reads_back_with_consistent_cameras(dataset) -> None:
+    out, cfg, info = dataset
+    ds = open_dataset(out)
+    assert len(ds.shards) == 4 and info["samples"] == 16
+    assert ds.info["generator"]["config"]["seed"] == 3
+    in_view = on_ground = 0
+    for path in ds.shards:
+        shard = Shard(path)
+        assert len(shard) == 4 and shard.footprint.radius_m == 0.25
+        mount = shard.meta["camera"]
+        expected = Camera.from_hfov(160, 120, mount["hfov_deg"], mount["pitch_deg"], mount["height_m"])
+        for i in range(len(shard)):
+            s = shard.sample(i)
+            assert s.image.shape == (120, 160, 3) and s.mask.shape == (120, 160)
+            np.testing.assert_allclose(s.K, expected.K())
+            assert (s.pitch_deg, s.height_m) == (mount["pitch_deg"], mount["height_m"])
+            assert s.mask.any() and not s.mask.all()
+            np.testing.assert_allclose(s.trajectory[0], 0.0, atol=1e-9)  # starts at the robot
+            np.testing.assert_allclose(s.trajectory[-1], s.goal, atol=1e-5)  # ends at the goal
+            # The expert trajectory's visible near part lies on traversable pixels of the mask.
+            cam = Camera(*np.asarray(s.K)[[0, 1, 0, 1], [0, 1, 2, 2]], s.pitch_deg, s.height_m, image_size=(160, 120))
+            near = s.trajectory[(s.trajectory[:, 0] > 0.5) & (np.hypot(*s.trajectory.T) < 3.0)]
+            pix = project_points(np.c_[near, np.zeros(len(near))], (0.0, 0.0, 0.0), cam)
+            ok = np.all(np.isfinite(pix), 1) & np.all((pix >= 0) & (pix < (159.5, 119.5)), 1)
+            uv = np.round(pix[ok]).astype(int)
+            in_view += len(uv)
+            on_ground += int(s.mask[uv[:, 1], uv[:, 0]].sum())
+    assert in_view > 20 and on_ground >= 0.9 * in_view
+
+
+def test_generation_is_reproducible(dataset, tmp_path) -> None:
+    out, cfg, _ = dataset
+    again = tmp_path / "again"
+    generate_dataset(GenerateConfig(**{**cfg.__dict__, "families": ("indoor",)}), again, progress=False)
+    a, b = Shard(out / "shards" / "indoor_w00000_c01.npz"), Shard(again / "shards" / "indoor_w00000_c01.npz")
+    assert a.meta == b.meta
+    for i in range(len(a)):
+        sa, sb = a.sample(i), b.sample(i)
+        np.testing.assert_array_equal(sa.image, sb.image)
+        np.testing.assert_array_equal(sa.trajectory, sb.trajectory)
+
+
+def test_cli_generate_refuses_to_overwrite(dataset, capsys) -> None:
+    out, _, _ = dataset
+    assert main(["generate", "--out", str(out), "--worlds", "1", "--cameras-per-world", "1", "--no-progress"]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert json.loads((out / "dataset.json").read_text())["format"] == "canonnav-dataset"
