@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 from pathlib import Path
@@ -23,6 +24,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="trained weights: a training run dir (exports its latest EMA), a checkpoint dir, "
                         "or a CanonNav state dict (.safetensors/.pt)")
     p.add_argument("--seed", type=int, default=0, help="seed of the random initialisation")
+    p.add_argument("--provenance", type=Path, default=None,
+                   help="JSON file merged into the manifest's provenance (e.g. evaluation results)")
     p.add_argument("--quantize-encoder", action="store_true",
                    help="dynamic INT8 quantization of the encoder's MatMuls (about 2x faster backbone on CPU)")
     p.add_argument("--waypoint-spacing", type=float, default=None, help="metres between waypoints (default 0.33)")
@@ -41,6 +44,8 @@ def run(args: argparse.Namespace) -> int:
     net = build_network(cfg, seed=args.seed, backbone_weights=args.backbone_weights, checkpoint=checkpoint)
     trained = checkpoint is not None
     provenance["backbone_weights"] = str(args.backbone_weights) if args.backbone_weights else None
+    if args.provenance is not None:
+        provenance.update(json.loads(args.provenance.read_text()))
     path = export_model_dir(net, args.out, name=args.name or f"canonnav-{cfg.name}", trained=trained,
                             provenance=provenance, quantize=("encoder",) if args.quantize_encoder else ())
     print(path)

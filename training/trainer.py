@@ -135,7 +135,8 @@ def train(data_root: str | Path, run: str | Path, cfg: ModelConfig, tc: TrainCon
     if rank == 0:
         run.mkdir(parents=True, exist_ok=True)
         summary = {"root": str(Path(data_root).resolve()), "samples": len(dataset),
-                   "shards": len(dataset.index.shards), "info": dataset.index.info.get("description", "")}
+                   "shards": len(dataset.index.shards), "info": dataset.index.info.get("description", ""),
+                   "generator": dataset.index.info.get("generator", {}).get("config")}
         (run / "config.json").write_text(json.dumps(
             {"model": cfg.to_dict(), "train": asdict(tc), "data_summary": summary}, indent=2, default=str))
     objective = Objective(net, tc.objective, grid)
