@@ -23,6 +23,7 @@ DISTORTED, DISTORTED_CAMERA = EXAMPLES / "low_wide_distorted.png", EXAMPLES / "l
 MANIFEST = json.loads((default_model_dir() / "manifest.json").read_text())
 B, N = MANIFEST["num_candidates"], MANIFEST["num_waypoints"]
 CANON = MANIFEST["canonical_camera"]
+DEFAULT_TRAINED = MANIFEST["trained"]
 STAGES = ["canonicalize", "encoder", "sor_head", *(f"denoise_{j}" for j in range(10)), "denoise_all",
           "traversability", "selection", "total"]
 
@@ -53,13 +54,16 @@ def test_plan_example(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     assert 0 <= result["selected"] < B
     assert result["path"] == result["candidates"][result["selected"]]
     assert set(result["model"]) == {"name", "schema_version", "manifest_sha256", "trained"}
-    assert result["model"]["trained"] is False and len(result["model"]["manifest_sha256"]) == 64
+    assert result["model"]["trained"] is DEFAULT_TRAINED and len(result["model"]["manifest_sha256"]) == 64
     assert set(STAGES) - {"denoise_all"} == set(result["timings_ms"])
     assert json.loads(out_json.read_text()) == result
     image = cv2.imread(str(viz))
     assert image is not None and image.shape == (2 * CANON["height"], 2 * CANON["width"], 3)
     warnings = [line for line in err.splitlines() if "untrained" in line]
-    assert len(warnings) == 1 and warnings[0].startswith("canonnav: warning:")
+    if DEFAULT_TRAINED:
+        assert warnings == []
+    else:
+        assert len(warnings) == 1 and warnings[0].startswith("canonnav: warning:")
 
 
 def test_flags_equal_camera_file(capsys: pytest.CaptureFixture[str]) -> None:

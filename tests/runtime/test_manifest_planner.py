@@ -24,7 +24,7 @@ def model_copy(tmp_path):
 def test_default_manifest_verifies():
     m = load_manifest(default_model_dir())
     assert m["schema_version"] == 1 and set(m["graphs"]) == {"encoder", "sor_head", "denoiser", "traversability"}
-    assert len(m.sha256) == 64 and m.summary()["trained"] is False
+    assert len(m.sha256) == 64 and m.summary()["trained"] is m["trained"]
 
 
 def test_corrupted_graph_is_refused(model_copy):
@@ -63,9 +63,13 @@ def test_no_manifest_and_bad_json(tmp_path):
         load_manifest(tmp_path)
 
 
-def test_untrained_model_warns():
+def test_untrained_model_warns(model_copy):
+    path = model_copy / "manifest.json"
+    data = json.loads(path.read_text())
+    data["trained"] = False  # the manifest's own sha is not pinned; only the graphs' are
+    path.write_text(json.dumps(data))
     with pytest.warns(UntrainedModelWarning, match="untrained"):
-        Planner.load(warmup=False)
+        Planner.load(model_copy, warmup=False)
 
 
 def test_unknown_provider_is_refused():

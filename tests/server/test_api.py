@@ -50,8 +50,8 @@ def test_plan_example(client: TestClient, example_png: bytes, example_form: dict
     assert set(out["timings_ms"]) == STAGES
     assert set(out["server_timings_ms"]) == {"queue_wait", "decode"}
     assert out["model"] == {"name": MANIFEST["name"], "schema_version": MANIFEST["schema_version"],
-                            "manifest_sha256": MANIFEST.sha256, "trained": False}
-    assert "untrained" in out["warning"]
+                            "manifest_sha256": MANIFEST.sha256, "trained": MANIFEST["trained"]}
+    assert (out["warning"] is None) if MANIFEST["trained"] else ("untrained" in out["warning"])
 
 
 def test_plan_matches_direct_call(client: TestClient, default_planner, example_png: bytes,

@@ -35,6 +35,8 @@ BLOCK = textwrap.dedent("""
 """)
 
 
+DEFAULT = json.loads((default_model_dir() / "manifest.json").read_text())
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -70,11 +72,11 @@ def test_serve_plans_over_http(example_png: bytes, example_form: dict[str, str])
         wait_ready(proc, url)
         with httpx.Client(base_url=url, timeout=30) as client:
             assert client.get("/healthz").json() == {"status": "ok"}
-            assert client.get("/v1/model").json()["name"] == "canonnav-tiny-untrained"
+            assert client.get("/v1/model").json()["name"] == DEFAULT["name"]
             r = client.post("/v1/plan", files={"image": ("scene.png", example_png, "image/png")}, data=example_form)
             assert r.status_code == 200, r.text
             out = r.json()
-            assert np.asarray(out["candidates"]).shape[1:] == (16, 2) and out["model"]["trained"] is False
+            assert np.asarray(out["candidates"]).shape[1:] == (16, 2) and out["model"]["trained"] is DEFAULT["trained"]
             bad = client.post("/v1/plan", files={"image": ("scene.png", example_png, "image/png")},
                               data={**example_form, "pitch_deg": "85"})
             assert bad.status_code == 422 and bad.json()["field"] == "pitch_deg"
@@ -84,7 +86,7 @@ def test_serve_plans_over_http(example_png: bytes, example_form: dict[str, str])
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0, err
-    assert "untrained" in err  # the warning is logged once at startup
+    assert ("untrained" in err) is not DEFAULT["trained"]  # an untrained model's warning, once at startup
     assert "1 plan slot(s), queue 3" in err  # flags and CANONNAV_* variables both reached the settings
 
 
