@@ -23,11 +23,12 @@ def build_network(config: str | ModelConfig = "tiny", *, seed: int = 0, backbone
                   checkpoint: str | Path | None = None) -> CanonNav:
     """A network in eval mode: random init from ``seed``, official backbone weights, or a full checkpoint.
 
-    ``checkpoint`` is a CanonNav state dict (``.safetensors`` or a torch file), LoRA keys included.
+    ``checkpoint`` is a CanonNav state dict (``.safetensors`` or a torch file); whether it carries LoRA
+    adapters (``lora_`` keys) or a fully trained backbone (``--backbone scratch``) is read from its keys.
     """
     cfg = get_config(config) if isinstance(config, str) else config
     torch.manual_seed(seed)
-    net = CanonNav(cfg, backbone_weights=backbone_weights)
+    state = None
     if checkpoint is not None:
         path = Path(checkpoint)
         if path.suffix == ".safetensors":
@@ -36,7 +37,10 @@ def build_network(config: str | ModelConfig = "tiny", *, seed: int = 0, backbone
             state = load_file(str(path))
         else:
             state = torch.load(path, map_location="cpu", weights_only=True)
-        _load_checkpoint(net, state, path)
+    lora = state is None or any("lora_" in k for k in state)
+    net = CanonNav(cfg, backbone_weights=backbone_weights, lora=lora)
+    if state is not None:
+        _load_checkpoint(net, state, Path(checkpoint))
     return net.eval()
 
 

@@ -77,6 +77,12 @@ def test_ablation_switches_train(labelled, tmp_path, flags):
     assert len(rows) == 2 and all(np.isfinite(float(r["total"])) for r in rows)
     cfg = json.loads((run / "config.json").read_text())
     assert cfg["model"]["canonicalize"] is ("--no-canonicalization" not in flags)
+    if "scratch" in flags:  # a checkpoint without LoRA adapters exports too
+        from canonnav.export.model_dir import build_network, resolve_checkpoint
+
+        weights, model_cfg, _ = resolve_checkpoint(run)
+        net = build_network(model_cfg, checkpoint=weights)
+        assert not net.encoder.backbone.has_lora
 
 
 def test_two_process_gloo_training(labelled, tmp_path):
