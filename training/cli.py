@@ -36,6 +36,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--checkpoint-every", type=int, default=0, help="steps (0: every epoch)")
     p.add_argument("--log-every", type=int, default=10)
     p.add_argument("--waypoint-spacing", type=float, default=None, help="metres (default 0.33)")
+    p.add_argument("--min-camera-height", type=float, default=None,
+                   help="lowest camera height the diffusion range covers (sets the trajectory scale; default 0.15 m)")
     g = p.add_argument_group("backbone")
     g.add_argument("--backbone", choices=("lora", "scratch"), default="lora",
                    help="lora: DINOv3 frozen + LoRA (pretrained with --backbone-weights); scratch: train it all")
@@ -54,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
     overrides: dict = {"canonicalize": not args.no_canonicalization}
     if args.waypoint_spacing is not None:
         overrides["waypoint_spacing_m"] = args.waypoint_spacing
+    if args.min_camera_height is not None:
+        overrides["min_camera_height_m"] = args.min_camera_height
     cfg = get_config(args.config, **overrides)
     objective = ObjectiveConfig(embodiment=EmbodimentParams(d_robot=args.d_robot, d_safe=args.d_safe),
                                 safety=not args.no_safety, progress=not args.no_progress)
