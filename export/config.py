@@ -86,7 +86,11 @@ class ModelConfig:
     waypoint_spacing_m: float = 0.33
     # Fixed scaling of height-normalized waypoints for unit-noise diffusion: z = (tau~ - center) / scale,
     # clipped to [-1, 1]. scale = N * spacing / min_height covers robots down to min_height metres.
-    min_camera_height_m: float = 0.15
+    # 0.4 m, measured: with 0.15 m (scale 35.2) real trajectories used |z| < ~0.3 of the range, and the
+    # sampler's fixed-small posterior noise (std 0.14 at t = 1, ~3 m at h = 0.6) left the candidates
+    # jagged (min-ADE 3.31 m vs 1.16 m at scale 10.6, same data and step). At 0.4 m, 3 % of the generated
+    # demonstrations (cameras below 0.4 m) have far waypoints clipped; all benchmark cameras fit.
+    min_camera_height_m: float = 0.4
     num_diffusion_steps: int = 10
     beta_schedule: str = "squaredcos_cap_v2"
     clip_sample_range: float = 1.0
@@ -120,8 +124,9 @@ class ModelConfig:
 
     @property
     def trajectory_scale(self) -> float:
-        """Height-normalized units per unit of diffusion space."""
-        return self.num_waypoints * self.waypoint_spacing_m / self.min_camera_height_m
+        """Height-normalized units (metres for a no-canonicalization model) per unit of diffusion space."""
+        reach = self.num_waypoints * self.waypoint_spacing_m  # longest trajectory, metres
+        return reach / self.min_camera_height_m if self.canonicalize else reach
 
     @property
     def feature_grid(self) -> tuple[int, int]:

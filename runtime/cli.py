@@ -7,7 +7,7 @@
     canonnav export --out DIR ...          (needs the export extra: torch)
     canonnav serve [--model DIR] [--host 127.0.0.1] [--port 8000] [--threads N] [--max-concurrency K]
                                            (needs the server extra: FastAPI + uvicorn)
-    canonnav train | labels | validate | labels-picture ...   (the train extra)
+    canonnav train | labels | validate | labels-picture | evaluate ...   (the train extra)
     canonnav sim generate | eval ...                          (the sim extra)
 
 User errors (bad camera values, unreadable files, a broken model directory) exit with status 2 and
@@ -266,6 +266,7 @@ DELEGATED = {
     "labels": ("canonnav.training.labels_cli", "train", "compute pseudo-labels of a dataset"),
     "validate": ("canonnav.training.validate", "train", "report every bad sample of a dataset"),
     "labels-picture": ("canonnav.training.picture", "train", "draw a sample's pseudo-labels (Fig. S3)"),
+    "evaluate": ("canonnav.training.evaluate", "train", "open-loop accuracy of a model on a dataset"),
     "sim": ("canonnav.sim.cli", "sim", "simulator: generate demonstrations, closed-loop benchmark"),
 }
 

@@ -279,7 +279,8 @@ def test_config_dict_round_trip(name):
 
 
 def test_trajectory_scale():
-    assert TINY.trajectory_scale == pytest.approx(16 * 0.33 / 0.15)
+    assert TINY.trajectory_scale == pytest.approx(16 * 0.33 / 0.4)
+    assert get_config("tiny", canonicalize=False).trajectory_scale == pytest.approx(16 * 0.33)  # metric
     cfg = get_config("tiny", num_waypoints=8, waypoint_spacing_m=0.5, min_camera_height_m=0.25)
     assert cfg.trajectory_scale == pytest.approx(8 * 0.5 / 0.25)
 
