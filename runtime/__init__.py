@@ -4,7 +4,7 @@ from .camera import Camera
 from .canonicalize import canonicalize
 from .geometry import path_to_current_frame
 from .manifest import ModelError
-from .planner import Plan, Planner, UntrainedModelWarning
+from .planner import CameraRangeWarning, Plan, Planner, UntrainedModelWarning
 
-__all__ = ["Camera", "ModelError", "Plan", "Planner", "UntrainedModelWarning", "canonicalize",
+__all__ = ["Camera", "CameraRangeWarning", "ModelError", "Plan", "Planner", "UntrainedModelWarning", "canonicalize",
            "path_to_current_frame"]

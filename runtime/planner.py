@@ -24,13 +24,17 @@ from .manifest import Manifest, ModelError, load_manifest
 from .sampler import DiffusionSampler, TrajectoryNormalization
 from .selection import SelectionParams, select_path
 
-__all__ = ["Plan", "Planner", "UntrainedModelWarning"]
+__all__ = ["CameraRangeWarning", "Plan", "Planner", "UntrainedModelWarning"]
 
 log = logging.getLogger(__name__)
 
 
 class UntrainedModelWarning(UserWarning):
     """The loaded model's manifest says ``trained: false``: its plans are not meaningful."""
+
+
+class CameraRangeWarning(UserWarning):
+    """The camera is mounted lower than the model's ``min_camera_height_m``: its trajectories are shortened."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -121,6 +125,7 @@ class Planner:
         self.num_candidates = int(m["num_candidates"])
         self.sampler = DiffusionSampler.from_manifest(m["diffusion"])
         self.normalization = TrajectoryNormalization.from_manifest(m["trajectory_normalization"])
+        self.min_camera_height_m = float(m["trajectory_normalization"].get("min_camera_height_m", 0.0))
         self.selection = SelectionParams.from_manifest(m["selection"])
         self.sessions = {name: _session(manifest.graph_path(name), self.providers, threads) for name in m["graphs"]}
         self._check_io()
@@ -152,6 +157,19 @@ class Planner:
             want = ([i["name"] for i in entry["inputs"]], [o["name"] for o in entry["outputs"]])
             if got != want:
                 raise ModelError(f"{entry['file']}: graph inputs/outputs {got} differ from the manifest {want}")
+
+    def range_warning(self, camera: Camera) -> str | None:
+        """Why this camera is outside the model's range, or None.
+
+        Height-normalized waypoints live in a fixed diffusion range (manifest ``trajectory_normalization``):
+        below ``min_camera_height_m`` the farthest representable waypoint, clip * scale * height, is nearer
+        than the model's N * spacing, so long trajectories come out shortened (never silently: plan() warns).
+        """
+        reach = float(np.min(self.sampler.clip * self.normalization.scale)) * camera.height_m
+        if not self.canonicalizes or camera.height_m >= self.min_camera_height_m or not np.isfinite(reach):
+            return None
+        return (f"camera height_m {camera.height_m:g} is below the model's min_camera_height_m "
+                f"{self.min_camera_height_m:g}: waypoints beyond {reach:.2f} m per axis cannot be represented")
 
     def warmup(self) -> None:
         c = self.canonical
@@ -205,6 +223,8 @@ class Planner:
 
         canon, valid = self.canonicalize(image_rgb, camera)
         lap("canonicalize")
+        if (why := self.range_warning(camera)) is not None:
+            warnings.warn(why, CameraRangeWarning, stacklevel=2)
         h = camera.height_m if self.canonicalizes else 1.0  # Eq. 4 scale; metric for the ablation
         g_tilde = goal_to_canonical(goal, h).astype(np.float32)[None]  # (1, 2), Eq. 4
         f_image, f_cond = self._run("encoder", {"image": canon[None], "goal": g_tilde})

@@ -99,6 +99,6 @@ async def plan(form: Annotated[PlanForm, Form(media_type="multipart/form-data")]
         (form.goal_x, form.goal_y), previous, form.seed)
     service.metrics.observe_plan(result.timings_ms, waited_s, decode_s)
     out = result.to_dict(include_candidates=form.include_candidates)
-    out.update(model=service.model_block(), warning=service.warning(),
+    out.update(model=service.model_block(), warning=service.warning(camera),
                server_timings_ms={"queue_wait": round(waited_s * 1e3, 3), "decode": round(decode_s * 1e3, 3)})
     return out

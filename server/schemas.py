@@ -109,7 +109,8 @@ class PlanResponse(BaseModel):
     reach_points: list[list[float]] | None = Field(None, description="(B, 2) expected reach points")
     scores: ScoreComponents | None = None
     model: ModelBlock
-    warning: str | None = Field(None, description="set when the model is untrained (plans not meaningful)")
+    warning: str | None = Field(None, description="set when the model is untrained (plans not meaningful) or the camera is mounted "
+                                   "below the model's min_camera_height_m (long trajectories shortened)")
 
 
 class Health(BaseModel):

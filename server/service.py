@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 from fastapi import Request
 
-from canonnav.runtime import Plan, Planner
+from canonnav.runtime import Camera, Plan, Planner
 
 from .concurrency import PlanLimiter
 from .errors import ApiError
@@ -43,11 +43,15 @@ class Service:
         return {"name": m["name"], "schema_version": m["schema_version"], "manifest_sha256": m.sha256,
                 "trained": self.planner.trained}
 
-    def warning(self) -> str | None:
-        if self.planner.trained:
-            return None
-        return (f"model {self.planner.manifest['name']!r} is untrained (manifest trained: false): "
-                "its plans are not meaningful")
+    def warning(self, camera: Camera | None = None) -> str | None:
+        """Untrained model and/or a camera below the model's height range (``Planner.range_warning``)."""
+        parts = []
+        if not self.planner.trained:
+            parts.append(f"model {self.planner.manifest['name']!r} is untrained (manifest trained: false): "
+                         "its plans are not meaningful")
+        if camera is not None and (why := self.planner.range_warning(camera)) is not None:
+            parts.append(why)
+        return "; ".join(parts) or None
 
 
 def get_service(request: Request) -> Service:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from canonnav.models import default_model_dir
-from canonnav.runtime import Camera, ModelError, Planner, UntrainedModelWarning
+from canonnav.runtime import Camera, CameraRangeWarning, ModelError, Planner, UntrainedModelWarning
 from canonnav.runtime.manifest import load_manifest
 
 
@@ -70,6 +70,24 @@ def test_untrained_model_warns(model_copy):
     path.write_text(json.dumps(data))
     with pytest.warns(UntrainedModelWarning, match="untrained"):
         Planner.load(model_copy, warmup=False)
+
+
+def test_camera_below_the_model_range_warns(default_planner, example_image):
+    m = default_planner.manifest
+    h_min = m["trajectory_normalization"]["min_camera_height_m"]
+    scale = m["trajectory_normalization"]["scale"][0]
+    clip = m["diffusion"]["clip_sample_range"]
+    low = Camera(500.0, 500.0, 320.0, 240.0, pitch_deg=10.0, height_m=h_min / 2)
+    reach = clip * scale * h_min / 2  # the farthest representable coordinate, metres
+    assert f"{reach:.2f} m" in default_planner.range_warning(low)
+    with pytest.warns(CameraRangeWarning, match=f"height_m {h_min / 2:g} is below"):
+        plan = default_planner.plan(example_image, low, (4.0, -1.0), seed=0)
+    assert np.abs(plan.candidates).max() <= reach * (1 + 1e-6)  # the limit the warning names is the real one
+    ok = Camera(500.0, 500.0, 320.0, 240.0, pitch_deg=10.0, height_m=h_min)
+    assert default_planner.range_warning(ok) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", CameraRangeWarning)
+        default_planner.plan(example_image, ok, (4.0, -1.0), seed=0)
 
 
 def test_unknown_provider_is_refused():

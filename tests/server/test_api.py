@@ -54,6 +54,14 @@ def test_plan_example(client: TestClient, example_png: bytes, example_form: dict
     assert (out["warning"] is None) if MANIFEST["trained"] else ("untrained" in out["warning"])
 
 
+def test_low_camera_is_flagged_in_the_warning(client: TestClient, example_png: bytes,
+                                               example_form: dict[str, str]) -> None:
+    h_min = MANIFEST["trajectory_normalization"]["min_camera_height_m"]
+    r = post_plan(client, example_png, {**example_form, "height_m": str(h_min / 2)})
+    assert r.status_code == 200, r.text
+    assert f"below the model's min_camera_height_m {h_min:g}" in r.json()["warning"]
+
+
 def test_plan_matches_direct_call(client: TestClient, default_planner, example_png: bytes,
                                   example_form: dict[str, str]) -> None:
     """Same image, camera, goal and seed: the HTTP plan is the direct Planner.plan result."""
