@@ -37,7 +37,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--log-every", type=int, default=10)
     p.add_argument("--waypoint-spacing", type=float, default=None, help="metres (default 0.33)")
     p.add_argument("--min-camera-height", type=float, default=None,
-                   help="lowest camera height the diffusion range covers (sets the trajectory scale; default 0.15 m)")
+                   help="lowest camera height the diffusion range covers (sets the trajectory scale; default 0.4 m)")
+    p.add_argument("--diffusion-draws", type=int, default=1, metavar="R",
+                   help="(k, noise) draws per image for the denoiser terms (default 1; 8 trains the denoiser "
+                        "~8x faster per step on CPU, where the encoder dominates the step time)")
     g = p.add_argument_group("backbone")
     g.add_argument("--backbone", choices=("lora", "scratch"), default="lora",
                    help="lora: DINOv3 frozen + LoRA (pretrained with --backbone-weights); scratch: train it all")
@@ -60,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
         overrides["min_camera_height_m"] = args.min_camera_height
     cfg = get_config(args.config, **overrides)
     objective = ObjectiveConfig(embodiment=EmbodimentParams(d_robot=args.d_robot, d_safe=args.d_safe),
-                                safety=not args.no_safety, progress=not args.no_progress)
+                                safety=not args.no_safety, progress=not args.no_progress,
+                                diffusion_draws=args.diffusion_draws)
     tc = TrainConfig(
         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, lr_lora=args.lr_lora,
         backbone=args.backbone, backbone_weights=str(args.backbone_weights) if args.backbone_weights else None,

@@ -27,6 +27,14 @@ class ObjectiveConfig:
     safety: bool = True  # S: L_coll + L_trav
     progress: bool = True  # P: L_pred + L_neg + L_cons
     min_abar: float = 0.01  # estimate-based terms (coll, trav, cons, smooth) skip steps with abar_k below this
+    # Diffusion draws per image: each image's f_cond is denoised at R independent (k, eps) draws. The
+    # encoder's forward + backward is ~90 % of a tiny-config step on CPU and the denoiser ~6 %, so R = 8 gives
+    # the denoiser 8x the training signal for ~20 % more step time. R = 1 is the plain objective.
+    diffusion_draws: int = 1
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.diffusion_draws, int) and self.diffusion_draws >= 1):
+            raise ValueError(f"diffusion_draws must be an integer >= 1, got {self.diffusion_draws!r}")
 
     def effective_weights(self) -> L.LossWeights:
         w = self.weights
@@ -65,15 +73,18 @@ class Objective(nn.Module):
         net = self.net
         mcfg = net.cfg
         f_image, f_cond = net.encoder(batch["image"], batch["goal"])
-        b = f_cond.shape[0]
+        n_img = f_cond.shape[0]
+        rep = torch.arange(n_img, device=f_cond.device).repeat(self.cfg.diffusion_draws)  # (B R,) image of a draw
+        b = len(rep)
         abar = self.alphas_cumprod
-        # --- diffusion (L_diff) and the denoised estimate (Eq. 6) ---
-        x0 = (batch["waypoints"] / mcfg.trajectory_scale).clamp(-mcfg.clip_sample_range, mcfg.clip_sample_range)
+        # --- diffusion (L_diff) and the denoised estimate (Eq. 6), R draws per image ---
+        x0 = (batch["waypoints"][rep] / mcfg.trajectory_scale).clamp(-mcfg.clip_sample_range,
+                                                                      mcfg.clip_sample_range)
         k = torch.randint(0, len(abar), (b,), generator=generator, device=x0.device)
         eps = torch.randn(x0.shape, generator=generator, device=x0.device)
         a = abar[k][:, None, None]
         x_k = a.sqrt() * x0 + (1 - a).sqrt() * eps
-        eps_pred = net.denoiser(x_k, k, f_cond)
+        eps_pred = net.denoiser(x_k, k, f_cond[rep])
         # Eq. 6, clipped to the sample range as the sampler does at inference: at k = T-1 the squared-cosine
         # schedule has abar ~ 2e-5, so the raw estimate amplifies the noise-prediction error ~200x.
         x0_hat = L.denoised_estimate(x_k, eps_pred, abar, k).clamp(-mcfg.clip_sample_range, mcfg.clip_sample_range)
@@ -83,7 +94,7 @@ class Objective(nn.Module):
         # k = T-1 of the squared-cosine schedule, abar ~ 2e-5, whose estimate amplifies errors ~200x).
         use = abar[k] >= self.cfg.min_abar
         emb, sh = self.cfg.embodiment, self.cfg.sharpness
-        sub = {key: batch[key][use] for key in ("scale", "yaw", "flip", "sdf", "coll", "valid")}
+        sub = {key: batch[key][rep][use] for key in ("scale", "yaw", "flip", "sdf", "coll", "valid")}
         p_use = p_hat[use]
         if p_use.shape[0] == 0:
             zero = p_hat.sum() * 0.0
@@ -98,7 +109,7 @@ class Objective(nn.Module):
                 in_view = _in_valid_pixels(uv, in_view, sub["valid"])
                 unknown = cell_value(self.grid, sub["coll"], metric) < 0
                 targets = L.traversability_targets(sdf_wp, unknown, in_view, emb.d_robot, mcfg.trav_out_of_view)
-            q = net.traversability(p_use.detach(), f_image[use].detach())  # stop-gradient: trains the head only
+            q = net.traversability(p_use.detach(), f_image[rep][use].detach())  # stop-gradient: trains the head only
             terms["trav"] = L.traversability_loss(q, targets)
             # L_smooth on the diffusion-space estimate (tau~ / scale). The paper leaves its units open; taken on
             # tau~ (up to ~35 units) at lambda 0.05 it outweighed L_diff 12:1 at init and drove L_diff up.
@@ -109,7 +120,7 @@ class Objective(nn.Module):
         mu_m = inverse_augment((mu * batch["scale"][:, None])[:, None, :], batch["yaw"], batch["flip"])[:, 0]
         # yaw <= 15 deg: the axis-aligned sigma is kept in the un-augmented frame (exact without yaw)
         terms["neg"] = L.sor_negative_loss(mu_m, sigma * batch["scale"][:, None], batch["coll"], self.grid)
-        terms["cons"] = (L.sor_consistency_loss(p_use, mu[use], sigma[use], sh.rho) if p_use.shape[0]
+        terms["cons"] = (L.sor_consistency_loss(p_use, mu[rep][use], sigma[rep][use], sh.rho) if p_use.shape[0]
                          else mu.sum() * 0.0)
         total, _ = L.total_loss(terms, self.weights)
         return total, {name: float(v.detach()) for name, v in terms.items()} | {"total": float(total.detach())}

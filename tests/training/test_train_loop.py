@@ -99,3 +99,43 @@ def test_two_process_gloo_training(labelled, tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     assert len(_rows(run)) == 2  # only rank 0 logs
     assert (run / "latest.json").is_file()
+
+
+@pytest.mark.parametrize("draws", [1, 3])
+def test_diffusion_draws_objective_matches_an_independent_computation(labelled, draws):
+    """R (k, eps) draws per image: L_diff is the MSE over all B R draws of the images repeated R times."""
+    from torch.utils.data import DataLoader
+
+    from canonnav.export.config import get_config
+    from canonnav.export.model_dir import build_network
+    from canonnav.export.schedule import ddpm_schedule
+    from canonnav.training.data import TrainingDataset
+    from canonnav.training.objective import Objective, ObjectiveConfig
+    from canonnav.training.trainer import _grid
+
+    cfg = get_config("tiny")
+    dataset = TrainingDataset(labelled, cfg)
+    batch = next(iter(DataLoader(dataset, batch_size=3)))
+    net = build_network(cfg, seed=0).eval()
+    objective = Objective(net, ObjectiveConfig(diffusion_draws=draws), _grid(dataset))
+    _, terms = objective(batch, generator=torch.Generator().manual_seed(7))
+    assert all(np.isfinite(v) for v in terms.values())
+    # the same draws by hand
+    gen = torch.Generator().manual_seed(7)
+    abar = torch.tensor(ddpm_schedule(cfg.num_diffusion_steps, cfg.beta_schedule)["alphas_cumprod"],
+                        dtype=torch.float32)
+    with torch.no_grad():
+        _, f_cond = net.encoder(batch["image"], batch["goal"])
+        x0 = torch.cat([batch["waypoints"]] * draws) / cfg.trajectory_scale
+        k = torch.randint(0, len(abar), (3 * draws,), generator=gen)
+        eps = torch.randn(x0.shape, generator=gen)
+        a = abar[k][:, None, None]
+        eps_pred = net.denoiser(a.sqrt() * x0.clamp(-1, 1) + (1 - a).sqrt() * eps, k, torch.cat([f_cond] * draws))
+    assert terms["diff"] == pytest.approx(float(((eps_pred - eps) ** 2).mean()), rel=1e-5)
+
+
+def test_diffusion_draws_is_validated():
+    from canonnav.training.objective import ObjectiveConfig
+
+    with pytest.raises(ValueError, match="diffusion_draws must be an integer >= 1, got 0"):
+        ObjectiveConfig(diffusion_draws=0)
