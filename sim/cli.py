@@ -3,6 +3,7 @@
     canonnav sim eval --family outdoor indoor --configs quick --planner straight oracle [--json OUT]
     canonnav sim eval --model models/default --family outdoor --configs paper --planner canonnav \\
                       --seeds 3 --out bench_out [--cameras cams.json] [--threads 2]
+    canonnav sim report canon.json twin.json baselines.json --out report/    (merge runs split over processes)
     canonnav sim generate --out data/sim --worlds 40 --cameras-per-world 8 --family outdoor indoor --seed 0 \\
                           [--samples-per-camera 32] [--resolution 320x240] [--workers 2]
 
@@ -70,6 +71,10 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     e.add_argument("--out", type=Path, default=None,
                    help="folder for table.md, delta_sr_hfov.png, delta_sr_pitch.png, episode_<family>.png")
     e.add_argument("--no-progress", action="store_true")
+    r = sub.add_parser("report", help="merge eval --json files (e.g. runs split over processes) into one report")
+    r.add_argument("json_files", type=Path, nargs="+", metavar="EVAL.json")
+    r.add_argument("--out", type=Path, default=None, help="folder for table.md, delta_sr_hfov.png, delta_sr_pitch.png")
+    r.add_argument("--json", type=Path, default=None, help="write the merged summary and results")
     g = sub.add_parser("generate", help="write a demonstration dataset (canonnav-dataset v1)")
     g.add_argument("--out", type=Path, required=True)
     g.add_argument("--worlds", type=_positive, required=True, help="worlds per family")
@@ -123,7 +128,7 @@ def _planners(args: argparse.Namespace) -> list:
 
 def _eval(args: argparse.Namespace) -> int:
     from .bench import preset_config, run_benchmark, sr_by, summarize
-    from .report import draw_episode_strip, format_table, markdown_table, plot_delta_sr
+    from .report import draw_episode_strip
 
     cameras, planners = _cameras(args.cameras), _planners(args)
     summaries, by_hfov, by_pitch, report = {}, {}, {}, {"families": {}}
@@ -142,16 +147,60 @@ def _eval(args: argparse.Namespace) -> int:
         if args.out is not None and res["episode"]["frames"]:
             cam = cfg.cameras[0].camera(*cfg.resolution)
             draw_episode_strip(res["episode"], res["world"], cam, args.out / f"episode_{family}.png")
+    _write_report(args, summaries, by_hfov, by_pitch, report)
+    return 0
+
+
+def _write_report(args: argparse.Namespace, summaries: dict, by_hfov: dict, by_pitch: dict, report: dict) -> None:
+    from .report import format_table, markdown_table, plot_delta_sr
+
     print(format_table(summaries))
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "table.md").write_text(markdown_table(summaries) + "\n")
         plot_delta_sr(by_hfov, "hfov_deg", args.out / "delta_sr_hfov.png")
         plot_delta_sr(by_pitch, "pitch_deg", args.out / "delta_sr_pitch.png")
-        print(f"wrote {args.out}/table.md, delta_sr_hfov.png, delta_sr_pitch.png, episode_<family>.png")
+        print(f"wrote {args.out}/table.md, delta_sr_hfov.png, delta_sr_pitch.png")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report, indent=1) + "\n")
+
+
+def _report(args: argparse.Namespace) -> int:
+    """Merge the results of several ``eval --json`` files; a family's benchmark settings must agree."""
+    from .bench import SubgoalResult, sr_by, summarize
+
+    merged: dict[str, dict[str, Any]] = {}
+    for path in args.json_files:
+        try:
+            families = json.loads(path.read_text())["families"]
+        except OSError as exc:
+            raise CliError(f"{path}: {exc.strerror}") from None
+        except (json.JSONDecodeError, KeyError, TypeError):
+            raise CliError(f"{path}: not a canonnav sim eval --json file") from None
+        for family, block in families.items():
+            if family not in merged:
+                merged[family] = {"config": block["config"], "wall_s": 0.0, "results": [], "sources": []}
+            m = merged[family]
+            diff = sorted(k for k in set(m["config"]) | set(block["config"])
+                          if k not in ("preset",) and m["config"].get(k) != block["config"].get(k))
+            if diff:
+                raise CliError(f"{path}: {family} benchmark settings differ from {m['sources'][0]} in {diff}")
+            m["wall_s"] += float(block.get("wall_s", 0.0))
+            m["results"] += block["results"]
+            m["sources"].append(str(path))
+    summaries, by_hfov, by_pitch, report = {}, {}, {}, {"families": {}}
+    for family, m in merged.items():
+        rows = [SubgoalResult(**r) for r in m["results"]]
+        keys = [(r.planner, r.camera, r.interval_m, r.route, r.index, r.seed) for r in rows]
+        if len(set(keys)) != len(keys):
+            dup = next(k for k in keys if keys.count(k) > 1)
+            raise CliError(f"{family}: the same case is in more than one file (planner {dup[0]!r}, camera "
+                           f"{dup[1]}, interval {dup[2]:g} m); rename one planner's row or drop a file")
+        summaries[family] = summarize(rows)
+        by_hfov[family], by_pitch[family] = sr_by(rows, "hfov_deg"), sr_by(rows, "pitch_deg")
+        report["families"][family] = {**m, "summary": summaries[family]}
+    _write_report(args, summaries, by_hfov, by_pitch, report)
     return 0
 
 
@@ -175,7 +224,7 @@ def run(args: argparse.Namespace) -> int:
     """Execute parsed ``canonnav sim`` arguments; a user error prints one line and returns 2."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
-        return _eval(args) if args.sim_command == "eval" else _generate(args)
+        return {"eval": _eval, "report": _report, "generate": _generate}[args.sim_command](args)
     except CliError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2

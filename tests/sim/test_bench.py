@@ -92,3 +92,32 @@ def test_presets_and_camera_file(tmp_path, capsys) -> None:
     bad.write_text(json.dumps([{"hfov_deg": 80, "pitch_deg": 95, "height_m": 0.5}]))
     assert main(["eval", "--planner", "straight", "--cameras", str(bad), "--no-progress"]) == 2
     assert "cameras[0]" in capsys.readouterr().err
+
+
+def test_report_merges_runs_split_over_processes(tmp_path, capsys) -> None:
+    """Two eval runs (one planner each) merge into the same summary one run of both planners gives."""
+    both, a, b = tmp_path / "both.json", tmp_path / "a.json", tmp_path / "b.json"
+    common = ["eval", "--family", "indoor", "--configs", "quick", "--no-progress"]
+    assert main([*common, "--planner", "straight", "oracle", "--json", str(both)]) == 0
+    assert main([*common, "--planner", "straight", "--json", str(a)]) == 0
+    assert main([*common, "--planner", "oracle", "--json", str(b)]) == 0
+    capsys.readouterr()
+    out, merged = tmp_path / "report", tmp_path / "merged.json"
+    assert main(["report", str(a), str(b), "--out", str(out), "--json", str(merged)]) == 0
+    text = capsys.readouterr().out
+    assert "straight" in text and "oracle" in text
+    want = json.loads(both.read_text())["families"]["indoor"]["summary"]
+    assert json.loads(merged.read_text())["families"]["indoor"]["summary"] == want
+    for name in ("table.md", "delta_sr_hfov.png", "delta_sr_pitch.png"):
+        assert (out / name).stat().st_size > 0
+    # the same case twice, and settings that differ, are refused with the reason
+    assert main(["report", str(a), str(a)]) == 2
+    assert "the same case is in more than one file" in capsys.readouterr().err
+    other = json.loads(b.read_text())
+    other["families"]["indoor"]["config"]["success_radius_m"] = 2.0
+    c = tmp_path / "c.json"
+    c.write_text(json.dumps(other))
+    assert main(["report", str(a), str(c)]) == 2
+    err = capsys.readouterr().err
+    assert "settings differ" in err and "success_radius_m" in err
+    assert main(["report", str(tmp_path / "missing.json")]) == 2
