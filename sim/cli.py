@@ -64,6 +64,8 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     e.add_argument("--planner", nargs="+", choices=["canonnav", "straight", "oracle"], default=["canonnav"])
     e.add_argument("--seeds", type=_positive, default=1, help="repeats of every case")
     e.add_argument("--routes", type=_positive, default=None, help="reference paths (overrides the preset)")
+    e.add_argument("--route-length", type=float, default=None, metavar="M",
+                   help="length of each reference path, metres (overrides the preset: paper 60 outdoor / 48 indoor)")
     e.add_argument("--world-seed", type=int, default=None, help="benchmark world seed (default 1000)")
     e.add_argument("--resolution", type=_resolution, default=(320, 240), help="render size WxH")
     e.add_argument("--threads", type=_positive, default=None, help="onnxruntime intra-op threads")
@@ -127,7 +129,7 @@ def _planners(args: argparse.Namespace) -> list:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from .bench import preset_config, run_benchmark, sr_by, summarize
+    from .bench import INTERVALS_M, preset_config, run_benchmark, sr_by, summarize
     from .report import draw_episode_strip
 
     cameras, planners = _cameras(args.cameras), _planners(args)
@@ -136,6 +138,11 @@ def _eval(args: argparse.Namespace) -> int:
         overrides: dict[str, Any] = {"resolution": args.resolution}
         if args.routes:
             overrides["routes"] = args.routes
+        if args.route_length is not None:
+            if not (args.route_length >= max(INTERVALS_M[family])):
+                raise CliError(f"--route-length must be at least the longest {family} interval "
+                               f"{max(INTERVALS_M[family]):g} m, got {args.route_length!r}")
+            overrides["route_length_m"] = args.route_length
         if args.world_seed is not None:
             overrides["world_seed"] = args.world_seed
         cfg = preset_config(family, args.configs, cameras=cameras, seeds=args.seeds, **overrides)

@@ -92,6 +92,13 @@ def test_presets_and_camera_file(tmp_path, capsys) -> None:
     bad.write_text(json.dumps([{"hfov_deg": 80, "pitch_deg": 95, "height_m": 0.5}]))
     assert main(["eval", "--planner", "straight", "--cameras", str(bad), "--no-progress"]) == 2
     assert "cameras[0]" in capsys.readouterr().err
+    assert main(["eval", "--planner", "straight", "--route-length", "12", "--no-progress"]) == 2
+    assert "--route-length must be at least the longest outdoor interval 20 m, got 12.0" in capsys.readouterr().err
+    js = tmp_path / "short.json"
+    assert main(["eval", "--planner", "straight", "--family", "indoor", "--route-length", "24", "--json", str(js),
+                 "--no-progress"]) == 0
+    block = json.loads(js.read_text())["families"]["indoor"]
+    assert block["config"]["route_length_m"] == 24.0
 
 
 def test_report_merges_runs_split_over_processes(tmp_path, capsys) -> None:
