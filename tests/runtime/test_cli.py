@@ -98,13 +98,17 @@ def test_distorted_example(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_plan_subprocess_no_torch(tmp_path: Path) -> None:
-    """``python -m canonnav.runtime.cli`` plans and warns once; the CLI never imports torch."""
+    """``python -m canonnav.runtime.cli`` plans (an untrained model warns once, a trained one is silent);
+    the CLI never imports torch."""
     proc = subprocess.run([sys.executable, "-m", "canonnav.runtime.cli", "plan", "--image", str(IMAGE),
                            "--camera", str(CAMERA), "--no-candidates"],
                           capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert np.asarray(json.loads(proc.stdout)["path"]).shape == (N, 2)
-    assert len(proc.stderr.splitlines()) == 1 and "warning" in proc.stderr, proc.stderr
+    if DEFAULT_TRAINED:
+        assert proc.stderr == "", proc.stderr
+    else:
+        assert len(proc.stderr.splitlines()) == 1 and "warning" in proc.stderr, proc.stderr
     script = ("import sys\nfrom canonnav.runtime.cli import main\ncode = main(sys.argv[1:])\n"
               "assert 'torch' not in sys.modules, 'torch was imported'\nsys.exit(code)\n")
     proc = subprocess.run([sys.executable, "-c", script, "plan", "--image", str(IMAGE), "--camera",
