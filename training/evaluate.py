@@ -25,10 +25,11 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from canonnav.runtime import Camera, Planner
+from canonnav.runtime import Planner
 from canonnav.runtime.planner import UntrainedModelWarning
 
 from .augment import resample_waypoints
+from .bev_labels import camera_from_sample
 from .dataset_format import Shard, open_dataset
 
 __all__ = ["build_parser", "run", "roughness", "evaluate", "main"]
@@ -63,13 +64,8 @@ def evaluate(planner: Planner, data: Path, samples: int = 256, progress: bool = 
     picks = _picks([len(s) for s in shards], samples)
     for seed, (si, i) in enumerate(tqdm(picks, desc="evaluate", unit="sample", disable=not progress)):
         smp = shards[si].sample(i)
-        h, w = smp.image.shape[:2]
-        K = smp.K
-        cam = Camera(fx=float(K[0, 0]), fy=float(K[1, 1]), cx=float(K[0, 2]), cy=float(K[1, 2]),
-                     pitch_deg=smp.pitch_deg, height_m=smp.height_m,
-                     dist=tuple(float(v) for v in smp.dist) if len(smp.dist) else None, image_size=(w, h))
         expert = resample_waypoints(smp.trajectory, n, spacing)  # (N, 2)
-        plan = planner.plan(smp.image, cam, smp.goal, seed=seed)
+        plan = planner.plan(smp.image, camera_from_sample(smp), smp.goal, seed=seed)
         err = np.linalg.norm(plan.candidates - expert[None], axis=-1)  # (B, N)
         sel = err[plan.selected]
         rows.append({

@@ -94,7 +94,8 @@ class Objective(nn.Module):
         # k = T-1 of the squared-cosine schedule, abar ~ 2e-5, whose estimate amplifies errors ~200x).
         use = abar[k] >= self.cfg.min_abar
         emb, sh = self.cfg.embodiment, self.cfg.sharpness
-        sub = {key: batch[key][rep][use] for key in ("scale", "yaw", "flip", "sdf", "coll", "valid")}
+        img_use = rep[use]  # image of each draw the estimate-based terms keep
+        sub = {key: batch[key][img_use] for key in ("scale", "yaw", "flip", "sdf", "coll", "valid")}
         p_use = p_hat[use]
         if p_use.shape[0] == 0:
             zero = p_hat.sum() * 0.0
@@ -109,7 +110,7 @@ class Objective(nn.Module):
                 in_view = _in_valid_pixels(uv, in_view, sub["valid"])
                 unknown = cell_value(self.grid, sub["coll"], metric) < 0
                 targets = L.traversability_targets(sdf_wp, unknown, in_view, emb.d_robot, mcfg.trav_out_of_view)
-            q = net.traversability(p_use.detach(), f_image[rep][use].detach())  # stop-gradient: trains the head only
+            q = net.traversability(p_use.detach(), f_image[img_use].detach())  # stop-gradient: trains the head only
             terms["trav"] = L.traversability_loss(q, targets)
             # L_smooth on the diffusion-space estimate (tau~ / scale). The paper leaves its units open; taken on
             # tau~ (up to ~35 units) at lambda 0.05 it outweighed L_diff 12:1 at init and drove L_diff up.
@@ -120,7 +121,7 @@ class Objective(nn.Module):
         mu_m = inverse_augment((mu * batch["scale"][:, None])[:, None, :], batch["yaw"], batch["flip"])[:, 0]
         # yaw <= 15 deg: the axis-aligned sigma is kept in the un-augmented frame (exact without yaw)
         terms["neg"] = L.sor_negative_loss(mu_m, sigma * batch["scale"][:, None], batch["coll"], self.grid)
-        terms["cons"] = (L.sor_consistency_loss(p_use, mu[rep][use], sigma[rep][use], sh.rho) if p_use.shape[0]
+        terms["cons"] = (L.sor_consistency_loss(p_use, mu[img_use], sigma[img_use], sh.rho) if p_use.shape[0]
                          else mu.sum() * 0.0)
         total, _ = L.total_loss(terms, self.weights)
         return total, {name: float(v.detach()) for name, v in terms.items()} | {"total": float(total.detach())}
