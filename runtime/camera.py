@@ -18,9 +18,12 @@ import dataclasses
 import logging
 import math
 from dataclasses import dataclass
-from numbers import Integral, Real
+from numbers import Integral
 
 import numpy as np
+
+from .checks import finite_float, positive_int
+from .errors import InputError
 
 logger = logging.getLogger(__name__)
 
@@ -33,25 +36,6 @@ DIST_LENGTHS = (4, 5, 8, 12, 14)
 """Distortion vector lengths OpenCV accepts."""
 
 
-def _as_float(name: str, value: object) -> float:
-    """Convert a scalar field to float; bools, non-numbers and non-finite values are rejected."""
-    if isinstance(value, bool) or not isinstance(value, Real | np.floating | np.integer):
-        raise ValueError(f"{name} must be a real number, got {value!r}")
-    out = float(value)
-    if not math.isfinite(out):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    return out
-
-
-def _as_positive_int(name: str, value: object) -> int:
-    """Convert an integer field (Python or numpy int, not bool) that must be > 0."""
-    if isinstance(value, bool) or not isinstance(value, Integral | np.integer):
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
-    if int(value) <= 0:
-        raise ValueError(f"{name} must be a positive int, got {value!r}")
-    return int(value)
-
-
 def _as_dist(dist: object) -> tuple[float, ...] | None:
     """Validate an OpenCV distortion vector; returns a tuple of floats or None."""
     if dist is None:
@@ -59,11 +43,11 @@ def _as_dist(dist: object) -> tuple[float, ...] | None:
     try:
         values = tuple(np.asarray(dist, dtype=np.float64).ravel().tolist())
     except (TypeError, ValueError) as exc:
-        raise ValueError(f"dist must be a sequence of numbers, got {dist!r}") from exc
+        raise InputError("dist", f"dist must be a sequence of numbers, got {dist!r}") from exc
     if len(values) not in DIST_LENGTHS:
-        raise ValueError(f"dist must have length 4, 5, 8, 12 or 14, got {len(values)} entries: {dist!r}")
+        raise InputError("dist", f"dist must have length 4, 5, 8, 12 or 14, got {len(values)} entries: {dist!r}")
     if not all(math.isfinite(v) for v in values):
-        raise ValueError(f"dist entries must be finite, got {dist!r}")
+        raise InputError("dist", f"dist entries must be finite, got {dist!r}")
     return values
 
 
@@ -71,12 +55,13 @@ def _as_image_size(image_size: object) -> tuple[int, int] | None:
     """Validate ``(width, height)`` in pixels; returns a tuple of two ints or None."""
     if image_size is None:
         return None
+    bad = InputError("image_size", f"image_size must be (width, height) of two positive ints, got {image_size!r}")
     if isinstance(image_size, str | bytes) or not hasattr(image_size, "__len__") or len(image_size) != 2:
-        raise ValueError(f"image_size must be (width, height) of two positive ints, got {image_size!r}")
+        raise bad
     width, height = image_size
     for value in (width, height):
         if isinstance(value, bool) or not isinstance(value, Integral | np.integer) or int(value) <= 0:
-            raise ValueError(f"image_size must be (width, height) of two positive ints, got {image_size!r}")
+            raise bad
     return int(width), int(height)
 
 
@@ -98,28 +83,26 @@ class Camera:
     image_size: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
-        values = {name: _as_float(name, getattr(self, name)) for name in ("fx", "fy", "cx", "cy")}
+        values = {name: finite_float(name, getattr(self, name)) for name in ("fx", "fy", "cx", "cy")}
         for name in ("fx", "fy"):
             if values[name] <= 0.0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        values["height_m"] = _as_float("height_m", self.height_m)
+                raise InputError(name, f"{name} must be > 0, got {getattr(self, name)!r}")
+        values["height_m"] = finite_float("height_m", self.height_m)
         if not MIN_HEIGHT_M <= values["height_m"] <= MAX_HEIGHT_M:
-            raise ValueError(
-                f"height_m must be in [{MIN_HEIGHT_M}, {MAX_HEIGHT_M}] m (a ground robot's camera), got {self.height_m!r}"
-            )
-        values["pitch_deg"] = _as_float("pitch_deg", self.pitch_deg)
+            raise InputError("height_m", f"height_m must be in [{MIN_HEIGHT_M}, {MAX_HEIGHT_M}] m "
+                                         f"(a ground robot's camera), got {self.height_m!r}")
+        values["pitch_deg"] = finite_float("pitch_deg", self.pitch_deg)
         if abs(values["pitch_deg"]) >= MAX_ABS_PITCH_DEG:
-            raise ValueError(
-                f"pitch_deg must satisfy |pitch_deg| < {MAX_ABS_PITCH_DEG}, got {self.pitch_deg!r}"
-            )
+            raise InputError("pitch_deg",
+                             f"pitch_deg must satisfy |pitch_deg| < {MAX_ABS_PITCH_DEG}, got {self.pitch_deg!r}")
         dist = _as_dist(self.dist)
         image_size = _as_image_size(self.image_size)
         if image_size is not None:
             width, height = image_size
             if not 0.0 <= values["cx"] <= width:
-                raise ValueError(f"cx must lie inside the image [0, {width}], got {self.cx!r}")
+                raise InputError("cx", f"cx must lie inside the image [0, {width}], got {self.cx!r}")
             if not 0.0 <= values["cy"] <= height:
-                raise ValueError(f"cy must lie inside the image [0, {height}], got {self.cy!r}")
+                raise InputError("cy", f"cy must lie inside the image [0, {height}], got {self.cy!r}")
         for name, value in values.items():
             object.__setattr__(self, name, value)
         object.__setattr__(self, "dist", dist)
@@ -133,10 +116,10 @@ class Camera:
         fx = (width / 2) / tan(hfov / 2) and the centre is ((width - 1) / 2, (height - 1) / 2)
         in OpenCV's integer-pixel-centre coordinates.
         """
-        hfov = _as_float("hfov_deg", hfov_deg)
+        hfov = finite_float("hfov_deg", hfov_deg)
         if not 0.0 < hfov < 180.0:
-            raise ValueError(f"hfov_deg must be in (0, 180), got {hfov_deg!r}")
-        size = (_as_positive_int("width", width), _as_positive_int("height", height))
+            raise InputError("hfov_deg", f"hfov_deg must be in (0, 180), got {hfov_deg!r}")
+        size = (positive_int("width", width), positive_int("height", height))
         f = 0.5 * size[0] / math.tan(math.radians(hfov) / 2.0)
         return cls(
             fx=f,
@@ -168,6 +151,6 @@ class Camera:
         if self.image_size == size:
             return self
         if self.image_size is not None:
-            raise ValueError(f"image_size is {self.image_size!r} but the image is {size!r}")
+            raise InputError("image_size", f"image_size is {self.image_size!r} but the image is {size!r}")
         logger.debug("camera image_size filled in as %s", size)
         return dataclasses.replace(self, image_size=size)

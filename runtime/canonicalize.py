@@ -22,7 +22,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .camera import Camera, _as_float, _as_positive_int
+from .camera import Camera
+from .checks import finite_float, positive_int
+from .errors import InputError
 
 logger = logging.getLogger(__name__)
 
@@ -50,12 +52,12 @@ class CanonicalCamera:
 
     def __post_init__(self) -> None:
         for name in ("fx", "fy", "cx", "cy"):
-            object.__setattr__(self, name, _as_float(name, getattr(self, name)))
+            object.__setattr__(self, name, finite_float(name, getattr(self, name)))
         for name in ("fx", "fy"):
             if getattr(self, name) <= 0.0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+                raise InputError(name, f"{name} must be > 0, got {getattr(self, name)!r}")
         for name in ("width", "height"):
-            object.__setattr__(self, name, _as_positive_int(name, getattr(self, name)))
+            object.__setattr__(self, name, positive_int(name, getattr(self, name)))
 
     @classmethod
     def from_manifest(cls, d: dict) -> CanonicalCamera:
@@ -84,8 +86,8 @@ def rotation_level_from_camera(pitch_deg: float, yaw_deg: float = 0.0) -> np.nda
     yawed view's optical axis is the robot-frame bearing +psi; a robot-frame ground point (x, y)
     appears in it as the point rotated by -psi about z (``geometry.to_yawed_view``).
     """
-    p = math.radians(_as_float("pitch_deg", pitch_deg))
-    psi = math.radians(_as_float("yaw_deg", yaw_deg))
+    p = math.radians(finite_float("pitch_deg", pitch_deg))
+    psi = math.radians(finite_float("yaw_deg", yaw_deg))
     r_pitch_inv = np.array(
         [[1.0, 0.0, 0.0], [0.0, math.cos(p), math.sin(p)], [0.0, -math.sin(p), math.cos(p)]]
     )
@@ -138,6 +140,18 @@ def _inside_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     return inside
 
 
+def within_lens_view(normalized: np.ndarray, camera: Camera) -> np.ndarray:
+    """Which undistorted normalized rays (..., 2) the camera really images -> (...) bool.
+
+    A pinhole sees every ray in front of it (all True). With distortion the polynomial folds far-off rays
+    back into the image, so a ray counts only inside the image border traced in undistorted coordinates.
+    Used by the canonical warp and by the training labels, so both call the same pixels seen.
+    """
+    if camera.dist is None:
+        return np.ones(normalized.shape[:-1], dtype=bool)
+    return _inside_polygon(normalized, _undistorted_border(camera))
+
+
 @functools.lru_cache(maxsize=MAPS_CACHE_SIZE)
 def _cached_maps(
     camera: Camera, canonical: CanonicalCamera, yaw_deg: float
@@ -152,7 +166,7 @@ def _cached_maps(
     usable = z > BEHIND_EPS
     if camera.dist is not None:
         normalized = rays_src[..., :2] / np.where(usable, z, 1.0)[..., None]  # (H~, W~, 2)
-        usable &= _inside_polygon(normalized, _undistorted_border(camera))
+        usable &= within_lens_view(normalized, camera)
     map_x[~usable] = -1.0
     map_y[~usable] = -1.0
     width, height = camera.image_size  # type: ignore[misc]
@@ -174,18 +188,18 @@ def canonical_maps(
     neither of those holds. The arrays are read-only (shared by the cache).
     """
     if camera.image_size is None:
-        raise ValueError("image_size of the camera must be set to build canonical maps, got None")
-    return _cached_maps(camera, canonical, _as_float("yaw_deg", yaw_deg))
+        raise InputError("image_size", "image_size of the camera must be set to build canonical maps, got None")
+    return _cached_maps(camera, canonical, finite_float("yaw_deg", yaw_deg))
 
 
 def check_image(image: object) -> np.ndarray:
     """Accept only a non-empty (H, W, 3) uint8 numpy array (8-bit colour, any channel order)."""
     if not isinstance(image, np.ndarray):
-        raise ValueError(f"image must be a numpy array, got {type(image).__name__}")
+        raise InputError("image", f"image must be a numpy array, got {type(image).__name__}")
     if image.size == 0:
-        raise ValueError(f"image must be non-empty, got shape {image.shape}")
+        raise InputError("image", f"image must be non-empty, got shape {image.shape}")
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-        raise ValueError(f"image must be (H, W, 3) uint8, got shape {image.shape} dtype {image.dtype}")
+        raise InputError("image", f"image must be (H, W, 3) uint8, got shape {image.shape} dtype {image.dtype}")
     return image
 
 

@@ -18,8 +18,9 @@ import math
 
 import numpy as np
 
-from .camera import _as_float
 from .canonicalize import CanonicalCamera
+from .checks import finite_float
+from .errors import InputError
 
 IN_FRONT_EPS = 1e-6
 """Height-normalized forward distances x~ at or below this are behind/at the camera."""
@@ -29,14 +30,14 @@ def _points(name: str, points: object) -> np.ndarray:
     """A float64 array of shape (..., 2), or ValueError naming the argument."""
     array = np.asarray(points, dtype=np.float64)
     if array.ndim < 1 or array.shape[-1] != 2:
-        raise ValueError(f"{name} must have shape (..., 2), got shape {array.shape}")
+        raise InputError(name, f"{name} must have shape (..., 2), got shape {array.shape}")
     return array
 
 
 def _height(height_m: object) -> float:
-    h = _as_float("height_m", height_m)
+    h = finite_float("height_m", height_m)
     if h <= 0.0:
-        raise ValueError(f"height_m must be > 0, got {height_m!r}")
+        raise InputError("height_m", f"height_m must be > 0, got {height_m!r}")
     return h
 
 
@@ -54,9 +55,9 @@ def goal_to_canonical(goal_xy: np.ndarray, height_m: float) -> np.ndarray:
     """Goal normalization g~ = (r / h, theta), r = |g|, theta = atan2(gy, gx). goal_xy (2,) -> (2,)."""
     goal = np.asarray(goal_xy, dtype=np.float64)
     if goal.shape != (2,):
-        raise ValueError(f"goal_xy must have shape (2,), got shape {goal.shape}")
+        raise InputError("goal_xy", f"goal_xy must have shape (2,), got shape {goal.shape}")
     if not np.all(np.isfinite(goal)):
-        raise ValueError(f"goal_xy must be finite, got {goal.tolist()!r}")
+        raise InputError("goal_xy", f"goal_xy must be finite, got {goal.tolist()!r}")
     r = math.hypot(goal[0], goal[1])
     return np.array([r / _height(height_m), math.atan2(goal[1], goal[0])], dtype=np.float64)
 
@@ -95,7 +96,7 @@ def to_yawed_view(points: np.ndarray, yaw_deg: float) -> np.ndarray:
     points alike. points (..., 2) -> (..., 2).
     """
     pts = _points("points", points)
-    psi = math.radians(_as_float("yaw_deg", yaw_deg))
+    psi = math.radians(finite_float("yaw_deg", yaw_deg))
     c, s = math.cos(psi), math.sin(psi)
     rot = np.array([[c, s], [-s, c]])  # R(-psi)
     return pts @ rot.T
@@ -109,9 +110,9 @@ def path_to_current_frame(path: np.ndarray, dx: float, dy: float, dyaw: float) -
     """
     pts = np.asarray(path, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 2:
-        raise ValueError(f"path must have shape (N, 2), got shape {pts.shape}")
-    offset = np.array([_as_float("dx", dx), _as_float("dy", dy)])
-    yaw = _as_float("dyaw", dyaw)
+        raise InputError("path", f"path must have shape (N, 2), got shape {pts.shape}")
+    offset = np.array([finite_float("dx", dx), finite_float("dy", dy)])
+    yaw = finite_float("dyaw", dyaw)
     c, s = math.cos(yaw), math.sin(yaw)
     rot = np.array([[c, s], [-s, c]])  # R(-dyaw)
     return (pts - offset) @ rot.T

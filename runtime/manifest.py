@@ -9,16 +9,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .errors import ModelError
+
 __all__ = ["SUPPORTED_SCHEMA_VERSIONS", "Manifest", "ModelError", "load_manifest", "sha256_file"]
 
 log = logging.getLogger(__name__)
 
 SUPPORTED_SCHEMA_VERSIONS = (1,)
 GRAPH_NAMES = ("encoder", "sor_head", "denoiser", "traversability")
-
-
-class ModelError(RuntimeError):
-    """A model directory that cannot be used: missing, corrupted, or of an unknown schema."""
 
 
 @dataclass(frozen=True)

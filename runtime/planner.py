@@ -19,6 +19,8 @@ import onnxruntime as ort
 
 from .camera import Camera
 from .canonicalize import CanonicalCamera, canonicalize, check_image
+from .checks import finite_array
+from .errors import InputError
 from .geometry import goal_to_canonical
 from .manifest import Manifest, ModelError, load_manifest
 from .sampler import DiffusionSampler, TrajectoryNormalization
@@ -95,20 +97,8 @@ def _check_providers(providers: list[str] | None) -> list[str]:
     available = ort.get_available_providers()
     unknown = [p for p in providers if p not in available]
     if unknown or not providers:
-        raise ValueError(f"providers {providers!r}: not available here {unknown} (available: {available})")
+        raise InputError("providers", f"providers {providers!r}: not available here {unknown} (available: {available})")
     return list(providers)
-
-
-def _finite_array(name: str, value: object, shape: tuple[int, ...]) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be numeric, got {value!r}") from exc
-    if arr.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()!r}")
-    return arr
 
 
 class Planner:
@@ -193,12 +183,12 @@ class Planner:
         return self.sessions[name].run(None, feeds)
 
     def _check_inputs(self, goal_xy: object, previous_path: object, noise: object) -> tuple:
-        goal = _finite_array("goal_xy", goal_xy, (2,))
-        prev = None if previous_path is None else _finite_array(
+        goal = finite_array("goal_xy", goal_xy, (2,))
+        prev = None if previous_path is None else finite_array(
             "previous_path", previous_path, (self.num_waypoints, 2))
         if noise is not None:
             shape = (self.sampler.num_steps, self.num_candidates, self.num_waypoints, 2)
-            noise = _finite_array("noise", noise, shape).astype(np.float32)
+            noise = finite_array("noise", noise, shape).astype(np.float32)
         return goal, prev, noise
 
     def plan(self, image_rgb: np.ndarray, camera: Camera, goal_xy: Any, previous_path: Any = None,
@@ -210,7 +200,7 @@ class Planner:
         """
         t_start = time.perf_counter()
         if not isinstance(camera, Camera):
-            raise ValueError(f"camera must be a canonnav.runtime.Camera, got {type(camera).__name__}")
+            raise InputError("camera", f"camera must be a canonnav.runtime.Camera, got {type(camera).__name__}")
         goal, prev, noise = self._check_inputs(goal_xy, previous_path, noise)
         timings: dict[str, float] = {}
         tick = time.perf_counter()

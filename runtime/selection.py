@@ -18,6 +18,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from .errors import InputError
+
 __all__ = [
     "Selection",
     "SelectionParams",
@@ -60,8 +62,7 @@ class SelectionParams:
         names = [f.name for f in fields(cls)]
         missing = [name for name in names if name not in d]
         if missing:
-            raise ValueError(
-                f"selection manifest is missing key(s) {missing}; expected all of {names}, got {sorted(d)}"
+            raise ValueError(f"selection manifest is missing key(s) {missing}; expected all of {names}, got {sorted(d)}"
             )
         return cls(**{name: d[name] for name in names})  # type: ignore[arg-type]
 
@@ -83,9 +84,9 @@ def _check_paths(paths: np.ndarray) -> np.ndarray:
     """Validate candidate waypoints (B, N, 2), B >= 1, N >= 1, finite; return float64."""
     arr = np.asarray(paths, dtype=np.float64)
     if arr.ndim != 3 or arr.shape[0] < 1 or arr.shape[1] < 1 or arr.shape[2] != 2:
-        raise ValueError(f"paths must have shape (B, N, 2) with B, N >= 1, got {arr.shape}")
+        raise InputError("paths", f"paths must have shape (B, N, 2) with B, N >= 1, got {arr.shape}")
     if not np.isfinite(arr).all():
-        raise ValueError("paths must be finite, got NaN or inf")
+        raise InputError("paths", "paths must be finite, got NaN or inf")
     return arr
 
 
@@ -93,10 +94,10 @@ def _check_q(q: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Validate traversability (B, N): finite and within [0, 1]. Nothing is clamped."""
     arr = np.asarray(q, dtype=np.float64)
     if arr.shape != shape:
-        raise ValueError(f"q must have shape {shape} to match paths, got {arr.shape}")
+        raise InputError("q", f"q must have shape {shape} to match paths, got {arr.shape}")
     bad = ~(np.isfinite(arr) & (arr >= 0.0) & (arr <= 1.0))
     if bad.any():
-        raise ValueError(f"q must be finite and within [0, 1], got {arr[bad][0]!r}")
+        raise InputError("q", f"q must be finite and within [0, 1], got {arr[bad][0]!r}")
     return arr
 
 
@@ -184,14 +185,15 @@ def temporal_consistency(
     """
     pts = _check_paths(paths)
     if not (math.isfinite(phi_temp_rad) and phi_temp_rad > 0):
-        raise ValueError(f"phi_temp_rad must be finite and > 0, got {phi_temp_rad!r}")
+        raise InputError("phi_temp_rad", f"phi_temp_rad must be finite and > 0, got {phi_temp_rad!r}")
     if previous_path is None:
         return np.zeros(pts.shape[0])
     prev = np.asarray(previous_path, dtype=np.float64)
     if prev.shape != pts.shape[1:]:
-        raise ValueError(f"previous_path must have shape {pts.shape[1:]} to match paths, got {prev.shape}")
+        raise InputError("previous_path",
+                         f"previous_path must have shape {pts.shape[1:]} to match paths, got {prev.shape}")
     if not np.isfinite(prev).all():
-        raise ValueError("previous_path must be finite, got NaN or inf")
+        raise InputError("previous_path", "previous_path must be finite, got NaN or inf")
     bearing = np.arctan2(pts[..., 1], pts[..., 0])  # (B, N)
     bearing_prev = np.arctan2(prev[:, 1], prev[:, 0])  # (N,)
     dphi = _wrap_angle(bearing - bearing_prev[None, :])  # (B, N)
@@ -202,9 +204,9 @@ def _check_goal(goal_xy: np.ndarray) -> np.ndarray:
     """Validate the goal g_t (2,), finite, robot frame."""
     goal = np.asarray(goal_xy, dtype=np.float64)
     if goal.shape != (2,):
-        raise ValueError(f"goal_xy must have shape (2,), got {goal.shape}")
+        raise InputError("goal_xy", f"goal_xy must have shape (2,), got {goal.shape}")
     if not np.isfinite(goal).all():
-        raise ValueError(f"goal_xy must be finite, got {goal.tolist()}")
+        raise InputError("goal_xy", f"goal_xy must be finite, got {goal.tolist()}")
     return goal
 
 

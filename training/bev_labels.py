@@ -17,12 +17,7 @@ import numpy as np
 from scipy import ndimage
 
 from canonnav.runtime.camera import Camera
-from canonnav.runtime.canonicalize import (
-    BEHIND_EPS,
-    _inside_polygon,
-    _undistorted_border,
-    rotation_level_from_camera,
-)
+from canonnav.runtime.canonicalize import BEHIND_EPS, rotation_level_from_camera, within_lens_view
 
 from .dataset_format import Sample
 
@@ -112,7 +107,7 @@ def _pixel_lookup(camera: Camera, extent: Extent) -> np.ndarray:
     u, v = np.floor(uv[:, 0] + 0.5).astype(np.int64), np.floor(uv[:, 1] + 0.5).astype(np.int64)
     inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
     if camera.dist is not None:  # the polynomial folds far-off rays back into the image: drop them
-        inside[inside] &= _inside_polygon(normalized[inside], _undistorted_border(camera))
+        inside[inside] &= within_lens_view(normalized[inside], camera)
     out[front[inside]] = v[inside] * width + u[inside]
     out.flags.writeable = False  # shared through the cache
     return out
