@@ -3,8 +3,8 @@
 from .camera import Camera
 from .canonicalize import canonicalize
 from .geometry import path_to_current_frame
-from .manifest import ModelError
+from .errors import CliError, InputError, ModelError
 from .planner import CameraRangeWarning, Plan, Planner, UntrainedModelWarning
 
-__all__ = ["Camera", "CameraRangeWarning", "ModelError", "Plan", "Planner", "UntrainedModelWarning", "canonicalize",
+__all__ = ["Camera", "CameraRangeWarning", "CliError", "InputError", "ModelError", "Plan", "Planner", "UntrainedModelWarning", "canonicalize",
            "path_to_current_frame"]

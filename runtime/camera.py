@@ -131,6 +131,24 @@ class Camera:
             image_size=size,
         )
 
+    @classmethod
+    def from_matrix(cls, K: object, pitch_deg: float, height_m: float, dist: object = None,
+                    image_size: tuple[int, int] | None = None) -> Camera:
+        """Camera from a (3, 3) intrinsic matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` (pixels).
+
+        A skew ``s`` other than 0 or a last row other than (0, 0, 1) is refused (field ``K``), never dropped.
+        """
+        try:
+            k = np.asarray(K, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError("K", f"K must be a (3, 3) numeric matrix, got {K!r}") from None
+        if k.shape != (3, 3):
+            raise InputError("K", f"K must be a (3, 3) matrix, got shape {k.shape}")
+        if k[0, 1] != 0.0 or k[1, 0] != 0.0 or not np.array_equal(k[2], [0.0, 0.0, 1.0]):
+            raise InputError("K", f"K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew), got {k.tolist()!r}")
+        return cls(fx=float(k[0, 0]), fy=float(k[1, 1]), cx=float(k[0, 2]), cy=float(k[1, 2]), pitch_deg=pitch_deg,
+                   height_m=height_m, dist=dist, image_size=image_size)
+
     def K(self) -> np.ndarray:
         """Intrinsic matrix, (3, 3) float64."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]], dtype=np.float64)

@@ -31,7 +31,8 @@ import numpy as np
 
 from .bench import enable_profiling, format_report, run_bench, system_info, write_profile
 from .camera import Camera
-from .manifest import ModelError, load_manifest
+from .errors import CliError, ModelError
+from .manifest import load_manifest
 from .planner import Planner, UntrainedModelWarning
 from .viz import draw_plan, write_image
 
@@ -43,10 +44,6 @@ CAMERA_FIELDS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "pitch_
 SERVER_HINT = "canonnav serve needs the server extra: pip install 'canonnav-edge[server]'"
 BENCH_CAMERA = {"width": 640, "height": 480, "hfov_deg": 80.0, "pitch_deg": 12.0, "height_m": 0.6}
 BENCH_GOAL = (4.0, 0.0)
-
-
-class CliError(Exception):
-    """A user error reported as ``canonnav: error: <message>`` with exit status 2."""
 
 
 def _count(minimum: int) -> Callable[[str], int]:

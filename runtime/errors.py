@@ -1,8 +1,8 @@
-"""The runtime's two error types: a bad input value (names its field) and an unusable model directory."""
+"""The runtime's error types: a bad input value (names its field), an unusable model directory, a CLI usage error."""
 
 from __future__ import annotations
 
-__all__ = ["InputError", "ModelError"]
+__all__ = ["CliError", "InputError", "ModelError"]
 
 
 class InputError(ValueError):
@@ -20,3 +20,8 @@ class InputError(ValueError):
 
 class ModelError(RuntimeError):
     """A model directory that cannot be used: missing, corrupted, or of an unknown schema."""
+
+
+class CliError(Exception):
+    """A command-line user error, reported by the ``canonnav`` front door as ``canonnav: error: <message>``
+    with exit status 2. Every package's subcommands raise it (or InputError / ModelError / OSError)."""

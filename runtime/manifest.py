@@ -30,6 +30,18 @@ class Manifest:
     def __getitem__(self, key: str) -> Any:
         return self.data[key]
 
+    @property
+    def name(self) -> str:
+        return str(self.data["name"])
+
+    @property
+    def schema_version(self) -> int:
+        return int(self.data["schema_version"])
+
+    @property
+    def trained(self) -> bool:
+        return bool(self.data["trained"])
+
     def graph_path(self, name: str) -> Path:
         return self.directory / self.data["graphs"][name]["file"]
 

@@ -113,6 +113,7 @@ class Planner:
         self.canonicalizes = bool(m["input"]["canonicalize"])  # False only for the Table 2 ablation models
         self.num_waypoints = int(m["num_waypoints"])
         self.num_candidates = int(m["num_candidates"])
+        self.waypoint_spacing_m = float(m["waypoint_spacing_m"])
         self.sampler = DiffusionSampler.from_manifest(m["diffusion"])
         self.normalization = TrajectoryNormalization.from_manifest(m["trajectory_normalization"])
         self.min_camera_height_m = float(m["trajectory_normalization"].get("min_camera_height_m", 0.0))
