@@ -27,7 +27,7 @@ from .onnx_export import export_graph, graph_specs
 from .reference import torch_plan
 from .unet import LAYOUTS, ConditionalUnet1D
 
-__all__ = ["main"]
+__all__ = ["build_parser", "main", "run"]
 
 
 def _median(samples: list[float]) -> float:
@@ -107,8 +107,8 @@ def _unet_formulations(net, out: Path, threads: int, runs: int) -> dict[str, flo
 
 def _model_bytes(planner) -> int:
     """Graphs listed in the manifest plus the manifest itself."""
-    graphs = planner.manifest["graphs"].values()
-    return sum(g["size_bytes"] for g in graphs) + (planner.manifest.directory / "manifest.json").stat().st_size
+    graphs = planner.manifest.graphs.values()
+    return sum(g.size_bytes for g in graphs) + (planner.manifest.directory / "manifest.json").stat().st_size
 
 
 def _eager_twin(net):
@@ -165,15 +165,18 @@ def _print(r: dict) -> None:
           f"{d['ort_folded'] / d['torch_conv1d']:.2f}x")
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="canonnav-export bench", description=__doc__)
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    p = parser or argparse.ArgumentParser(prog="canonnav-export bench", description=__doc__)
     p.add_argument("--config", choices=CONFIG_NAMES, default="tiny")
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--keep", type=Path, default=None, help="keep the exported model directory here")
     p.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
     p.add_argument("--quantize-encoder", action="store_true", help="export the encoder with INT8 MatMuls")
-    args = p.parse_args(argv)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
     result = bench(args.config, args.runs, args.threads, args.keep, args.quantize_encoder)
     _print(result)
     if args.json:
@@ -181,3 +184,7 @@ def main(argv: list[str] | None = None) -> int:
 
         args.json.write_text(json.dumps(result, indent=2))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))

@@ -10,7 +10,7 @@ from typing import Any
 import torch
 
 from .config import ModelConfig, get_config
-from .manifest import build_manifest, write_manifest
+from .manifest import build_manifest
 from .network import CanonNav
 from .onnx_export import GRAPH_NAMES, export_graphs
 
@@ -76,7 +76,7 @@ def export_model_dir(net: CanonNav, out_dir: str | Path, *, name: str, trained: 
         quantization = {s.name: quantize_graph(out / s.file) for s in specs if s.name in quantize}
     manifest = build_manifest(net.cfg, specs, out, name=name, trained=trained, provenance=provenance,
                               quantization=quantization)
-    path = write_manifest(manifest, out)
+    path = manifest.write(out)
     log.info("wrote model directory %s", out)
     return path
 

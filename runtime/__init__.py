@@ -1,10 +1,17 @@
 """CanonNav lean runtime: canonicalization, ONNX inference, DDPM sampling and path selection (no torch)."""
 
+from importlib import metadata
+
 from .camera import Camera
 from .canonicalize import canonicalize
-from .geometry import path_to_current_frame
 from .errors import CliError, InputError, ModelError
+from .geometry import path_to_current_frame
 from .planner import CameraRangeWarning, Plan, Planner, UntrainedModelWarning
 
-__all__ = ["Camera", "CameraRangeWarning", "CliError", "InputError", "ModelError", "Plan", "Planner", "UntrainedModelWarning", "canonicalize",
-           "path_to_current_frame"]
+try:
+    __version__ = metadata.version("canonnav-edge")  # the one version string: pyproject.toml
+except metadata.PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
+
+__all__ = ["Camera", "CameraRangeWarning", "CliError", "InputError", "ModelError", "Plan", "Planner",
+           "UntrainedModelWarning", "__version__", "canonicalize", "path_to_current_frame"]

@@ -58,7 +58,7 @@ def system_info(planner: Planner) -> dict[str, Any]:
         "cpu": cpu_info(), "onnxruntime": ort.__version__, "providers": list(planner.providers),
         "available_providers": ort.get_available_providers(),
         "intra_op_threads": planner.threads if planner.threads is not None else "onnxruntime default",
-        "model": {"name": m["name"], "config": m["config"], "trained": planner.trained,
+        "model": {"name": m.name, "config": m.config, "trained": planner.trained,
                   "num_candidates": planner.num_candidates, "num_waypoints": planner.num_waypoints,
                   "diffusion_steps": planner.sampler.num_steps,
                   "canonical_size": [planner.canonical.width, planner.canonical.height]},
@@ -128,7 +128,7 @@ def format_report(info: dict[str, Any], result: dict[str, Any], profiling: bool 
 def enable_profiling(planner: Planner, directory: str | Path) -> None:
     """Rebuild the planner's sessions with onnxruntime's profiler on, otherwise unchanged.
 
-    Each new session takes the ``SessionOptions`` of the one it replaces (whatever ``planner._session``
+    Each new session takes the ``SessionOptions`` of the one it replaces (whatever the planner
     set: optimization level, threads, spinning) plus ``enable_profiling``; onnxruntime writes one raw
     profile per session into ``directory`` when :func:`write_profile` ends profiling, which merges and
     deletes them.
@@ -142,8 +142,7 @@ def enable_profiling(planner: Planner, directory: str | Path) -> None:
         opts.profile_file_prefix = str(out / name)
         sessions[name] = ort.InferenceSession(str(planner.manifest.graph_path(name)), sess_options=opts,
                                               providers=planner.providers)
-    planner.sessions = sessions
-    planner._check_io()
+    planner.replace_sessions(sessions)
 
 
 def _node_summary(events: list[dict[str, Any]], graph: str, skip_runs: int,

@@ -217,3 +217,27 @@ def canonicalize(
     out = cv2.remap(image, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     out[~valid] = 0
     return out, valid
+
+
+def prepare_input(
+    image: np.ndarray, camera: Camera, canonical: CanonicalCamera, canonicalizes: bool = True, yaw_deg: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The network's view of one image and the scale s of its trajectories, goals and Scope-of-Reach.
+
+    canonicalizes=True: the Eq. 3 warp into ``canonical`` (optionally yawed) and s = camera.height_m, the
+    height normalization of Sec. 3.2 (tau~ = tau / s, g~ = (r / s, theta)).
+    canonicalizes=False, the Table 2 ablation without canonicalization (Sec. 4.4): the image resized to the
+    canonical size with every pixel valid and s = 1 (metric targets); a yaw needs the warp and is refused.
+    Training and the planner both call this, so the two cannot drift apart.
+
+    image: (H, W, 3) uint8. Returns (H~, W~, 3) uint8, valid (H~, W~) bool and s in metres (or 1.0).
+    """
+    if canonicalizes:
+        canon, valid = canonicalize(image, camera, canonical, yaw_deg)
+        return canon, valid, float(camera.height_m)
+    image = check_image(image)
+    camera.with_image_size(image.shape[1], image.shape[0])  # the same calibration check as the warp
+    if finite_float("yaw_deg", yaw_deg) != 0.0:
+        raise InputError("yaw_deg", f"yaw_deg needs the canonical warp (canonicalizes=True), got {yaw_deg!r}")
+    resized = cv2.resize(image, (canonical.width, canonical.height), interpolation=cv2.INTER_AREA)
+    return resized, np.ones(resized.shape[:2], bool), 1.0

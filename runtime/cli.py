@@ -1,47 +1,39 @@
-"""``canonnav``: plan from one image, inspect a model directory, benchmark it, or export one.
+"""The lean runtime's subcommands: ``canonnav plan``, ``canonnav info``, ``canonnav bench``.
 
     canonnav plan --image examples/outdoor_path.png --camera examples/outdoor_path.json --viz plan.png
     canonnav plan --image F --fx 381 --fy 381 --cx 319.5 --cy 239.5 --pitch-deg 12 --height 0.6 --goal 8 0.5
     canonnav info [--model DIR]
     canonnav bench [--model DIR] [--runs 20] [--warmup 3] [--profile prof.json]
-    canonnav export --out DIR ...          (needs the export extra: torch)
-    canonnav serve [--model DIR] [--host 127.0.0.1] [--port 8000] [--threads N] [--max-concurrency K]
-                                           (needs the server extra: FastAPI + uvicorn)
-    canonnav train | labels | validate | labels-picture | evaluate ...   (the train extra)
-    canonnav sim generate | eval ...                          (the sim extra)
 
-User errors (bad camera values, unreadable files, a broken model directory) exit with status 2 and
-one ``canonnav: error: ...`` line on stderr.
+Each is an object with ``build_parser(parser)`` and ``run(args)``; the ``canonnav`` front door
+(``canonnav.cli``) collects them with the other packages' subcommands. This module imports nothing of the
+project above the runtime. User errors raise :class:`CliError` (or InputError / ModelError / OSError).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import logging
-import sys
 import tempfile
-import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
 
 from .bench import enable_profiling, format_report, run_bench, system_info, write_profile
 from .camera import Camera
-from .errors import CliError, ModelError
+from .errors import CliError, InputError
 from .manifest import load_manifest
-from .planner import Planner, UntrainedModelWarning
+from .planner import Planner
 from .viz import draw_plan, write_image
 
-__all__ = ["build_parser", "main"]
+__all__ = ["bench", "camera_from_args", "info", "plan", "read_image"]
 
 PROG = "canonnav"
 CAMERA_FIELDS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "pitch_deg": "--pitch-deg",
                  "height_m": "--height", "dist": "--dist"}
-SERVER_HINT = "canonnav serve needs the server extra: pip install 'canonnav-edge[server]'"
 BENCH_CAMERA = {"width": 640, "height": 480, "hfov_deg": 80.0, "pitch_deg": 12.0, "height_m": 0.6}
 BENCH_GOAL = (4.0, 0.0)
 
@@ -91,46 +83,37 @@ def _camera_args(p: argparse.ArgumentParser) -> None:
                    help="goal in the robot frame, m (x forward, y left)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``canonnav`` argument parser (``export`` is parsed by ``canonnav.export.cli``)."""
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = parser.add_subparsers(dest="command", required=True, metavar="{plan,info,bench,serve," + ",".join(DELEGATED) + "}")
-    plan = sub.add_parser("plan", help="plan a path from one image and print it as JSON")
-    plan.add_argument("--image", type=Path, required=True, help="image file (read with OpenCV)")
-    _camera_args(plan)
-    _common(plan)
-    plan.add_argument("--seed", type=int, default=0, help="sampler seed (default 0: reproducible)")
-    plan.add_argument("--json", type=Path, default=None, metavar="OUT", help="also write the JSON here")
-    plan.add_argument("--viz", type=Path, default=None, metavar="OUT.png", help="write a visualization")
-    plan.add_argument("--no-candidates", action="store_true", help="leave the B candidates out of the JSON")
-    info = sub.add_parser("info", help="print the model manifest summary as JSON")
-    _common(info)
-    bench = sub.add_parser("bench", help="per-stage latency percentiles over repeated plans")
-    _common(bench)
-    bench.add_argument("--runs", type=_count(1), default=20, help="timed plans (default 20)")
-    bench.add_argument("--warmup", type=_count(0), default=3, help="untimed plans first (default 3)")
-    bench.add_argument("--providers", nargs="+", default=None, metavar="P",
-                       help="onnxruntime execution providers (default CPUExecutionProvider)")
-    bench.add_argument("--profile", type=Path, default=None, metavar="OUT.json",
-                       help="onnxruntime per-node profile, merged into one Chrome-trace JSON")
-    bench.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the statistics as JSON")
-    bench.add_argument("--image", type=Path, default=None,
-                       help="benchmark image (needs a camera); default: a synthetic 640x480 one")
-    _camera_args(bench)
-    for name, (_, extra, text) in DELEGATED.items():
-        sub.add_parser(name, help=f"{text} (needs the {extra} extra; canonnav {name} --help)", add_help=False)
-    serve = sub.add_parser("serve", help="run the HTTP planning service (needs the server extra)",
-                           description="Settings not given as flags come from CANONNAV_* environment "
-                                       "variables (docs/server.md).")
-    _common(serve)
-    serve.add_argument("--host", default=None, help="bind address (default 127.0.0.1)")
-    serve.add_argument("--port", type=_count(0), default=None, help="TCP port (default 8000; 0: any free port)")
-    serve.add_argument("--max-concurrency", dest="max_concurrency", type=_count(1), default=None, metavar="K",
-                       help="plans running at once (default 1)")
-    serve.add_argument("--max-queue", dest="max_queue", type=_count(0), default=None,
-                       help="requests waiting for a plan slot before 503 (default 8)")
-    return parser
+def _plan_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    p.add_argument("--image", type=Path, required=True, help="image file (read with OpenCV)")
+    _camera_args(p)
+    _common(p)
+    p.add_argument("--seed", type=int, default=0, help="sampler seed (default 0: reproducible)")
+    p.add_argument("--json", type=Path, default=None, metavar="OUT",
+                   help="write the whole plan as JSON (candidates, traversability, scores) to OUT, '-' for stdout; "
+                        "without it a summary is printed")
+    p.add_argument("--viz", type=Path, default=None, metavar="OUT.png", help="write a visualization")
+    p.add_argument("--no-candidates", action="store_true", help="leave the B candidates out of the --json output")
+    return p
+
+
+def _info_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    _common(p)
+    return p
+
+
+def _bench_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    _common(p)
+    p.add_argument("--runs", type=_count(1), default=20, help="timed plans (default 20)")
+    p.add_argument("--warmup", type=_count(0), default=3, help="untimed plans first (default 3)")
+    p.add_argument("--providers", nargs="+", default=None, metavar="P",
+                   help="onnxruntime execution providers (default CPUExecutionProvider)")
+    p.add_argument("--profile", type=Path, default=None, metavar="OUT.json",
+                   help="onnxruntime per-node profile, merged into one Chrome-trace JSON")
+    p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the statistics as JSON")
+    p.add_argument("--image", type=Path, default=None,
+                   help="benchmark image (needs a camera); default: a synthetic 640x480 one")
+    _camera_args(p)
+    return p
 
 
 def read_image(path: Path) -> np.ndarray:
@@ -169,30 +152,21 @@ def camera_from_args(args: argparse.Namespace) -> tuple[Camera, tuple[float, flo
     try:
         camera = Camera(*(data[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")),
                         dist=data.get("dist"), image_size=tuple(size) if size is not None else None)
-    except ValueError as exc:
-        field = str(exc).split(" ", 1)[0]
-        raise CliError(f"{exc} (from {source[field]})" if field in source else str(exc)) from exc
+    except InputError as exc:
+        raise CliError(f"{exc} (from {source[exc.field]})" if exc.field in source else str(exc)) from exc
     if args.goal is not None:
         return camera, _goal(args.goal, "--goal")
     return camera, None if data.get("goal") is None else _goal(data["goal"], str(args.camera))
 
 
 def load_planner(model: Path | None, threads: int | None, providers: list[str] | None = None) -> Planner:
-    """Planner.load without its warm-up; an untrained model's warning becomes one stderr line."""
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", UntrainedModelWarning)
-        planner = Planner.load(model, providers=providers, threads=threads, warmup=False)
-    for w in caught:
-        if issubclass(w.category, UntrainedModelWarning):
-            print(f"{PROG}: warning: {w.message}", file=sys.stderr)
-        else:
-            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-    return planner
+    """Planner.load without its warm-up (an untrained model warns; the front door logs warnings)."""
+    return Planner.load(model, providers=providers, threads=threads, warmup=False)
 
 
 def model_block(planner: Planner) -> dict[str, Any]:
     m = planner.manifest
-    return {"name": m["name"], "schema_version": m["schema_version"], "manifest_sha256": m.sha256,
+    return {"name": m.name, "schema_version": m.schema_version, "manifest_sha256": m.sha256,
             "trained": planner.trained}
 
 
@@ -203,14 +177,18 @@ def cmd_plan(args: argparse.Namespace) -> int:
         raise CliError("no goal: give --goal X Y or a \"goal\" in the --camera file")
     planner = load_planner(args.model, args.threads)
     plan = planner.plan(image, camera, goal, seed=args.seed)
-    out = plan.to_dict(include_candidates=not args.no_candidates)
-    out["model"] = model_block(planner)
+    model = model_block(planner)
     if args.viz is not None:
         write_image(args.viz, draw_plan(plan, camera.height_m, planner.canonical, trained=planner.trained))
-    text = json.dumps(out)
-    if args.json is not None:
+    if args.json is None:
+        print(json.dumps({**plan.to_dict(include_candidates=False), "model": model}))
+        return 0
+    text = json.dumps({**plan.to_dict(include_candidates=not args.no_candidates), "model": model})
+    if str(args.json) == "-":
+        print(text)
+    else:
         args.json.write_text(text + "\n")
-    print(text)
+        print(json.dumps({**plan.to_dict(include_candidates=False), "model": model, "json": str(args.json)}))
     return 0
 
 
@@ -256,68 +234,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-# Commands whose code lives in an optional extra: module (with build_parser(parser) and run(args)), extra.
-DELEGATED = {
-    "export": ("canonnav.export.cli", "export", "export a model directory (torch)"),
-    "train": ("canonnav.training.cli", "train", "train a network on a canonnav dataset"),
-    "labels": ("canonnav.training.labels_cli", "train", "compute pseudo-labels of a dataset"),
-    "validate": ("canonnav.training.validate", "train", "report every bad sample of a dataset"),
-    "labels-picture": ("canonnav.training.picture", "train", "draw a sample's pseudo-labels (Fig. S3)"),
-    "evaluate": ("canonnav.training.evaluate", "train", "open-loop accuracy of a model on a dataset"),
-    "sim": ("canonnav.sim.cli", "sim", "simulator: generate demonstrations, closed-loop benchmark"),
-}
+class Subcommand(NamedTuple):
+    """What the front door needs of a subcommand: add its arguments, then run it (exit status)."""
+
+    build_parser: Callable[[argparse.ArgumentParser], argparse.ArgumentParser]
+    run: Callable[[argparse.Namespace], int]
 
 
-def cmd_delegated(command: str, argv: list[str]) -> int:
-    """``canonnav <command> ...`` for the commands of an optional extra, imported only here."""
-    module_name, extra, _ = DELEGATED[command]
-    try:
-        import importlib
-
-        module = importlib.import_module(module_name)
-    except ImportError as exc:
-        print(f"canonnav {command} needs the {extra} extra: pip install 'canonnav-edge[{extra}]' ({exc})",
-              file=sys.stderr)
-        return 2
-    parser = module.build_parser(argparse.ArgumentParser(prog=f"{PROG} {command}", description=module.__doc__))
-    args = parser.parse_args(argv)
-    getattr(module, "quiet_exporter_logs", lambda: None)()  # torch.onnx / onnxscript pass logs
-    return int(module.run(args))
-
-
-def cmd_serve(args: argparse.Namespace) -> int:
-    """``canonnav serve``: the FastAPI service (``canonnav.server``), imported only here."""
-    try:
-        from canonnav.server.app import serve
-        from canonnav.server.settings import Settings
-    except ImportError as exc:
-        raise CliError(f"{SERVER_HINT} ({exc})") from None
-    flags = {"model_dir": args.model, "host": args.host, "port": args.port, "threads": args.threads,
-             "max_concurrency": args.max_concurrency, "max_queue": args.max_queue}
-    return serve(Settings(**{k: v for k, v in flags.items() if v is not None}))
-
-
-COMMANDS = {"plan": cmd_plan, "info": cmd_info, "bench": cmd_bench, "serve": cmd_serve}
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``canonnav`` console script; returns the exit status."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    try:
-        if argv[:1] and argv[0] in DELEGATED:
-            logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-            logging.getLogger("canonnav").setLevel(logging.INFO)  # our progress, not onnxscript's passes
-            return cmd_delegated(argv[0], argv[1:])
-        args = build_parser().parse_args(argv)
-        level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
-        logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-        return COMMANDS[args.command](args)
-    except SystemExit as exc:  # argparse: --help (0) or a usage error (2, message already printed)
-        return exc.code if isinstance(exc.code, int) else 2
-    except (CliError, ValueError, ModelError, OSError) as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+plan = Subcommand(_plan_parser, cmd_plan)
+info = Subcommand(_info_parser, cmd_info)
+bench = Subcommand(_bench_parser, cmd_bench)

@@ -1,61 +1,37 @@
-"""Read and verify a model directory's ``manifest.json`` (schema version, files, sha256, sizes)."""
+"""The model manifest (``manifest.json``): one typed object, written by the exporter and read by the runtime.
+
+Every number the runtime uses comes from here: canonical camera, N, B, waypoint spacing, trajectory
+normalization, the diffusion schedule with the sampler's per-step coefficients, and the selection constants.
+:meth:`Manifest.from_dict` is the only reader of the JSON (and the only place the schema version is checked);
+:meth:`Manifest.to_dict` is the only writer. :func:`load_manifest` also checks each graph's size and sha256.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .canonicalize import CanonicalCamera
 from .errors import ModelError
+from .sampler import DiffusionSchedule, TrajectoryNormalization
+from .selection import SelectionParams
 
-__all__ = ["SUPPORTED_SCHEMA_VERSIONS", "Manifest", "ModelError", "load_manifest", "sha256_file"]
+__all__ = ["GRAPH_NAMES", "SCHEMA_VERSION", "SUPPORTED_SCHEMA_VERSIONS", "GraphEntry", "ImageInput", "Manifest",
+           "TensorSpec", "load_manifest", "sha256_file"]
 
 log = logging.getLogger(__name__)
 
+SCHEMA_VERSION = 1
+"""The version this code writes."""
 SUPPORTED_SCHEMA_VERSIONS = (1,)
+"""The versions this code reads."""
 GRAPH_NAMES = ("encoder", "sor_head", "denoiser", "traversability")
-
-
-@dataclass(frozen=True)
-class Manifest:
-    """A verified manifest; ``data`` is the parsed JSON, ``directory`` where its graphs live."""
-
-    directory: Path
-    data: dict[str, Any]
-    sha256: str
-
-    def __getitem__(self, key: str) -> Any:
-        return self.data[key]
-
-    @property
-    def name(self) -> str:
-        return str(self.data["name"])
-
-    @property
-    def schema_version(self) -> int:
-        return int(self.data["schema_version"])
-
-    @property
-    def trained(self) -> bool:
-        return bool(self.data["trained"])
-
-    def graph_path(self, name: str) -> Path:
-        return self.directory / self.data["graphs"][name]["file"]
-
-    def summary(self) -> dict[str, Any]:
-        d = self.data
-        return {
-            "name": d["name"], "config": d["config"], "schema_version": d["schema_version"],
-            "trained": d["trained"], "manifest_sha256": self.sha256, "directory": str(self.directory),
-            "num_waypoints": d["num_waypoints"], "num_candidates": d["num_candidates"],
-            "waypoint_spacing_m": d["waypoint_spacing_m"], "canonical_camera": d["canonical_camera"],
-            "diffusion_steps": d["diffusion"]["num_train_timesteps"], "opset": d["opset"],
-            "export_commit": d["export"]["commit"], "quantization": d.get("quantization", {}),
-            "graphs": {k: {"size_bytes": v["size_bytes"], "sha256": v["sha256"]} for k, v in d["graphs"].items()},
-        }
+INPUT_DESCRIPTION = "true: Eq. 3 warp and height normalization; false: resize, metric"
 
 
 def sha256_file(path: Path) -> str:
@@ -67,22 +43,218 @@ def sha256_file(path: Path) -> str:
     return h.hexdigest()
 
 
-def _verify_graph(directory: Path, name: str, entry: dict[str, Any]) -> None:
-    path = directory / entry["file"]
+@dataclass(frozen=True)
+class TensorSpec:
+    """One graph input or output: name, shape (ints, or names of dynamic axes) and element type."""
+
+    name: str
+    shape: tuple[int | str, ...]
+    dtype: str
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TensorSpec:
+        return cls(str(d["name"]), tuple(d["shape"]), str(d["dtype"]))
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "shape": list(self.shape), "dtype": self.dtype}
+
+
+@dataclass(frozen=True)
+class GraphEntry:
+    """One ONNX file of the model directory with its checksum and I/O contract."""
+
+    file: str
+    sha256: str
+    size_bytes: int
+    inputs: tuple[TensorSpec, ...]
+    outputs: tuple[TensorSpec, ...]
+
+    @classmethod
+    def from_dict(cls, d: dict) -> GraphEntry:
+        return cls(file=str(d["file"]), sha256=str(d["sha256"]), size_bytes=int(d["size_bytes"]),
+                   inputs=tuple(TensorSpec.from_dict(t) for t in d["inputs"]),
+                   outputs=tuple(TensorSpec.from_dict(t) for t in d["outputs"]))
+
+    def to_dict(self) -> dict:
+        return {"file": self.file, "sha256": self.sha256, "size_bytes": self.size_bytes,
+                "inputs": [t.to_dict() for t in self.inputs], "outputs": [t.to_dict() for t in self.outputs]}
+
+
+@dataclass(frozen=True)
+class ImageInput:
+    """How the encoder takes its image: layout, dtype, colour order and the normalization done in the graph."""
+
+    layout: str
+    dtype: str
+    color: str
+    mean: tuple[float, float, float]
+    std: tuple[float, float, float]
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ImageInput:
+        norm = d["normalization_in_graph"]
+        return cls(str(d["layout"]), str(d["dtype"]), str(d["color"]), tuple(norm["mean"]), tuple(norm["std"]))
+
+    def to_dict(self) -> dict:
+        return {"layout": self.layout, "dtype": self.dtype, "color": self.color,
+                "normalization_in_graph": {"mean": list(self.mean), "std": list(self.std)}}
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """A model directory's description. Sections that a runtime stage uses are that stage's own typed object.
+
+    Args:
+        name, config: model name and network configuration name (``tiny``, ``paper``).
+        trained: False for random-init models (their plans are not meaningful).
+        created: ISO time of the export.
+        canonical_camera: the virtual camera K~ and canonical image size (Eq. 3).
+        canonicalize: False only for the no-canonicalization ablation (resize input, metric trajectories).
+        image_input: the encoder's image contract.
+        goal_components: what the goal input holds (``r / height_m``, ``atan2(y, x) rad``).
+        num_waypoints, num_candidates, waypoint_spacing_m: N, B and the demonstrations' spacing.
+        trajectory_normalization: height-normalized waypoints <-> diffusion space.
+        diffusion: schedule and sampler coefficients.
+        traversability: ``out_of_view_value`` (q of waypoints the camera cannot see) and ``min_depth``.
+        selection: the S1 scoring constants.
+        opset: ONNX opset of every graph.
+        quantization: per graph, what was quantized and how (empty: fp32 everywhere).
+        graphs: the four graph files with sha256, size and I/O.
+        export: commit and package versions of the export.
+        network: the full network configuration (to rebuild the torch model).
+        provenance: data, training and evaluation records.
+        schema_version: the manifest format version.
+        directory, sha256: where the manifest was loaded from and the sha256 of its bytes (not serialized).
+    """
+
+    name: str
+    config: str
+    trained: bool
+    created: str
+    canonical_camera: CanonicalCamera
+    canonicalize: bool
+    image_input: ImageInput
+    goal_components: tuple[str, ...]
+    num_waypoints: int
+    num_candidates: int
+    waypoint_spacing_m: float
+    trajectory_normalization: TrajectoryNormalization
+    diffusion: DiffusionSchedule
+    traversability: dict[str, float]
+    selection: SelectionParams
+    opset: int
+    graphs: dict[str, GraphEntry]
+    export: dict[str, Any]
+    network: dict[str, Any] = field(default_factory=dict)
+    quantization: dict[str, Any] = field(default_factory=dict)
+    provenance: dict[str, Any] = field(default_factory=dict)
+    schema_version: int = SCHEMA_VERSION
+    directory: Path | None = field(default=None, compare=False)
+    sha256: str = field(default="", compare=False)
+
+    @classmethod
+    def from_dict(cls, data: object, *, where: str = "manifest", directory: Path | None = None,
+                  sha256: str = "") -> Manifest:
+        """Parse and validate the JSON object; any missing key or bad value is a ModelError naming it."""
+        if not isinstance(data, dict):
+            raise ModelError(f"{where}: expected a JSON object, got {type(data).__name__}")
+        version = data.get("schema_version")
+        if type(version) is not int or version not in SUPPORTED_SCHEMA_VERSIONS:
+            raise ModelError(f"{where}: schema_version {version!r} is not supported by this runtime "
+                             f"(supported: {SUPPORTED_SCHEMA_VERSIONS}); re-export the model or upgrade canonnav-edge")
+        missing = [g for g in GRAPH_NAMES if g not in data.get("graphs", {})]
+        if missing:
+            raise ModelError(f"{where}: manifest lists no graph for {missing}")
+        try:
+            return cls._parse(data, directory, sha256)
+        except KeyError as exc:
+            raise ModelError(f"{where}: missing key {exc}") from None
+        except (TypeError, ValueError) as exc:
+            raise ModelError(f"{where}: {exc}") from None
+
+    @classmethod
+    def _parse(cls, d: dict, directory: Path | None, sha256: str) -> Manifest:
+        def number(key: str, kind: type) -> Any:
+            value = d[key]
+            if isinstance(value, bool) or not isinstance(value, int | float) or kind(value) != value:
+                raise ValueError(f"{key} must be a {kind.__name__}, got {value!r}")
+            return kind(value)
+
+        for key in ("trained",):
+            if not isinstance(d[key], bool):
+                raise ValueError(f"{key} must be true or false, got {d[key]!r}")
+        return cls(
+            name=str(d["name"]), config=str(d["config"]), trained=d["trained"], created=str(d.get("created", "")),
+            canonical_camera=CanonicalCamera.from_manifest(d["canonical_camera"]),
+            canonicalize=bool(d["input"]["canonicalize"]), image_input=ImageInput.from_dict(d["image_input"]),
+            goal_components=tuple(d["goal_input"]["components"]),
+            num_waypoints=number("num_waypoints", int), num_candidates=number("num_candidates", int),
+            waypoint_spacing_m=number("waypoint_spacing_m", float),
+            trajectory_normalization=TrajectoryNormalization.from_manifest(d["trajectory_normalization"]),
+            diffusion=DiffusionSchedule.from_manifest(d["diffusion"]),
+            traversability={k: float(v) for k, v in d["traversability"].items()},
+            selection=SelectionParams.from_manifest(d["selection"]), opset=number("opset", int),
+            graphs={k: GraphEntry.from_dict(v) for k, v in d["graphs"].items()}, export=dict(d["export"]),
+            network=dict(d.get("network", {})), quantization=dict(d.get("quantization", {})),
+            provenance=dict(d.get("provenance", {})), schema_version=d["schema_version"],
+            directory=directory, sha256=sha256,
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON object of ``manifest.json`` (schema ``schema_version``)."""
+        return {
+            "schema_version": self.schema_version, "name": self.name, "config": self.config, "trained": self.trained,
+            "created": self.created, "canonical_camera": dataclasses.asdict(self.canonical_camera),
+            "input": {"canonicalize": self.canonicalize, "height_normalize": self.canonicalize,
+                      "description": INPUT_DESCRIPTION},
+            "image_input": self.image_input.to_dict(), "goal_input": {"components": list(self.goal_components)},
+            "num_waypoints": self.num_waypoints, "num_candidates": self.num_candidates,
+            "waypoint_spacing_m": self.waypoint_spacing_m,
+            "trajectory_normalization": self.trajectory_normalization.to_manifest(),
+            "diffusion": self.diffusion.to_manifest(), "traversability": dict(self.traversability),
+            "selection": dataclasses.asdict(self.selection), "opset": self.opset, "quantization": self.quantization,
+            "graphs": {k: v.to_dict() for k, v in self.graphs.items()}, "export": self.export,
+            "network": self.network, "provenance": self.provenance,
+        }
+
+    def write(self, out_dir: str | Path) -> Path:
+        """Write ``out_dir/manifest.json``; returns its path."""
+        path = Path(out_dir) / "manifest.json"
+        path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        return path
+
+    def graph_path(self, name: str) -> Path:
+        if self.directory is None:
+            raise ModelError(f"manifest of {self.name!r} was not loaded from a directory")
+        return self.directory / self.graphs[name].file
+
+    def summary(self) -> dict[str, Any]:
+        """What ``canonnav info`` and ``GET /v1/model`` show."""
+        return {
+            "name": self.name, "config": self.config, "schema_version": self.schema_version, "trained": self.trained,
+            "manifest_sha256": self.sha256, "directory": str(self.directory), "num_waypoints": self.num_waypoints,
+            "num_candidates": self.num_candidates, "waypoint_spacing_m": self.waypoint_spacing_m,
+            "canonical_camera": dataclasses.asdict(self.canonical_camera), "canonicalize": self.canonicalize,
+            "diffusion_steps": self.diffusion.num_train_timesteps, "opset": self.opset,
+            "export_commit": self.export.get("commit", "unknown"), "quantization": self.quantization,
+            "graphs": {k: {"size_bytes": v.size_bytes, "sha256": v.sha256} for k, v in self.graphs.items()},
+        }
+
+
+def _verify_graph(directory: Path, name: str, entry: GraphEntry) -> None:
+    path = directory / entry.file
     if not path.is_file():
         raise ModelError(f"model graph {name!r} missing: {path}")
     size = path.stat().st_size
-    if size != entry["size_bytes"]:
-        raise ModelError(f"{path.name}: size {size} bytes, manifest says {entry['size_bytes']}")
+    if size != entry.size_bytes:
+        raise ModelError(f"{path.name}: size {size} bytes, manifest says {entry.size_bytes}")
     digest = sha256_file(path)
-    if digest != entry["sha256"]:
-        raise ModelError(
-            f"{path.name}: sha256 {digest[:16]}... does not match the manifest ({entry['sha256'][:16]}...)"
-        )
+    if digest != entry.sha256:
+        raise ModelError(f"{path.name}: sha256 {digest[:16]}... does not match the manifest ({entry.sha256[:16]}...)")
 
 
 def load_manifest(model_dir: str | Path) -> Manifest:
-    """Parse ``model_dir/manifest.json`` and check its schema version and every graph's size and sha256."""
+    """Parse ``model_dir/manifest.json`` (:meth:`Manifest.from_dict`) and check every graph's size and sha256."""
     directory = Path(model_dir)
     path = directory / "manifest.json"
     if not path.is_file():
@@ -92,17 +264,9 @@ def load_manifest(model_dir: str | Path) -> Manifest:
         data = json.loads(raw)
     except json.JSONDecodeError as exc:
         raise ModelError(f"{path}: not valid JSON ({exc})") from exc
-    version = data.get("schema_version") if isinstance(data, dict) else None
-    if version not in SUPPORTED_SCHEMA_VERSIONS:
-        raise ModelError(
-            f"{path}: schema_version {version!r} is not supported by this runtime "
-            f"(supported: {SUPPORTED_SCHEMA_VERSIONS}); re-export the model or upgrade canonnav-edge"
-        )
-    graphs = data.get("graphs", {})
-    missing = [g for g in GRAPH_NAMES if g not in graphs]
-    if missing:
-        raise ModelError(f"{path}: manifest lists no graph for {missing}")
+    manifest = Manifest.from_dict(data, where=str(path), directory=directory.resolve(),
+                                  sha256=hashlib.sha256(raw).hexdigest())
     for name in GRAPH_NAMES:
-        _verify_graph(directory, name, graphs[name])
-    log.debug("verified model %s in %s", data.get("name"), directory)
-    return Manifest(directory=directory.resolve(), data=data, sha256=hashlib.sha256(raw).hexdigest())
+        _verify_graph(directory, name, manifest.graphs[name])
+    log.debug("verified model %s in %s", manifest.name, directory)
+    return manifest

@@ -13,18 +13,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import onnxruntime as ort
 
 from .camera import Camera
-from .canonicalize import CanonicalCamera, canonicalize, check_image
+from .canonicalize import prepare_input
 from .checks import finite_array
 from .errors import InputError
 from .geometry import goal_to_canonical
 from .manifest import Manifest, ModelError, load_manifest
-from .sampler import DiffusionSampler, TrajectoryNormalization
-from .selection import SelectionParams, select_path
+from .sampler import DiffusionSampler
+from .selection import select_path
 
 __all__ = ["CameraRangeWarning", "Plan", "Planner", "UntrainedModelWarning"]
 
@@ -91,6 +90,16 @@ def _session(path: Path, providers: list[str], threads: int | None) -> ort.Infer
     return ort.InferenceSession(str(path), sess_options=opts, providers=providers)
 
 
+def check_session_io(sessions: dict[str, ort.InferenceSession], manifest: Manifest) -> None:
+    """Each session's input and output names must be the manifest's, in order (ModelError otherwise)."""
+    for name, sess in sessions.items():
+        entry = manifest.graphs[name]
+        got = ([i.name for i in sess.get_inputs()], [o.name for o in sess.get_outputs()])
+        want = ([t.name for t in entry.inputs], [t.name for t in entry.outputs])
+        if got != want:
+            raise ModelError(f"{entry.file}: graph inputs/outputs {got} differ from the manifest {want}")
+
+
 def _check_providers(providers: list[str] | None) -> list[str]:
     if providers is None:
         return ["CPUExecutionProvider"]
@@ -108,20 +117,20 @@ class Planner:
         self.manifest = manifest
         self.providers = _check_providers(providers)
         self.threads = threads
-        m = manifest.data
-        self.canonical = CanonicalCamera.from_manifest(m["canonical_camera"])
-        self.canonicalizes = bool(m["input"]["canonicalize"])  # False only for the Table 2 ablation models
-        self.num_waypoints = int(m["num_waypoints"])
-        self.num_candidates = int(m["num_candidates"])
-        self.waypoint_spacing_m = float(m["waypoint_spacing_m"])
-        self.sampler = DiffusionSampler.from_manifest(m["diffusion"])
-        self.normalization = TrajectoryNormalization.from_manifest(m["trajectory_normalization"])
-        self.min_camera_height_m = float(m["trajectory_normalization"].get("min_camera_height_m", 0.0))
-        self.selection = SelectionParams.from_manifest(m["selection"])
-        self.sessions = {name: _session(manifest.graph_path(name), self.providers, threads) for name in m["graphs"]}
-        self._check_io()
-        if not m["trained"]:
-            warnings.warn(f"model {m['name']!r} is untrained (manifest trained: false): its plans are not "
+        self.canonical = manifest.canonical_camera
+        self.canonicalizes = manifest.canonicalize  # False only for the Table 2 ablation models
+        self.num_waypoints = manifest.num_waypoints
+        self.num_candidates = manifest.num_candidates
+        self.waypoint_spacing_m = manifest.waypoint_spacing_m
+        self.sampler = DiffusionSampler.from_schedule(manifest.diffusion)
+        self.normalization = manifest.trajectory_normalization
+        self.min_camera_height_m = manifest.trajectory_normalization.min_camera_height_m
+        self.selection = manifest.selection
+        self._sessions = {name: _session(manifest.graph_path(name), self.providers, threads)
+                          for name in manifest.graphs}
+        check_session_io(self._sessions, manifest)
+        if not manifest.trained:
+            warnings.warn(f"model {manifest.name!r} is untrained (manifest trained: false): its plans are not "
                           "meaningful", UntrainedModelWarning, stacklevel=3)
 
     @classmethod
@@ -139,15 +148,20 @@ class Planner:
 
     @property
     def trained(self) -> bool:
-        return bool(self.manifest["trained"])
+        return self.manifest.trained
 
-    def _check_io(self) -> None:
-        for name, sess in self.sessions.items():
-            entry = self.manifest["graphs"][name]
-            got = ([i.name for i in sess.get_inputs()], [o.name for o in sess.get_outputs()])
-            want = ([i["name"] for i in entry["inputs"]], [o["name"] for o in entry["outputs"]])
-            if got != want:
-                raise ModelError(f"{entry['file']}: graph inputs/outputs {got} differ from the manifest {want}")
+    @property
+    def sessions(self) -> dict[str, ort.InferenceSession]:
+        """The onnxruntime session of each graph (read-only view; replace them with :meth:`replace_sessions`)."""
+        return dict(self._sessions)
+
+    def replace_sessions(self, sessions: dict[str, ort.InferenceSession]) -> None:
+        """Swap in new sessions of the same graphs (e.g. with profiling on); their I/O must match the manifest."""
+        if set(sessions) != set(self._sessions):
+            raise ModelError(f"replace_sessions: expected sessions for {sorted(self._sessions)}, "
+                             f"got {sorted(sessions)}")
+        check_session_io(sessions, self.manifest)
+        self._sessions = dict(sessions)
 
     def range_warning(self, camera: Camera) -> str | None:
         """Why this camera is outside the model's range, or None.
@@ -156,7 +170,7 @@ class Planner:
         below ``min_camera_height_m`` the farthest representable waypoint, clip * scale * height, is nearer
         than the model's N * spacing, so long trajectories come out shortened (never silently: plan() warns).
         """
-        reach = float(np.min(self.sampler.clip * self.normalization.scale)) * camera.height_m
+        reach = float(np.min(self.sampler.clip * np.asarray(self.normalization.scale))) * camera.height_m
         if not self.canonicalizes or camera.height_m >= self.min_camera_height_m or not np.isfinite(reach):
             return None
         return (f"camera height_m {camera.height_m:g} is below the model's min_camera_height_m "
@@ -170,18 +184,14 @@ class Planner:
     def canonicalize(self, image_rgb: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
         """Eq. 3 into this model's canonical camera: (H~, W~, 3) uint8 image and (H~, W~) validity mask.
 
-        A model exported without canonicalization (ablation) gets the image resized instead.
+        A model exported without canonicalization (ablation) gets the image resized instead
+        (:func:`~canonnav.runtime.canonicalize.prepare_input`, which training calls too).
         """
-        if self.canonicalizes:
-            return canonicalize(image_rgb, camera, self.canonical)
-        image = check_image(image_rgb)
-        camera.with_image_size(image.shape[1], image.shape[0])  # same validation as canonicalize
-        size = (self.canonical.width, self.canonical.height)
-        resized = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
-        return resized, np.ones(resized.shape[:2], bool)
+        canon, valid, _ = prepare_input(image_rgb, camera, self.canonical, self.canonicalizes)
+        return canon, valid
 
     def _run(self, name: str, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
-        return self.sessions[name].run(None, feeds)
+        return self._sessions[name].run(None, feeds)
 
     def _check_inputs(self, goal_xy: object, previous_path: object, noise: object) -> tuple:
         goal = finite_array("goal_xy", goal_xy, (2,))
@@ -212,11 +222,10 @@ class Planner:
             timings[key] = (now - tick) * 1e3
             tick = now
 
-        canon, valid = self.canonicalize(image_rgb, camera)
+        canon, valid, h = prepare_input(image_rgb, camera, self.canonical, self.canonicalizes)  # h: the scale
         lap("canonicalize")
         if (why := self.range_warning(camera)) is not None:
             warnings.warn(why, CameraRangeWarning, stacklevel=2)
-        h = camera.height_m if self.canonicalizes else 1.0  # Eq. 4 scale; metric for the ablation
         g_tilde = goal_to_canonical(goal, h).astype(np.float32)[None]  # (1, 2), Eq. 4
         f_image, f_cond = self._run("encoder", {"image": canon[None], "goal": g_tilde})
         lap("encoder")

@@ -1,6 +1,6 @@
 """Reverse DDPM sampling, unrolled over the manifest's steps with its precomputed coefficients.
 
-Step j of T (timestep t = T-1-j), with the coefficients of ``manifest['diffusion']['sampler'][j]``:
+Step j of T (timestep t = T-1-j), with the coefficients of the manifest's ``diffusion.sampler[j]``:
 
     x0     = clip(x0_from_xt * x_t - x0_from_eps * eps, -r, r)          (Eq. 6, clipped sample)
     x_{t-1} = mean_x0 * x0 + mean_xt * x_t + std * z                     (std = 0 at t = 0)
@@ -12,27 +12,100 @@ The last step adds no noise, so T arrays are needed in all.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["DiffusionSampler", "TrajectoryNormalization"]
+__all__ = ["DiffusionSampler", "DiffusionSchedule", "TrajectoryNormalization"]
+
+
+_STEP_KEYS = ("x0_from_xt", "x0_from_eps", "mean_x0", "mean_xt", "std")
 
 
 @dataclass(frozen=True)
 class TrajectoryNormalization:
-    """z = (tau~ - center) / scale between height-normalized waypoints tau~ and diffusion space."""
+    """z = (tau~ - center) / scale between height-normalized waypoints tau~ and diffusion space.
 
-    center: np.ndarray  # (2,)
-    scale: np.ndarray  # (2,)
+    Args:
+        center: (2,) offset in height-normalized units.
+        scale: (2,) per-axis scale; the diffusion range [-clip, clip] holds |tau~ - center| <= clip * scale.
+        min_camera_height_m: cameras below this cannot reach N * spacing inside that range (0: no limit).
+    """
+
+    center: tuple[float, float]
+    scale: tuple[float, float]
+    min_camera_height_m: float = 0.0
+
+    DESCRIPTION = "z = (tau_tilde - center) / scale, tau_tilde = waypoints_m / height_m (height normalization)"
+
+    def __post_init__(self) -> None:
+        for name in ("center", "scale"):
+            value = tuple(float(v) for v in getattr(self, name))
+            if len(value) != 2 or not all(np.isfinite(value)):
+                raise ValueError(f"trajectory_normalization.{name} must be 2 finite numbers, got {value!r}")
+            object.__setattr__(self, name, value)
+        if min(self.scale) <= 0.0:
+            raise ValueError(f"trajectory_normalization.scale must be > 0, got {self.scale!r}")
+        object.__setattr__(self, "min_camera_height_m", float(self.min_camera_height_m))
 
     @classmethod
     def from_manifest(cls, d: dict) -> TrajectoryNormalization:
-        return cls(np.asarray(d["center"], np.float32), np.asarray(d["scale"], np.float32))
+        return cls(tuple(d["center"]), tuple(d["scale"]), float(d.get("min_camera_height_m", 0.0)))
+
+    def to_manifest(self) -> dict:
+        return {"description": self.DESCRIPTION, "center": list(self.center), "scale": list(self.scale),
+                "min_camera_height_m": self.min_camera_height_m}
 
     def to_height_normalized(self, z: np.ndarray) -> np.ndarray:
-        """(..., 2) diffusion space -> (..., 2) tau~."""
-        return z * self.scale + self.center
+        """(..., 2) diffusion space -> (..., 2) tau~ (float32)."""
+        return z * np.asarray(self.scale, np.float32) + np.asarray(self.center, np.float32)
+
+
+@dataclass(frozen=True)
+class DiffusionSchedule:
+    """The manifest's ``diffusion`` section: the DDPM schedule and the reverse sampler's per-step coefficients.
+
+    Args:
+        num_train_timesteps: T.
+        beta_schedule: name of the beta schedule (``squaredcos_cap_v2``).
+        prediction_type / variance_type: ``epsilon`` / ``fixed_small`` (the only ones the sampler implements).
+        clip_sample, clip_sample_range: the x0 estimate is clipped to [-r, r] when set.
+        betas, alphas_cumprod: (T,) each.
+        sampler: one dict per reverse step in execution order, keys ``timestep`` and ``_STEP_KEYS``.
+    """
+
+    num_train_timesteps: int
+    beta_schedule: str
+    prediction_type: str
+    variance_type: str
+    clip_sample: bool
+    clip_sample_range: float
+    betas: tuple[float, ...]
+    alphas_cumprod: tuple[float, ...]
+    sampler: tuple[dict, ...]
+
+    def __post_init__(self) -> None:
+        if self.prediction_type != "epsilon" or self.variance_type != "fixed_small":
+            raise ValueError(f"diffusion: the runtime samples epsilon / fixed_small models, got "
+                             f"{self.prediction_type!r} / {self.variance_type!r}")
+        for i, step in enumerate(self.sampler):
+            missing = [k for k in ("timestep", *_STEP_KEYS) if k not in step]
+            if missing:
+                raise ValueError(f"diffusion.sampler[{i}] lacks {missing}")
+        if not self.sampler:
+            raise ValueError("diffusion.sampler lists no steps")
+        if self.sampler[-1]["std"] != 0.0:
+            raise ValueError("diffusion.sampler: the last step must add no noise (std 0)")
+        object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
+        object.__setattr__(self, "alphas_cumprod", tuple(float(a) for a in self.alphas_cumprod))
+        object.__setattr__(self, "sampler", tuple(dict(s) for s in self.sampler))
+
+    @classmethod
+    def from_manifest(cls, d: dict) -> DiffusionSchedule:
+        return cls(**{f.name: d[f.name] for f in fields(cls)})
+
+    def to_manifest(self) -> dict:
+        return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v) for f in fields(self)}
 
 
 @dataclass(frozen=True)
@@ -44,14 +117,11 @@ class DiffusionSampler:
     clip: float
 
     @classmethod
-    def from_manifest(cls, d: dict) -> DiffusionSampler:
-        keys = ("x0_from_xt", "x0_from_eps", "mean_x0", "mean_xt", "std")
-        steps = d["sampler"]
-        coeffs = np.array([[s[k] for k in keys] for s in steps], dtype=np.float32)
+    def from_schedule(cls, schedule: DiffusionSchedule) -> DiffusionSampler:
+        steps = schedule.sampler
+        coeffs = np.array([[s[k] for k in _STEP_KEYS] for s in steps], dtype=np.float32)
         timesteps = np.array([s["timestep"] for s in steps], dtype=np.int64)
-        if steps and steps[-1]["std"] != 0.0:
-            raise ValueError("manifest sampler: the last step must add no noise (std 0)")
-        clip = float(d["clip_sample_range"]) if d.get("clip_sample") else float("inf")
+        clip = float(schedule.clip_sample_range) if schedule.clip_sample else float("inf")
         return cls(timesteps=timesteps, coefficients=coeffs, clip=clip)
 
     @property

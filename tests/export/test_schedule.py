@@ -13,6 +13,7 @@ import pytest
 import torch
 
 from canonnav.export.schedule import ddpm_schedule, sampler_coefficients
+from canonnav.export.manifest import diffusion_schedule
 from canonnav.runtime.sampler import DiffusionSampler
 
 T = 10
@@ -35,8 +36,7 @@ def scheduler():
 
 @pytest.fixture
 def sampler() -> DiffusionSampler:
-    steps = sampler_coefficients(ddpm_schedule(T))
-    return DiffusionSampler.from_manifest({"sampler": steps, "clip_sample": True, "clip_sample_range": 1.0})
+    return DiffusionSampler.from_schedule(diffusion_schedule(T, "squaredcos_cap_v2", 1.0))
 
 
 def _z_like_diffusers(seed: int, shape=SHAPE) -> torch.Tensor:

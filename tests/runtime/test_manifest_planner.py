@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import warnings
 
@@ -11,7 +12,7 @@ import pytest
 
 from canonnav.models import default_model_dir
 from canonnav.runtime import Camera, CameraRangeWarning, ModelError, Planner, UntrainedModelWarning
-from canonnav.runtime.manifest import load_manifest
+from canonnav.runtime.manifest import Manifest, load_manifest
 
 
 @pytest.fixture
@@ -23,8 +24,8 @@ def model_copy(tmp_path):
 
 def test_default_manifest_verifies():
     m = load_manifest(default_model_dir())
-    assert m["schema_version"] == 1 and set(m["graphs"]) == {"encoder", "sor_head", "denoiser", "traversability"}
-    assert len(m.sha256) == 64 and m.summary()["trained"] is m["trained"]
+    assert m.schema_version == 1 and set(m.graphs) == {"encoder", "sor_head", "denoiser", "traversability"}
+    assert len(m.sha256) == 64 and m.summary()["trained"] is m.trained
 
 
 def test_corrupted_graph_is_refused(model_copy):
@@ -74,9 +75,9 @@ def test_untrained_model_warns(model_copy):
 
 def test_camera_below_the_model_range_warns(default_planner, example_image):
     m = default_planner.manifest
-    h_min = m["trajectory_normalization"]["min_camera_height_m"]
-    scale = m["trajectory_normalization"]["scale"][0]
-    clip = m["diffusion"]["clip_sample_range"]
+    h_min = m.trajectory_normalization.min_camera_height_m
+    scale = m.trajectory_normalization.scale[0]
+    clip = m.diffusion.clip_sample_range
     low = Camera(500.0, 500.0, 320.0, 240.0, pitch_deg=10.0, height_m=h_min / 2)
     reach = clip * scale * h_min / 2  # the farthest representable coordinate, metres
     assert f"{reach:.2f} m" in default_planner.range_warning(low)
@@ -148,3 +149,40 @@ def test_principal_point_outside_image_is_refused(default_planner, example_image
     camera = Camera(500.0, 500.0, 900.0, 240.0, pitch_deg=0.0, height_m=0.5)
     with pytest.raises(ValueError, match="cx"):
         default_planner.plan(example_image, camera, (3.0, 0.0))
+
+
+def _without_descriptions(d):
+    if isinstance(d, dict):
+        return {k: _without_descriptions(v) for k, v in d.items() if k != "description"}
+    return [_without_descriptions(v) for v in d] if isinstance(d, list) else d
+
+
+def test_manifest_round_trips_through_the_typed_model():
+    """The one reader and the one writer agree: from_dict -> to_dict reproduces the shipped JSON."""
+    raw = json.loads((default_model_dir() / "manifest.json").read_text())
+    m = Manifest.from_dict(raw)
+    assert _without_descriptions(m.to_dict()) == _without_descriptions(raw)
+    assert Manifest.from_dict(m.to_dict()) == m
+    assert m.selection.rho_goal_m == raw["selection"]["rho_goal_m"]
+    assert m.trajectory_normalization.scale == tuple(raw["trajectory_normalization"]["scale"])
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (lambda d: d.pop("selection"), "missing key 'selection'"),
+    (lambda d: d.update(num_waypoints="16"), "num_waypoints must be a int"),
+    (lambda d: d.update(num_candidates=30.5), "num_candidates must be a int"),
+    (lambda d: d.update(trained="yes"), "trained must be true or false"),
+    (lambda d: d["selection"].update(rho_goal_m=-1.0), "rho_goal_m must be > 0"),
+    (lambda d: d["canonical_camera"].update(width=0), "width must be a positive int"),
+    (lambda d: d["trajectory_normalization"].update(scale=[1.0]), "scale must be 2 finite numbers"),
+    (lambda d: d["diffusion"]["sampler"][-1].update(std=0.5), "last step must add no noise"),
+    (lambda d: d["diffusion"].update(prediction_type="v_prediction"), "epsilon / fixed_small"),
+    (lambda d: d["graphs"].pop("denoiser"), "no graph for ['denoiser']"),
+])
+def test_bad_manifest_values_are_named(model_copy, edit, message):
+    path = model_copy / "manifest.json"
+    data = json.loads(path.read_text())
+    edit(data)
+    path.write_text(json.dumps(data))
+    with pytest.raises(ModelError, match=re.escape(message)):
+        load_manifest(model_copy)

@@ -212,7 +212,7 @@ def test_run_bench(planner: Planner, example) -> None:
     assert result["stages"]["denoise_all"]["mean"] == pytest.approx(denoise)
     assert result["stages"]["total"]["mean"] >= denoise
     report = format_report(system_info(planner), result)
-    for word in [*STAGES, "onnxruntime", "cores", "threads", "intra-op 1", planner.manifest["name"]]:
+    for word in [*STAGES, "onnxruntime", "cores", "threads", "intra-op 1", planner.manifest.name]:
         assert word in report, word
     with pytest.raises(ValueError, match="runs"):
         run_bench(planner, image, camera, goal, runs=0, warmup=0)

@@ -1,0 +1,174 @@
+"""``canonnav <command> ...``: one front door for the subcommands every package contributes.
+
+Each command is a ``module[:object]`` with ``build_parser(parser)`` and ``run(args) -> int``; it is imported
+only when it runs, after checking that its extra's packages are installed, so a lean install (numpy +
+onnxruntime + OpenCV) answers ``canonnav export`` with one line naming the extra, not a traceback.
+
+User errors (bad camera values, unreadable files, a broken model directory, a missing extra) exit with
+status 2 and one ``canonnav: error: ...`` line on stderr. Warnings (an untrained model, a camera below the
+model's height range) are logged once per command as ``canonnav: warning: ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import logging
+import sys
+import types
+import warnings
+from dataclasses import dataclass
+
+from canonnav.runtime import CliError, InputError, ModelError, __version__
+
+__all__ = ["COMMANDS", "Command", "export_main", "main"]
+
+PROG = "canonnav"
+log = logging.getLogger("canonnav")
+
+_EXPORT = ("torch", "onnx", "onnxscript", "transformers", "peft", "safetensors")
+_TRAIN = (*_EXPORT, "scipy", "tqdm")
+_SIM = ("mujoco", "matplotlib", "scipy", "tqdm")
+_SERVER = ("fastapi", "uvicorn", "pydantic", "pydantic_settings", "prometheus_client", "multipart")
+
+
+def _installed(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+@dataclass(frozen=True)
+class Command:
+    """A subcommand: where it lives, the extra that installs what it needs, and its one-line help.
+
+    Args:
+        target: ``module`` or ``module:object``; the object (or module) has ``build_parser`` and ``run``.
+        help: the line ``canonnav --help`` shows.
+        extra: the optional dependency group it needs (None: the base install).
+        needs: top-level modules that extra provides, checked before the command is imported.
+    """
+
+    target: str
+    help: str
+    extra: str | None = None
+    needs: tuple[str, ...] = ()
+
+    def missing(self) -> list[str]:
+        """The modules of ``needs`` that are not installed (or cannot be found)."""
+        return [name for name in self.needs if not _installed(name)]
+
+    def load(self):  # -> an object with build_parser(parser) and run(args)
+        module_name, _, attr = self.target.partition(":")
+        module = importlib.import_module(module_name)
+        return getattr(module, attr) if attr else module
+
+
+COMMANDS: dict[str, Command] = {
+    "plan": Command("canonnav.runtime.cli:plan", "plan a path from one image and print it as JSON"),
+    "info": Command("canonnav.runtime.cli:info", "print the model manifest summary as JSON"),
+    "bench": Command("canonnav.runtime.cli:bench", "per-stage latency percentiles over repeated plans"),
+    "serve": Command("canonnav.server.cli", "run the HTTP planning service", "server", _SERVER),
+    "export": Command("canonnav.export.cli", "export a model directory (torch)", "export", _EXPORT),
+    "export-bench": Command("canonnav.export.bench", "onnxruntime vs torch eager plan latency, side by side",
+                            "export", _EXPORT),
+    "train": Command("canonnav.training.cli", "train a network on a canonnav dataset", "train", _TRAIN),
+    "labels": Command("canonnav.training.labels_cli", "compute pseudo-labels of a dataset", "train", _TRAIN),
+    "validate": Command("canonnav.training.validate", "report every bad sample of a dataset", "train", _TRAIN),
+    "labels-picture": Command("canonnav.training.picture", "draw a sample's pseudo-labels", "train", _TRAIN),
+    "evaluate": Command("canonnav.training.evaluate", "open-loop accuracy of a model on a dataset", "train", _TRAIN),
+    "sim": Command("canonnav.sim.cli", "simulator: generate demonstrations, closed-loop benchmark", "sim", _SIM),
+}
+
+
+def extra_hint(command: str, extra: str, missing: list[str]) -> str:
+    """The one line a missing extra gets."""
+    return (f"{PROG} {command} needs the {extra} extra (missing: {', '.join(missing)}): "
+            f"pip install '.[{extra}]' from a clone of canonnav-edge")
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, cmd in COMMANDS.items():
+        sub.add_parser(name, help=cmd.help + (f" (the {cmd.extra} extra)" if cmd.extra else ""), add_help=False)
+    return parser
+
+
+class _CliFormatter(logging.Formatter):
+    """``canonnav: warning: ...`` for warnings and errors; ``INFO canonnav.x: ...`` below."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        if record.levelno >= logging.WARNING:
+            return f"{PROG}: {record.levelname.lower()}: {record.getMessage()}"
+        return f"{record.levelname} {record.name}: {record.getMessage()}"
+
+
+def _log_warning(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+    """``warnings.showwarning`` for the CLI: a warning is a log record, not a source-path line."""
+    origin = getattr(category, "__module__", "")
+    name = "canonnav" if origin.startswith("canonnav") else "py.warnings"
+    text = str(message) if name == "canonnav" else f"{category.__name__}: {message} ({filename}:{lineno})"
+    logging.getLogger(name).warning(text)
+
+
+def _setup_logging(level: int) -> None:
+    """One stderr handler; the project's loggers at ``level``, everyone else's at WARNING."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_CliFormatter())
+    root = logging.getLogger()
+    root.handlers[:] = [handler]
+    root.setLevel(logging.WARNING)
+    log.setLevel(level)
+    warnings.showwarning = _log_warning
+
+
+def _run(name: str, argv: list[str]) -> int:
+    cmd = COMMANDS[name]
+    missing = cmd.missing()
+    if missing:
+        raise CliError(extra_hint(name, cmd.extra or "base", missing))
+    try:
+        target = cmd.load()
+    except ImportError as exc:  # installed but broken, or an import the extra's list does not name
+        raise CliError(extra_hint(name, cmd.extra or "base", [exc.name or str(exc)])) from None
+    description = target.__doc__ if isinstance(target, types.ModuleType) else cmd.help
+    parser = target.build_parser(argparse.ArgumentParser(prog=f"{PROG} {name}", description=description,
+                                                         formatter_class=argparse.RawDescriptionHelpFormatter))
+    args = parser.parse_args(argv)
+    verbose = getattr(args, "verbose", 0)
+    # plan / info / bench print JSON or a table (-v: info, -vv: debug); the extras' commands log progress.
+    base = logging.WARNING if cmd.extra is None else logging.INFO
+    _setup_logging(min(base, (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]))
+    getattr(target, "quiet_exporter_logs", lambda: None)()  # torch.onnx / onnxscript pass logs
+    return int(target.run(args))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``canonnav`` console script; returns the exit status."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        if not argv or argv[0] not in COMMANDS:
+            _top_parser().parse_args(argv)  # --help, --version, or a usage error naming the choices
+            return 2
+        return _run(argv[0], argv[1:])
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2, message already printed)
+        return exc.code if isinstance(exc.code, int) else 2
+    except (CliError, InputError, ValueError, ModelError, OSError) as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def export_main(argv: list[str] | None = None) -> int:
+    """The ``canonnav-export`` console script: ``canonnav export ...``, or ``canonnav export-bench ...`` for
+    ``canonnav-export bench ...``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    return main(["export-bench", *argv[1:]] if argv[:1] == ["bench"] else ["export", *argv])
+
+
+if __name__ == "__main__":
+    sys.exit(main())
