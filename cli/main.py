@@ -144,7 +144,6 @@ def _run(name: str, argv: list[str]) -> int:
     # plan / info / bench print JSON or a table (-v: info, -vv: debug); the extras' commands log progress.
     base = logging.WARNING if cmd.extra is None else logging.INFO
     _setup_logging(min(base, (logging.WARNING, logging.INFO, logging.DEBUG)[min(verbose, 2)]))
-    getattr(target, "quiet_exporter_logs", lambda: None)()  # torch.onnx / onnxscript pass logs
     return int(target.run(args))
 
 

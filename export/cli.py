@@ -52,16 +52,9 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def quiet_exporter_logs() -> None:
-    """The exporter and onnx-ir log every pass at INFO and warn about torchvision ops we never use."""
-    for name in ("torch.onnx", "onnx_ir", "onnxscript"):
-        logging.getLogger(name).setLevel(logging.ERROR)
-
-
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    quiet_exporter_logs()
     if argv[:1] == ["bench"]:
         from .bench import main as bench_main
 

@@ -9,6 +9,7 @@ baked in at the export resolution, so the image size is static (the canonical si
 from __future__ import annotations
 
 import logging
+import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -104,6 +105,17 @@ def export_graphs(net: CanonNav, out_dir: Path) -> list[GraphSpec]:
     """Export all four graphs into ``out_dir``; returns their specs (for the manifest)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     specs = graph_specs(net)
-    for spec in specs:
+    quiet_exporter_logs()
+    start = time.perf_counter()
+    for i, spec in enumerate(specs, 1):
+        log.info("[%d/%d] exporting %s ...", i, len(specs), spec.file)
         export_graph(spec, out_dir / spec.file)
+    log.info("exported %d graphs in %.0f s", len(specs), time.perf_counter() - start)
     return specs
+
+
+def quiet_exporter_logs() -> None:
+    """The exporter and onnx-ir log every pass at INFO, and torch.onnx warns once per graph about
+    torchvision ops this network never uses; call it after torch is imported (torch resets its loggers)."""
+    for name in ("torch.onnx", "torch.onnx._internal.exporter._registration", "onnx_ir", "onnxscript"):
+        logging.getLogger(name).setLevel(logging.ERROR)

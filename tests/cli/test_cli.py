@@ -309,3 +309,26 @@ def test_example_ground_homography_matches_project_points(mk) -> None:
     far = mk.project(np.array([[1e6, 0.0, 0.0]]), scene.K(), rot, t)[0]
     horizon_v = scene.K()[1, 2] - scene.K()[1, 1] * np.tan(np.radians(scene.pitch_deg))
     assert far[1] == pytest.approx(horizon_v, abs=0.1)
+
+
+def test_warnings_are_one_log_line(capsys: pytest.CaptureFixture[str]) -> None:
+    """A camera below the model's height range plans, and says so in one ``canonnav: warning:`` line."""
+    code, out, err = run(["plan", "--image", str(IMAGE), "--camera", str(CAMERA), "--height", "0.2"], capsys)
+    assert code == 0 and json.loads(out)["path"]
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("canonnav: warning: camera height_m 0.2 is below"), err
+    assert ".py:" not in err and "CameraRangeWarning" not in err
+
+
+@pytest.mark.skipif(importlib.util.find_spec("torch") is None, reason="needs the export extra")
+def test_export_subprocess_is_quiet_and_loadable(tmp_path: Path) -> None:
+    """``canonnav export`` shows its progress and nothing of torch.onnx's torchvision chatter."""
+    model = tmp_path / "m"
+    proc = subprocess.run([sys.executable, "-m", "canonnav.cli", "export", "--config", "tiny", "--out", str(model)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "torchvision" not in proc.stderr and "[4/4] exporting traversability.onnx" in proc.stderr
+    assert proc.stdout.strip() == str(model / "manifest.json")
+    info = subprocess.run([sys.executable, "-m", "canonnav.cli", "info", "--model", str(model)],
+                          capture_output=True, text=True, timeout=120)
+    assert info.returncode == 0 and json.loads(info.stdout)["trained"] is False
