@@ -179,7 +179,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     plan = planner.plan(image, camera, goal, seed=args.seed)
     model = model_block(planner)
     if args.viz is not None:
-        write_image(args.viz, draw_plan(plan, camera.height_m, planner.canonical, trained=planner.trained))
+        write_image(args.viz, draw_plan(plan, camera.height_m, planner.canonical, trained=planner.trained,
+                                        unknown_q=planner.manifest.traversability["out_of_view_value"]))
     if args.json is None:
         print(json.dumps({**plan.to_dict(include_candidates=False), "model": model}))
         return 0

@@ -57,6 +57,8 @@ class Plan:
     goal: np.ndarray  # (2,) the goal it planned for
     canonical_image: np.ndarray  # (H~, W~, 3) uint8
     canonical_valid: np.ndarray  # (H~, W~) bool, pixels the source camera saw
+    goal_beyond_horizon: bool = False  # |goal| > rho_goal: the goal score saturates; the plan is a step toward it
+    num_tied: int = 1  # candidates tied at the best score (> 1: chosen by the S1.1 tie-break)
     timings_ms: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self, include_candidates: bool = True) -> dict[str, Any]:
@@ -66,6 +68,7 @@ class Plan:
             "reach_point": self.reach_points[self.selected].tolist(),
             "scope_of_reach": {"mean": self.sor_mean.tolist(), "std": self.sor_std.tolist()},
             "score": float(self.scores[self.selected]),
+            "goal_beyond_horizon": self.goal_beyond_horizon, "num_tied": self.num_tied,
             "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()},
         }
         if include_candidates:
@@ -251,5 +254,6 @@ class Planner:
             reach_points=sel.reach_points, reach_length=sel.reach_length, scores=sel.scores,
             s_goal=sel.s_goal, s_disp=sel.s_disp, s_temp=sel.s_temp,
             sor_mean=sor_mean[0].astype(np.float64) * h, sor_std=sor_std[0].astype(np.float64) * h,
-            goal=goal, canonical_image=canon, canonical_valid=valid, timings_ms=timings,
+            goal=goal, canonical_image=canon, canonical_valid=valid, goal_beyond_horizon=sel.goal_beyond_horizon,
+            num_tied=sel.num_tied, timings_ms=timings,
         )

@@ -1,4 +1,7 @@
-"""Path selection: expected reach point and candidate scoring (Supplementary S1).
+"""Path selection: expected reach point and candidate scoring (Supplementary S1.1, "Details of Path Selection").
+
+The supplementary's equations in S1.1 are unnumbered; docstrings name them by their symbols (R_i, d_i,
+L-hat, C_k, alpha, p-bar, s_goal, s_disp, s_temp, s).
 
 Every candidate is ``tau = {p_0, p_1, ..., p_N}`` in the current robot frame (metres), with
 ``p_0 = (0, 0)`` the robot origin. Arrays passed in hold ``p_1 .. p_N`` only; ``p_0`` is implied.
@@ -21,6 +24,7 @@ import numpy as np
 from .errors import InputError
 
 __all__ = [
+    "TIE_TOL",
     "Selection",
     "SelectionParams",
     "expected_reach",
@@ -30,10 +34,13 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
+TIE_TOL = 1e-9
+"""Absolute tolerance of the tie-break (score units, metres, log-probability): float rounding, not a real difference."""
+
 
 @dataclass(frozen=True)
 class SelectionParams:
-    """Scoring constants of S1. No defaults: the exporter writes them into the model manifest."""
+    """Scoring constants of Supplementary S1.1. No defaults: the exporter writes them into the model manifest."""
 
     # Scales that map metres to a score in [.., 1].
     rho_goal_m: float  # goal-advance scale rho_goal
@@ -71,13 +78,16 @@ class SelectionParams:
 class Selection:
     """Outcome of :func:`select_path` over B candidates (arrays are read-only)."""
 
-    index: int  # argmax of scores, first on ties
+    index: int  # argmax of scores; ties broken as in select_path (closest reach point, safest, lowest index)
     scores: np.ndarray  # (B,) s
     s_goal: np.ndarray  # (B,)
     s_disp: np.ndarray  # (B,)
     s_temp: np.ndarray  # (B,)
     reach_length: np.ndarray  # (B,) expected reachable length L-hat, metres
     reach_points: np.ndarray  # (B, 2) expected reach point p-bar
+    # |g - p_0| > rho_goal: s_goal saturates before the goal, so progress past rho_goal is not scored
+    goal_beyond_horizon: bool
+    num_tied: int  # candidates whose score is within TIE_TOL of the best (1: no tie-break needed)
 
 
 def _check_paths(paths: np.ndarray) -> np.ndarray:
@@ -126,7 +136,7 @@ def _expected_travel(lengths: np.ndarray, a: np.ndarray) -> np.ndarray:
 
 
 def expected_reach(paths: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Expected reachable length L-hat and reach point p-bar of each candidate (S1).
+    """Expected reachable length L-hat and reach point p-bar of each candidate (Supplementary S1.1).
 
     paths: (B, N, 2) waypoints p_1..p_N in metres; p_0 = (0, 0) is prepended.
     q: (B, N) traversability of segment p_{i-1} -> p_i, within [0, 1].
@@ -134,17 +144,24 @@ def expected_reach(paths: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.nda
     reach_point (B, 2) by arc-length interpolation at L-hat.
     """
     pts = _check_paths(paths)
-    qq = _check_q(q, pts.shape[:2])
+    length, point, _ = _reach(pts, _check_q(q, pts.shape[:2]))
+    return length, point
+
+
+def _reach(pts: np.ndarray, qq: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """L-hat (B,), p-bar (B, 2) and ln R_{N+1} = sum_i l_i ln q_i (B,), the log-probability of traversing
+    the whole path (-inf where some q_i = 0 on a segment of positive length), of validated arrays."""
     lengths = _segment_lengths(pts)  # (B, N)
     a = _log_survival(lengths, qq)  # (B, N) all <= 0, so cumsum never meets inf - inf
+    log_r_all = np.cumsum(a, axis=1)  # (B, N) ln R_2 .. ln R_{N+1}
     # ln R_i as an exclusive prefix sum (no cumsum - a, which is -inf - -inf = nan after q = 0).
-    log_r = np.concatenate([np.zeros_like(a[:, :1]), np.cumsum(a, axis=1)[:, :-1]], axis=1)  # (B, N)
+    log_r = np.concatenate([np.zeros_like(a[:, :1]), log_r_all[:, :-1]], axis=1)  # (B, N) ln R_1 .. ln R_N
     with np.errstate(under="ignore"):
         reach = np.exp(log_r) * _expected_travel(lengths, a)  # (B, N) R_i d_i
     length = np.cumsum(reach, axis=1)[:, -1]  # (B,)
     # L <= C_N holds exactly in the math; the min only absorbs rounding of the two sums.
     length = np.minimum(length, np.cumsum(lengths, axis=1)[:, -1])
-    return length, _point_at_arc_length(pts, lengths, length)
+    return length, _point_at_arc_length(pts, lengths, length), log_r_all[:, -1]
 
 
 def _point_at_arc_length(paths: np.ndarray, lengths: np.ndarray, arc: np.ndarray) -> np.ndarray:
@@ -175,7 +192,7 @@ def _wrap_angle(x: np.ndarray) -> np.ndarray:
 def temporal_consistency(
     paths: np.ndarray, previous_path: np.ndarray | None, phi_temp_rad: float
 ) -> np.ndarray:
-    """s_temp = clip(1 - (1/N) sum_i |dphi_i| / phi_temp, 0, 1), (B, N, 2) -> (B,) (S1).
+    """s_temp = clip(1 - (1/N) sum_i |dphi_i| / phi_temp, 0, 1), (B, N, 2) -> (B,) (Supplementary S1.1).
 
     dphi_i = atan2(p_i) - atan2(p_{t-1,i}) wrapped to (-pi, pi]; previous_path is the
     previously selected path (N, 2) in the current robot frame. A waypoint at the origin has
@@ -222,22 +239,44 @@ def select_path(
     params: SelectionParams,
     previous_path: np.ndarray | None = None,
 ) -> Selection:
-    """Score B candidates and pick the best (S1).
+    """Score B candidates and pick the best (Supplementary S1.1).
 
     paths (B, N, 2), q (B, N), goal_xy (2,), previous_path (N, 2) or None.
     s_goal = clip((|p_0 - g| - |p-bar - g|) / rho_goal, -inf, 1),
     s_disp = clip(|p-bar - p_0| / rho_disp, 0, 1),
     s = lambda_goal s_goal + lambda_disp s_disp + lambda_temp s_temp; index = argmax s.
+
+    Ties (scores within ``TIE_TOL`` of the best; S1.1 does not say how to break them) go, in order, to
+    1. the expected reach point p-bar closest to the goal: the goal advance before the clip at 1. The clip
+       makes every candidate that advances >= rho_goal score alike (a far goal ties most of them), and
+       the unclipped advance is the quantity s_goal measures, so this ranks them as S1.1 would without
+       the cap;
+    2. the highest probability of traversing the whole path, R_{N+1} = prod_i q_i^{l_i}: the same
+       expected stop, but the robot executes the path beyond p-bar too, so the safer one (not the longer
+       L-hat, which at an equal p-bar only means a more winding path);
+    3. the lowest index, so the choice is deterministic.
+    A real score difference (> TIE_TOL) is never overridden.
+
+    ``goal_beyond_horizon`` is |g - p_0| > rho_goal. Since |p_0 - g| - |p-bar - g| <= min(|g|, |p-bar|)
+    (triangle inequality), a goal within rho_goal never saturates s_goal, for any candidate; a goal
+    beyond it does, for any p-bar advancing rho_goal or more, so the score then cannot tell reaching
+    the goal from stopping rho_goal short of it: read the plan as a step toward the goal. With the
+    paper's constants (rho_goal = 5 m, N * spacing = 16 * 0.33 = 5.28 m) that is also about where the
+    model's candidates end. It depends on the goal and rho_goal only, so it does not flicker between
+    plans of the same goal.
     """
     goal = _check_goal(goal_xy)
-    length, point = expected_reach(paths, q)  # (B,), (B, 2)
-    advance = np.linalg.norm(goal) - np.linalg.norm(point - goal, axis=1)  # (B,) |p_0 - g| - |p-bar - g|
-    s_goal = np.minimum(advance / params.rho_goal_m, 1.0)  # not clipped below: going away costs
+    pts = _check_paths(paths)
+    length, point, log_end = _reach(pts, _check_q(q, pts.shape[:2]))  # (B,), (B, 2), (B,)
+    distance = np.linalg.norm(point - goal, axis=1)  # (B,) |p-bar - g|
+    s_goal = np.minimum((np.linalg.norm(goal) - distance) / params.rho_goal_m, 1.0)  # not clipped below
     s_disp = np.minimum(np.linalg.norm(point, axis=1) / params.rho_disp_m, 1.0)
-    s_temp = temporal_consistency(paths, previous_path, params.phi_temp_rad)
+    s_temp = temporal_consistency(pts, previous_path, params.phi_temp_rad)
     scores = params.lambda_goal * s_goal + params.lambda_disp * s_disp + params.lambda_temp * s_temp
-    index = int(np.argmax(scores))
-    logger.debug("selected candidate %d of %d, score %.4f", index, scores.shape[0], scores[index])
+    index, tied = _break_ties(scores, distance, log_end)
+    beyond = bool(np.linalg.norm(goal) > params.rho_goal_m)
+    logger.debug("selected candidate %d of %d, score %.4f (%d tied), goal beyond horizon: %s",
+                 index, scores.shape[0], scores[index], tied, beyond)
     return Selection(
         index=index,
         scores=_frozen(scores),
@@ -246,4 +285,19 @@ def select_path(
         s_temp=_frozen(s_temp),
         reach_length=_frozen(length),
         reach_points=_frozen(point),
+        goal_beyond_horizon=beyond,
+        num_tied=tied,
     )
+
+
+def _break_ties(scores: np.ndarray, distance: np.ndarray, log_end: np.ndarray) -> tuple[int, int]:
+    """Index of the best score, ties broken as in :func:`select_path`, and how many tied: (B,) x 3 -> (int, int).
+
+    distance: |p-bar - g| (B,); log_end: ln R_{N+1} (B,), -inf allowed.
+    """
+    tied = scores >= scores.max() - TIE_TOL  # (B,) the best is always in
+    closest = np.where(tied, distance, np.inf)
+    tied_closest = tied & (closest <= closest.min() + TIE_TOL)
+    safest = np.where(tied_closest, log_end, -np.inf)
+    chosen = tied_closest & (safest >= safest.max() - TIE_TOL)  # -inf - TIE_TOL = -inf: all-blocked ties stay in
+    return int(np.argmax(chosen)), int(tied.sum())

@@ -1,4 +1,4 @@
-"""Path selection (Supplementary S1) against hand-worked cases and an independent scalar loop."""
+"""Path selection (Supplementary S1.1) against hand-worked cases and an independent scalar loop."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from canonnav.runtime.selection import (
+    TIE_TOL,
     Selection,
     SelectionParams,
     expected_reach,
@@ -17,7 +18,7 @@ from canonnav.runtime.selection import (
     temporal_consistency,
 )
 
-# The paper's values (S1), as the exporter writes them into the manifest.
+# The paper's values (Supplementary S1.1), as the exporter writes them into the manifest.
 PAPER = {
     "rho_goal_m": 5.0,
     "rho_disp_m": 5.0,
@@ -55,7 +56,7 @@ def ray(bearing: float, n: int = 16, step: float = 0.5) -> np.ndarray:
 
 
 def reference_reach(path: np.ndarray, q: np.ndarray) -> tuple[float, np.ndarray]:
-    """Scalar transcription of S1 for one path (N, 2), q in (0, 1) strictly (no limits)."""
+    """Scalar transcription of S1.1 for one path (N, 2), q in (0, 1) strictly (no limits)."""
     nodes = [np.zeros(2)] + list(path)
     lengths = [float(np.linalg.norm(nodes[i] - nodes[i - 1])) for i in range(1, len(nodes))]
     total, survive = 0.0, 1.0
@@ -250,7 +251,9 @@ def test_goal_and_displacement_by_hand(params: SelectionParams) -> None:
     np.testing.assert_array_equal(sel.s_temp, np.zeros(4))
     np.testing.assert_allclose(sel.scores, 0.6 * sel.s_goal + 0.4 * sel.s_disp, rtol=1e-15)
     assert sel.scores[2] == pytest.approx(0.6 * -2.0 + 0.4 * 1.0)
-    assert sel.index == 0  # tie between 0 and 1 (both s = 1): first wins
+    # 0 and 1 tie at s = 1 (both clipped); 1's reach point (7.5, 0) is 2.5 m nearer the goal than 0's
+    assert sel.index == 1 and sel.num_tied == 2
+    assert sel.goal_beyond_horizon  # |g| = 10 m > rho_goal = 5 m
 
 
 # ---------------------------------------------------------------- temporal consistency
@@ -333,7 +336,105 @@ def test_previous_path_flips_a_near_tie(params: SelectionParams) -> None:
 
 def test_exact_tie_takes_first(params: SelectionParams) -> None:
     sel = select_path(np.stack([ray(0.2), ray(0.2)]), np.full((2, 16), 0.8), np.array([3.0, 1.0]), params)
-    assert sel.index == 0 and sel.scores[0] == sel.scores[1]
+    assert sel.index == 0 and sel.scores[0] == sel.scores[1] and sel.num_tied == 2
+
+
+# ---------------------------------------------------------------- ties and the goal horizon
+
+
+def fan(bearings: np.ndarray, n: int = 16, step: float = 0.5) -> np.ndarray:
+    """(B, n, 2) straight rays from the origin, one per bearing (rad), 8 m long by default."""
+    return np.stack([ray(float(b), n, step) for b in bearings])
+
+
+def test_far_goal_tie_goes_to_the_reach_point_closest_to_the_goal(params: SelectionParams) -> None:
+    # Goal 100 m ahead. Ten 8 m rays within +-0.5 rad all advance >= 8 cos(0.5) - 0.03 = 7.0 m > rho_goal
+    # and reach 8 m > rho_disp: s_goal = s_disp = 1, s = 1 for all ten, exactly. The straight one, at
+    # index 7, gets 8 m nearer the goal; argmax alone would take index 0 (bearing -0.5).
+    bearings = np.array([-0.5, 0.5, -0.4, 0.4, -0.3, 0.3, -0.15, 0.0, 0.15, 0.45])
+    goal = np.array([100.0, 0.0])
+    sel = select_path(fan(bearings), np.ones((10, 16)), goal, params)
+    assert (sel.scores == 1.0).all() and (sel.s_goal == 1.0).all()
+    assert sel.num_tied == 10 and sel.index == 7
+    assert sel.goal_beyond_horizon
+    # a goal 100 m to the right: the ray nearest bearing -pi/2 wins, wherever it sits in the batch
+    sel = select_path(fan(bearings), np.ones((10, 16)), np.array([0.0, -100.0]), params)
+    assert sel.index == 0
+
+
+def test_tie_never_overrides_a_real_score_difference(params: SelectionParams) -> None:
+    # Both saturate the goal and displacement terms; with a previous path along bearing 0.2 the ray at
+    # 0.2 scores 0.2 * s_temp higher than the straight ray, although the straight one is nearer the goal.
+    paths = fan(np.array([0.0, 0.2]))
+    sel = select_path(paths, np.ones((2, 16)), np.array([100.0, 0.0]), params, previous_path=paths[1])
+    assert sel.scores[1] - sel.scores[0] == pytest.approx(0.2 * 0.2 / (math.pi / 4), rel=1e-12)
+    assert sel.index == 1 and sel.num_tied == 1
+
+
+def test_tie_within_tolerance_only() -> None:
+    # Two saturated 8 m rays at bearings 0.3 and 0 (the latter nearer the goal), lambda_temp = 1, and a
+    # previous path at bearing beta = 0.15 + gap phi / 2: s_temp(0) - s_temp(1) = (beta - (0.3 - beta)) / phi
+    # = gap. A 1e-12 gap (rounding-sized) is a tie, which the nearer reach point wins; a 1e-6 gap is real.
+    params = SelectionParams(**{**PAPER, "lambda_temp": 1.0})
+    paths = fan(np.array([0.3, 0.0]))
+    for gap, want in [(1e-12, (1, 2)), (1e-6, (0, 1))]:
+        prev = ray(0.15 + gap * (math.pi / 4) / 2)
+        sel = select_path(paths, np.ones((2, 16)), np.array([100.0, 0.0]), params, previous_path=prev)
+        assert sel.scores[0] - sel.scores[1] == pytest.approx(gap, rel=1e-2)
+        assert (sel.index, sel.num_tied) == want, gap
+    assert TIE_TOL == 1e-9
+
+
+def test_equal_reach_points_tie_goes_to_the_safer_path(params: SelectionParams) -> None:
+    # Both expect to stop at (6, 0): 0 because it then runs into q = 0, 1 because it then stands still.
+    # The robot executes the path beyond p-bar too: 1 (traversed whole with probability 1) is safer.
+    # Their L-hat is equal (6 m), so "longest reach, then lowest index" would take 0.
+    line = np.stack([np.arange(1.0, 9.0), np.zeros(8)], axis=-1)  # (8, 2) x = 1 .. 8
+    blocked, parked = line.copy(), line.copy()
+    parked[6:] = [6.0, 0.0]
+    q = np.ones((2, 8))
+    q[0, 6:] = 0.0
+    sel = select_path(np.stack([blocked, parked]), q, np.array([100.0, 0.0]), params)
+    np.testing.assert_array_equal(sel.reach_points, [[6.0, 0.0], [6.0, 0.0]])
+    np.testing.assert_array_equal(sel.reach_length, [6.0, 6.0])
+    assert sel.scores[0] == sel.scores[1] and sel.index == 1 and sel.num_tied == 2
+
+
+def test_tie_among_blocked_paths_takes_the_first_tied(params: SelectionParams) -> None:
+    # 1 and 2 are the same 6 m run into q = 0 (ln R_{N+1} = -inf for both): a tie on every key, so the
+    # lowest tied index, 1; 0 goes backwards and is not in the tie (an all-False pick would give 0).
+    line = np.stack([np.arange(1.0, 9.0), np.zeros(8)], axis=-1)  # (8, 2) x = 1 .. 8
+    q = np.ones((3, 8))
+    q[1:, 6:] = 0.0
+    sel = select_path(np.stack([-line, line, line]), q, np.array([100.0, 0.0]), params)
+    assert sel.index == 1 and sel.num_tied == 2 and sel.scores[1] == sel.scores[2] == 1.0
+
+
+@pytest.mark.parametrize("goal, beyond", [
+    ((5.0, 0.0), False), ((3.0, -4.0), False), ((0.0, 0.0), False), ((5.0 + 1e-9, 0.0), True),
+    ((100.0, 0.0), True), ((-6.0, 0.0), True), ((0.0, 5.1), True),
+])
+def test_goal_beyond_horizon_is_goal_distance_over_rho_goal(params: SelectionParams, goal: tuple,
+                                                            beyond: bool) -> None:
+    sel = select_path(fan(np.array([0.0, 0.5])), np.full((2, 16), 0.9), np.array(goal), params)
+    assert sel.goal_beyond_horizon is beyond
+
+
+def test_goal_within_horizon_never_saturates(params: SelectionParams) -> None:
+    # |g| <= rho_goal: s_goal is the exact unclipped advance / rho_goal for every candidate, even ones
+    # that end on the goal; beyond rho_goal the same candidates saturate.
+    rng = np.random.default_rng(1)
+    paths = np.cumsum(rng.normal(0.3, 0.4, size=(64, 16, 2)), axis=1)
+    q = rng.uniform(0.5, 1.0, size=(64, 16))
+    for goal in (np.array([3.0, 4.0]), np.array([4.0, -1.0])):
+        paths[0] = np.linspace(goal / 16, goal, 16)  # ends on the goal with q = 1
+        q[0] = 1.0
+        sel = select_path(paths, q, goal, params)
+        advance = np.linalg.norm(goal) - np.linalg.norm(sel.reach_points - goal, axis=1)
+        np.testing.assert_allclose(sel.s_goal, advance / 5.0, rtol=1e-12, atol=1e-12)
+        assert not sel.goal_beyond_horizon and (sel.s_goal < 1.0 + 1e-12).all()
+    far = select_path(paths * 3.0, q, np.array([30.0, 30.0]), params)
+    assert far.goal_beyond_horizon and (far.s_goal == 1.0).sum() >= 2
 
 
 # ---------------------------------------------------------------- parameters and validation
