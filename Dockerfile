@@ -2,6 +2,7 @@
 #   docker build -t canonnav-edge .
 #   docker run --rm -p 8000:8000 canonnav-edge
 # Jetson: see docs/server.md (an L4T base image with onnxruntime-gpu and the CUDA/TensorRT providers).
+# /docs and /redoc serve their assets from the server extra (fastapi-offline): no CDN, they work offline.
 
 # ---- build: a virtual environment with the package and the server extra only ----
 FROM python:3.11-slim-bookworm AS build
@@ -14,7 +15,8 @@ WORKDIR /src
 COPY . .
 RUN python -m venv /opt/venv \
     && /opt/venv/bin/pip install --no-cache-dir ".[server]" \
-    && /opt/venv/bin/python -c "import canonnav.server.app, canonnav.runtime, sys; assert 'torch' not in sys.modules"
+    && /opt/venv/bin/python -c "import canonnav.server.app, canonnav.runtime, sys; assert 'torch' not in sys.modules" \
+    && /opt/venv/bin/canonnav serve --help > /dev/null
 
 # ---- runtime: the venv, the default model, a non-root user ----
 FROM python:3.11-slim-bookworm

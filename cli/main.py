@@ -28,9 +28,10 @@ PROG = "canonnav"
 log = logging.getLogger("canonnav")
 
 _EXPORT = ("torch", "onnx", "onnxscript", "transformers", "peft", "safetensors")
-_TRAIN = (*_EXPORT, "scipy", "tqdm")
+_TRAIN = ("torch", "transformers", "peft", "safetensors", "scipy", "tqdm")
 _SIM = ("mujoco", "matplotlib", "scipy", "tqdm")
-_SERVER = ("fastapi", "uvicorn", "pydantic", "pydantic_settings", "prometheus_client", "multipart")
+_SERVER = ("fastapi", "fastapi_offline", "uvicorn", "pydantic", "pydantic_settings", "prometheus_client", "multipart",
+           "httpx")
 
 
 def _installed(module: str) -> bool:
@@ -75,10 +76,13 @@ COMMANDS: dict[str, Command] = {
     "export-bench": Command("canonnav.export.bench", "onnxruntime vs torch eager plan latency, side by side",
                             "export", _EXPORT),
     "train": Command("canonnav.training.cli", "train a network on a canonnav dataset", "train", _TRAIN),
-    "labels": Command("canonnav.training.labels_cli", "compute pseudo-labels of a dataset", "train", _TRAIN),
-    "validate": Command("canonnav.training.validate", "report every bad sample of a dataset", "train", _TRAIN),
-    "labels-picture": Command("canonnav.training.picture", "draw a sample's pseudo-labels", "train", _TRAIN),
-    "evaluate": Command("canonnav.training.evaluate", "open-loop accuracy of a model on a dataset", "train", _TRAIN),
+    # Parts of the train extra that run without torch (e.g. with only the sim extra installed).
+    "labels": Command("canonnav.training.labels_cli", "compute pseudo-labels of a dataset", "train",
+                      ("scipy", "tqdm")),
+    "validate": Command("canonnav.training.validate", "report every bad sample of a dataset"),
+    "labels-picture": Command("canonnav.training.picture", "draw a sample's pseudo-labels", "train", ("scipy",)),
+    "evaluate": Command("canonnav.training.evaluate", "open-loop accuracy of a model on a dataset", "train",
+                        ("tqdm",)),
     "sim": Command("canonnav.sim.cli", "simulator: generate demonstrations, closed-loop benchmark", "sim", _SIM),
 }
 

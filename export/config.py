@@ -8,6 +8,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field, replace
 
+from canonnav.runtime.geometry import IN_FRONT_EPS
+
 __all__ = ["BackboneConfig", "ModelConfig", "get_config", "CONFIG_NAMES"]
 
 
@@ -44,7 +46,7 @@ class ModelConfig:
     """Whole-network configuration. Field groups follow the data path."""
 
     name: str = "paper"
-    # --- canonical camera (Eq. 3, Sec. 3 implementation details) ---
+    # --- canonical camera (Eq. 3; values of Sec. 3.4 "Implementation details" and Table S2) ---
     canonical_fx: float = 168.0
     canonical_fy: float = 168.0
     canonical_cx: float = 168.0
@@ -79,7 +81,11 @@ class ModelConfig:
     trav_hidden: int = 128
     trav_kernel: int = 3
     trav_out_of_view: float = 0.5  # q for waypoints behind the camera or outside the canonical view
-    trav_min_depth: float = 1e-3  # x~ at or below this is "behind the camera"
+    # Eq. 5's "in front of the camera" test, x~ > trav_min_depth, inside the traversability graph; the same
+    # value as the runtime's numpy projection (runtime.geometry.IN_FRONT_EPS), written to the manifest as
+    # traversability.min_depth. Models exported before used 1e-3: with this canonical camera every x~ below
+    # f~y / (H~ - c~y) = 1.31 projects below the image, so both values give the same in-view flags and q.
+    trav_min_depth: float = IN_FRONT_EPS
     # --- trajectories and diffusion ---
     num_waypoints: int = 16  # N
     num_candidates: int = 30  # B
@@ -88,13 +94,15 @@ class ModelConfig:
     # clipped to [-1, 1]. scale = N * spacing / min_height covers robots down to min_height metres.
     # 0.4 m, measured: with 0.15 m (scale 35.2) real trajectories used |z| < ~0.3 of the range, and the
     # sampler's fixed-small posterior noise (std 0.14 at t = 1, ~3 m at h = 0.6) left the candidates
-    # jagged (min-ADE 3.31 m vs 1.16 m at scale 10.6, same data and step). At 0.4 m, 3 % of the generated
-    # demonstrations (cameras below 0.4 m) have far waypoints clipped; all benchmark cameras fit.
+    # jagged (min-ADE 3.31 m vs 1.16 m at scale 10.6, same data and step). All benchmark cameras fit. The
+    # simulator draws no camera below it by default (sim.generate.MIN_CAMERA_HEIGHT_M), and ``canonnav train``
+    # refuses a dataset with lower cameras unless --allow-low-cameras (the shipped default was trained on
+    # 0.3-1.0 m data: 3 % of its demonstrations had far waypoints clipped).
     min_camera_height_m: float = 0.4
     num_diffusion_steps: int = 10
     beta_schedule: str = "squaredcos_cap_v2"
     clip_sample_range: float = 1.0
-    # --- path selection (Supplementary S1) ---
+    # --- path selection (Supplementary S1.1) ---
     rho_goal_m: float = 5.0
     rho_disp_m: float = 5.0
     phi_temp_rad: float = math.pi / 4

@@ -8,7 +8,6 @@ sha256 and size before loading it. The JSON is written and read by the Manifest 
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import platform
 import subprocess
 from importlib import metadata

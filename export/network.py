@@ -83,7 +83,9 @@ def project_canonical(waypoints: torch.Tensor, cfg: ModelConfig) -> tuple[torch.
     """Eq. 5 in image coordinates (v down): u~ = c~x - f~x y~/x~, v~ = c~y + f~y / x~.
 
     The paper prints v~ = c~y - f~y/x~ with the v axis pointing up; with OpenCV's v axis (down), which the
-    warped image has, ground points lie below the horizon, hence the + sign.
+    warped image has, ground points lie below the horizon, hence the + sign. The torch twin of
+    ``canonnav.runtime.geometry.project_canonical``: "in front" is x~ > ``cfg.trav_min_depth``, by default the
+    runtime's ``IN_FRONT_EPS`` (the manifest's ``traversability.min_depth``).
     waypoints (B, N, 2) -> uv (B, N, 2), in_view (B, N) bool (in front of the camera and inside the image).
     """
     x, y = waypoints[..., 0], waypoints[..., 1]

@@ -1,15 +1,16 @@
-"""Ground-plane geometry in the canonical space (paper Sec. 3.2, Eq. 4-5), numpy only.
+"""Ground-plane geometry in the canonical space (paper Sec. 3.2, Eq. 4-5 and height normalization), numpy only.
 
 Robot frame: x forward, y left, z up, meters; the camera is at the origin at height h.
 
 Sign correction to the paper. The paper writes a ground point (x, y) in the canonical camera
-frame as (-y, -h, x) and v~ = c~y - f~y h / x. That takes camera Y pointing UP, but image v (and
+frame as (-y, -h, x) and v~ = c~y - f~y h / x (Eq. 4). That takes camera Y pointing UP, but image v (and
 OpenCV's camera Y) point DOWN, so it would draw the ground ABOVE the horizon. The ground is
 h BELOW the camera, i.e. at Y = +h with Y down: the point is (-y, h, x) and
 
-    u~ = c~x - f~x y / x,    v~ = c~y + f~y h / x      (Eq. 5 with the sign of v fixed),
+    u~ = c~x - f~x y / x,    v~ = c~y + f~y h / x      (Eq. 4 with the sign of v fixed),
 
-or with (x~, y~) = (x / h, y / h) (Eq. 4): u~ = c~x - f~x y~ / x~, v~ = c~y + f~y / x~.
+or, after the height normalization (x~, y~) = (x / h, y / h) (Sec. 3.2, the unnumbered step between Eq. 4
+and Eq. 5), u~ = c~x - f~x y~ / x~, v~ = c~y + f~y / x~ (Eq. 5 with the same fix).
 """
 
 from __future__ import annotations
@@ -23,7 +24,10 @@ from .checks import finite_float
 from .errors import InputError
 
 IN_FRONT_EPS = 1e-6
-"""Height-normalized forward distances x~ at or below this are behind/at the camera."""
+"""Height-normalized forward distances x~ at or below this are behind/at the camera (Eq. 5 is undefined there).
+
+The one "in front" threshold: the torch twin ``canonnav.export.network.project_canonical`` uses the same value
+(``ModelConfig.trav_min_depth``, written to the manifest as ``traversability.min_depth``)."""
 
 
 def _points(name: str, points: object) -> np.ndarray:
@@ -42,17 +46,19 @@ def _height(height_m: object) -> float:
 
 
 def normalize_by_height(points: np.ndarray, height_m: float) -> np.ndarray:
-    """Eq. 4: (x~, y~) = (x / h, y / h). points (..., 2) meters -> (..., 2)."""
+    """Height normalization (Sec. 3.2): (x~, y~) = (x / h, y / h). points (..., 2) meters -> (..., 2)."""
     return _points("points", points) / _height(height_m)
 
 
 def denormalize_by_height(points_tilde: np.ndarray, height_m: float) -> np.ndarray:
-    """Inverse of Eq. 4: (x, y) = h (x~, y~). points_tilde (..., 2) -> (..., 2) meters."""
+    """Inverse height normalization: (x, y) = h (x~, y~). points_tilde (..., 2) -> (..., 2) meters."""
     return _points("points_tilde", points_tilde) * _height(height_m)
 
 
 def goal_to_canonical(goal_xy: np.ndarray, height_m: float) -> np.ndarray:
-    """Goal normalization g~ = (r / h, theta), r = |g|, theta = atan2(gy, gx). goal_xy (2,) -> (2,)."""
+    """Goal normalization (Sec. 3.2, after Eq. 5): g~ = (r / h, theta), r = |g|, theta = atan2(gy, gx).
+
+    goal_xy (2,) -> (2,)."""
     goal = np.asarray(goal_xy, dtype=np.float64)
     if goal.shape != (2,):
         raise InputError("goal_xy", f"goal_xy must have shape (2,), got shape {goal.shape}")

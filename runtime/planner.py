@@ -206,11 +206,12 @@ class Planner:
         return goal, prev, noise
 
     def plan(self, image_rgb: np.ndarray, camera: Camera, goal_xy: Any, previous_path: Any = None,
-             seed: int | None = None, noise: np.ndarray | None = None) -> Plan:
+             seed: int | None = None, noise: np.ndarray | None = None, warn: bool = True) -> Plan:
         """Plan toward ``goal_xy`` (robot frame, m) from one RGB image ``(H, W, 3)`` uint8.
 
         ``previous_path`` (N, 2): the last selected path in the current robot frame (see
         ``geometry.path_to_current_frame``). ``noise`` (T, B, N, 2) replaces the sampler's random draws.
+        ``warn=False``: no CameraRangeWarning (a caller that reports :meth:`range_warning` itself, per request).
         """
         t_start = time.perf_counter()
         if not isinstance(camera, Camera):
@@ -227,9 +228,9 @@ class Planner:
 
         canon, valid, h = prepare_input(image_rgb, camera, self.canonical, self.canonicalizes)  # h: the scale
         lap("canonicalize")
-        if (why := self.range_warning(camera)) is not None:
+        if warn and (why := self.range_warning(camera)) is not None:
             warnings.warn(why, CameraRangeWarning, stacklevel=2)
-        g_tilde = goal_to_canonical(goal, h).astype(np.float32)[None]  # (1, 2), Eq. 4
+        g_tilde = goal_to_canonical(goal, h).astype(np.float32)[None]  # (1, 2), goal normalization (Sec. 3.2)
         f_image, f_cond = self._run("encoder", {"image": canon[None], "goal": g_tilde})
         lap("encoder")
         sor_mean, sor_std = self._run("sor_head", {"f_cond": f_cond})
@@ -245,7 +246,7 @@ class Planner:
         tau = self.normalization.to_height_normalized(z0).astype(np.float32)  # (B, N, 2) height-normalized
         (q,) = self._run("traversability", {"waypoints": tau, "f_image": f_image})
         lap("traversability")
-        candidates = tau.astype(np.float64) * h  # metric, inverse of Eq. 4
+        candidates = tau.astype(np.float64) * h  # metric, inverse of the height normalization
         sel = select_path(candidates, q.astype(np.float64), goal, self.selection, previous_path=prev)
         lap("selection")
         timings["total"] = (time.perf_counter() - t_start) * 1e3

@@ -3,7 +3,8 @@
     python -m canonnav.server.loadtest                      # 30 s per client count, 1000 requests for RSS
     python -m canonnav.server.loadtest --duration 10 --json loadtest.json
 
-It starts its own ``canonnav serve`` subprocess on a free loopback port (default settings: one plan
+It needs only the server extra (``pip install '.[server]'`` from a clone), which includes its HTTP client
+(httpx). It starts its own ``canonnav serve`` subprocess on a free loopback port (default settings: one plan
 slot, a queue of 8, access log off) and measures, in this order:
 
 1. RSS of the server (``/proc/<pid>/status`` VmRSS) when ready and after ``--requests`` plans;
@@ -31,10 +32,15 @@ from pathlib import Path
 from typing import Any
 
 import cv2
-import httpx
 import numpy as np
 
 from canonnav.runtime import Camera, Planner
+
+try:
+    import httpx
+except ImportError:
+    sys.exit("python -m canonnav.server.loadtest needs the server extra (httpx): pip install '.[server]' from a "
+             "clone of canonnav-edge")
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -66,7 +72,7 @@ def rss_mib(pid: int) -> float:
 
 def start_server(args: argparse.Namespace, log: Path) -> tuple[subprocess.Popen, str]:
     port = free_port()
-    cmd = [sys.executable, "-m", "canonnav.runtime.cli", "serve", "--port", str(port)]
+    cmd = [sys.executable, "-m", "canonnav.cli", "serve", "--port", str(port)]
     if args.threads is not None:
         cmd += ["--threads", str(args.threads)]
     env = {**os.environ, "CANONNAV_ACCESS_LOG": "false"}

@@ -11,7 +11,8 @@ Differences from NavDP: RGB only (depth is accepted and ignored), T = the model'
 30 candidates, values are CanonNav's selection scores (higher is better, not a critic value), and
 ``stop_threshold`` is stored but not used. Waypoints are (x, y, yaw) in the robot frame with yaw from
 consecutive waypoint differences. Each environment's last selected path feeds the temporal-consistency
-score of its next step (as-is, or moved by the optional ``odometry`` field); the resets clear it.
+score of its next step (as-is, or moved by the optional ``odometry`` field); the resets clear it. That state
+is the adapter's own (``NavdpState`` on ``app.state.navdp``); the generic ``Service`` knows nothing of NavDP.
 Like NavDP's servers, the decoded frame keeps the channel order of the client's array (its clients
 encode RGB arrays with ``cv2.imencode``), so no BGR/RGB swap is made here.
 """
@@ -23,24 +24,29 @@ from dataclasses import dataclass, field
 from typing import Annotated, Any
 
 import numpy as np
-from fastapi import APIRouter, Depends, Form, UploadFile
+from fastapi import APIRouter, Depends, Form, Request, UploadFile
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
 
 from canonnav.runtime import Camera, Plan, Planner, path_to_current_frame
-from canonnav.runtime.camera import MAX_ABS_PITCH_DEG
+from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, MAX_HEIGHT_M, MIN_HEIGHT_M
 
 from .errors import ERROR_RESPONSES, ApiError, ErrorResponse, MediaTypeRoute
 from .imaging import ImageHeader, check_pixels, check_upload_type, decode_image, read_header, read_upload
-from .schemas import MAX_GOAL_M, MAX_HEIGHT_M, MIN_HEIGHT_M, Finite, StrictFinite, parse_json_field
-from .service import Service, get_service, plan_or_422
+from .schemas import MAX_GOAL_M, Finite, StrictFinite, parse_json_field
+from .service import Service, get_service, input_error, plan_or_422
 
-__all__ = ["NavdpSession", "router", "with_yaw"]
+__all__ = ["RESET_FIELDS", "STEP_FIELDS", "NavdpSession", "NavdpState", "get_navdp", "router", "with_yaw"]
 
 ALGO = "canonnav"
 MAX_BATCH = 64
 YAW_EPS_M = 1e-6  # steps shorter than this keep the previous yaw
 
 NAVDP_RESPONSES = {**ERROR_RESPONSES, 409: {"model": ErrorResponse, "description": "no /navigator_reset yet"}}
+RESET_FIELDS = {"K": "intrinsic", **{name: "intrinsic" for name in ("fx", "fy", "cx", "cy")},
+                "pitch_deg": "pitch_deg", "height_m": "height_m"}
+"""``InputError.field`` of ``Camera.from_matrix`` -> the ``/navigator_reset`` field at fault."""
+STEP_FIELDS = {"image": "image", "image_size": "image", "goal_xy": "goal_data"}
+"""``InputError.field`` of ``Planner.plan`` -> the ``/pointgoal_step`` field at fault (anything else: unplannable)."""
 
 router = APIRouter(route_class=MediaTypeRoute, tags=["navdp"], responses=NAVDP_RESPONSES)
 ServiceDep = Annotated[Service, Depends(get_service)]
@@ -129,6 +135,25 @@ class NavdpSession:
         self.epochs = [0] * self.batch_size
 
 
+@dataclass
+class NavdpState:
+    """The adapter's server state, one per app (``app.state.navdp``, built in the lifespan): the episode of
+    the last ``/navigator_reset``, or None before the first."""
+
+    session: NavdpSession | None = None
+
+
+def get_navdp(request: Request) -> NavdpState:
+    """FastAPI dependency: the app's NavdpState (503 while the lifespan has not built it)."""
+    state = getattr(request.app.state, "navdp", None)
+    if state is None:
+        raise ApiError(503, "not_ready", "the planner is not loaded yet", headers={"Retry-After": "1"})
+    return state
+
+
+NavdpDep = Annotated[NavdpState, Depends(get_navdp)]
+
+
 def with_yaw(paths: np.ndarray) -> np.ndarray:
     """(..., T, 2) waypoints -> (..., T, 3) with yaw = atan2 of the step from the previous waypoint
     (the first from the origin); a step shorter than YAW_EPS_M keeps the previous yaw (0 at the start)."""
@@ -142,39 +167,36 @@ def with_yaw(paths: np.ndarray) -> np.ndarray:
 
 
 def camera_from_intrinsic(body: NavdpReset, pitch_deg: float, height_m: float) -> Camera:
-    """The pinhole camera of one frame; 422 for a non-pinhole matrix or values the runtime rejects."""
-    k = np.asarray(body.intrinsic, dtype=np.float64)
-    if k[1, 0] != 0.0 or k[2, 0] != 0.0 or k[2, 1] != 0.0 or k[2, 2] != 1.0 or abs(k[0, 1]) > 1e-9 * abs(k[0, 0]):
-        raise ApiError(422, "invalid_field", f"intrinsic must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], got "
-                       f"{k.tolist()}", "intrinsic")
+    """The pinhole camera of one frame (``Camera.from_matrix``); 422 naming ``intrinsic`` for a matrix with
+    skew or a last row other than (0, 0, 1), or intrinsics the runtime rejects."""
     try:
-        return Camera(k[0, 0], k[1, 1], k[0, 2], k[1, 2], pitch_deg, height_m)
-    except ValueError as exc:
-        raise ApiError(422, "invalid_field", f"intrinsic: {exc}", "intrinsic") from None
+        return Camera.from_matrix(body.intrinsic, pitch_deg, height_m)
+    except ValueError as exc:  # InputError names the argument; anything else is unplannable
+        raise input_error(exc, RESET_FIELDS) from None
 
 
 @router.post("/navigator_reset", response_model=NavdpAlgo,
              summary="NavDP: start an episode (camera, batch size); clears every environment's state")
-async def navigator_reset(body: NavdpReset, service: ServiceDep) -> NavdpAlgo:
+async def navigator_reset(body: NavdpReset, service: ServiceDep, state: NavdpDep) -> NavdpAlgo:
     s = service.settings
     pitch = s.navdp_pitch_deg if body.pitch_deg is None else body.pitch_deg
     height = s.navdp_height_m if body.height_m is None else body.height_m
     camera = camera_from_intrinsic(body, pitch, height)
     rng = None if body.seed is None else np.random.default_rng(body.seed)
-    service.navdp = NavdpSession(camera, body.batch_size, body.stop_threshold, rng)
+    state.session = NavdpSession(camera, body.batch_size, body.stop_threshold, rng)
     return NavdpAlgo()
 
 
-def current_session(service: Service) -> NavdpSession:
-    if service.navdp is None:
+def current_session(state: NavdpState) -> NavdpSession:
+    if state.session is None:
         raise ApiError(409, "navdp_not_reset", "call /navigator_reset first")
-    return service.navdp
+    return state.session
 
 
 @router.post("/navigator_reset_env", response_model=NavdpAlgo,
              summary="NavDP: clear one environment's previous path")
-async def navigator_reset_env(body: NavdpResetEnv, service: ServiceDep) -> NavdpAlgo:
-    session = current_session(service)
+async def navigator_reset_env(body: NavdpResetEnv, service: ServiceDep, state: NavdpDep) -> NavdpAlgo:
+    session = current_session(state)
     if body.env_id >= session.batch_size:
         raise ApiError(422, "invalid_field", f"env_id {body.env_id} is outside the batch of "
                        f"{session.batch_size}", "env_id")
@@ -221,16 +243,16 @@ def plan_batch(planner: Planner, data: bytes, header: ImageHeader, max_pixels: i
     stacked = decode_image(data, header, max_pixels, "image", to_rgb=False)
     decode_s = time.perf_counter() - start
     h = camera.image_size[1]  # type: ignore[index]
-    plans = [plan_or_422(planner, stacked[i * h:(i + 1) * h], camera, goals[i], previous_path=previous[i],
-                         seed=seeds[i]) for i in range(len(goals))]
+    plans = [plan_or_422(planner, STEP_FIELDS, stacked[i * h:(i + 1) * h], camera, goals[i],
+                         previous_path=previous[i], seed=seeds[i]) for i in range(len(goals))]
     return plans, decode_s
 
 
 @router.post("/pointgoal_step", response_model=NavdpStepResponse,
              summary="NavDP: plan every environment of the batch toward its point goal")
 async def pointgoal_step(form: Annotated[NavdpStepForm, Form(media_type="multipart/form-data")],
-                         service: ServiceDep) -> dict[str, Any]:
-    session = current_session(service)
+                         service: ServiceDep, state: NavdpDep) -> dict[str, Any]:
+    session = current_session(state)
     s = service.settings
     check_upload_type(form.image, "image")
     data = await read_upload(form.image, "image", s.max_upload_bytes)
@@ -242,9 +264,10 @@ async def pointgoal_step(form: Annotated[NavdpStepForm, Form(media_type="multipa
     seeds = [None if session.rng is None else int(session.rng.integers(2**63)) for _ in range(len(goals))]
     (plans, decode_s), waited_s = await service.limiter.run(
         plan_batch, service.planner, data, header, s.max_pixels, camera, goals, previous, seeds)
+    service.request_warning("POST /pointgoal_step", camera)  # NavDP's response has no field for it: log only
     for i, plan in enumerate(plans):
         service.metrics.observe_plan(plan.timings_ms, waited_s, decode_s / len(plans))
-        if service.navdp is session and session.epochs[i] == epochs[i]:  # not reset meanwhile
+        if state.session is session and session.epochs[i] == epochs[i]:  # not reset meanwhile
             session.previous[i] = plan.path
     return {"trajectory": np.stack([with_yaw(p.path) for p in plans]).tolist(),
             "all_trajectory": np.stack([with_yaw(p.candidates) for p in plans]).tolist(),

@@ -15,7 +15,7 @@ from fastapi import APIRouter, Depends, Form, Request, Response
 
 from canonnav.runtime import Camera, Plan, Planner
 
-from .errors import ERROR_RESPONSES, ApiError, ErrorResponse, MediaTypeRoute
+from .errors import ERROR_RESPONSES, ErrorResponse, MediaTypeRoute
 from .imaging import ImageHeader, check_pixels, check_upload_type, decode_image, read_header, read_upload
 from .schemas import (
     DIST_ADAPTER,
@@ -27,13 +27,16 @@ from .schemas import (
     Ready,
     parse_json_field,
 )
-from .service import Service, get_service, plan_or_422, runtime_field
+from .service import Service, get_service, input_error, plan_or_422
 
-__all__ = ["router"]
+__all__ = ["PLAN_FIELDS", "router"]
 
 router = APIRouter(route_class=MediaTypeRoute)
 ServiceDep = Annotated[Service, Depends(get_service)]
 NOT_READY = {401: ERROR_RESPONSES[401], 503: {"model": ErrorResponse, "description": "the model is not loaded yet"}}
+PLAN_FIELDS = {"image": "image", "image_size": "image", "goal_xy": "goal_x", "previous_path": "previous_path",
+               **{name: name for name in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m", "dist")}}
+"""``InputError.field`` of the runtime -> the ``/v1/plan`` form field at fault (anything else: unplannable)."""
 
 
 @router.get("/healthz", response_model=Health, tags=["ops"], summary="The process is alive (never needs auth)")
@@ -44,7 +47,7 @@ async def healthz() -> Health:
 @router.get("/readyz", response_model=Ready, responses=NOT_READY, tags=["ops"],
             summary="The model is loaded and warmed up")
 async def readyz(service: ServiceDep) -> Ready:
-    return Ready(model=service.planner.manifest["name"], trained=service.planner.trained)
+    return Ready(model=service.planner.manifest.name, trained=service.planner.trained)
 
 
 @router.get("/v1/model", response_model=ModelSummary, responses=NOT_READY, tags=["model"],
@@ -67,7 +70,7 @@ def camera_from_form(form: PlanForm, dist: list[float] | None, header: ImageHead
         return Camera(form.fx, form.fy, form.cx, form.cy, form.pitch_deg, form.height_m, dist=dist,
                       image_size=(header.width, header.height))
     except ValueError as exc:
-        raise ApiError(422, "invalid_field", str(exc), runtime_field(exc)) from None
+        raise input_error(exc, PLAN_FIELDS) from None
 
 
 def decode_and_plan(planner: Planner, data: bytes, header: ImageHeader, max_pixels: int, camera: Camera,
@@ -77,7 +80,7 @@ def decode_and_plan(planner: Planner, data: bytes, header: ImageHeader, max_pixe
     start = time.perf_counter()
     image = decode_image(data, header, max_pixels)
     decoded = time.perf_counter()
-    plan = plan_or_422(planner, image, camera, goal, previous_path=previous, seed=seed)
+    plan = plan_or_422(planner, PLAN_FIELDS, image, camera, goal, previous_path=previous, seed=seed)
     return plan, decoded - start
 
 
@@ -99,6 +102,6 @@ async def plan(form: Annotated[PlanForm, Form(media_type="multipart/form-data")]
         (form.goal_x, form.goal_y), previous, form.seed)
     service.metrics.observe_plan(result.timings_ms, waited_s, decode_s)
     out = result.to_dict(include_candidates=form.include_candidates)
-    out.update(model=service.model_block(), warning=service.warning(camera),
+    out.update(model=service.model_block(), warning=service.request_warning("POST /v1/plan", camera),
                server_timings_ms={"queue_wait": round(waited_s * 1e3, 3), "decode": round(decode_s * 1e3, 3)})
     return out

@@ -11,7 +11,7 @@ from typing import Annotated, Any
 from fastapi import UploadFile
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from canonnav.runtime.camera import MAX_ABS_PITCH_DEG
+from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, MAX_HEIGHT_M, MIN_HEIGHT_M
 
 from .errors import ApiError
 
@@ -20,8 +20,6 @@ __all__ = ["DIST_ADAPTER", "PATH_ADAPTER", "Health", "ModelBlock", "ModelSummary
 
 MAX_PIXELS_COORD = 1e6  # |fx|, |fy|, |cx|, |cy| bound (pixels): beyond it no real camera, only overflow
 MAX_GOAL_M = 1000.0  # |goal_x|, |goal_y| bound (metres)
-MIN_HEIGHT_M = 0.01  # 1 cm: below it the height-normalized goal r / h overflows the network's float32
-MAX_HEIGHT_M = 100.0
 MAX_DIST_COEFF = 1e3
 MAX_PATH_M = 1e4
 
@@ -69,7 +67,7 @@ class PlanForm(BaseModel):
 
 
 class ScoreComponents(BaseModel):
-    """Selection scores per candidate (Supplementary S1): the total and its components, shape (B,)."""
+    """Selection scores per candidate (Supplementary S1.1): the total and its components, shape (B,)."""
 
     total: list[float]
     goal: list[float]
@@ -101,6 +99,10 @@ class PlanResponse(BaseModel):
     score: float = Field(description="total selection score of the selected candidate")
     reach_point: list[float] = Field(description="(2,) expected reach point of the selected candidate")
     scope_of_reach: ScopeOfReach
+    goal_beyond_horizon: bool = Field(description="|goal| > rho_goal (Supplementary S1.1): the goal score saturates "
+                                                  "before the goal; the plan is a step toward it")
+    num_tied: int = Field(ge=1, description="candidates tied at the best score; > 1: chosen by the tie-break "
+                                            "(closest expected reach point, then safest, then lowest index)")
     timings_ms: dict[str, float] = Field(description="planner stages: canonicalize, encoder, sor_head, "
                                                      "denoise_0..9, traversability, selection, total")
     server_timings_ms: dict[str, float] = Field(description="queue_wait, decode")
@@ -109,8 +111,9 @@ class PlanResponse(BaseModel):
     reach_points: list[list[float]] | None = Field(None, description="(B, 2) expected reach points")
     scores: ScoreComponents | None = None
     model: ModelBlock
-    warning: str | None = Field(None, description="set when the model is untrained (plans not meaningful) or the camera is mounted "
-                                   "below the model's min_camera_height_m (long trajectories shortened)")
+    warning: str | None = Field(None, description="set when the model is untrained (plans not meaningful) or "
+                                                  "the camera is mounted below the model's min_camera_height_m "
+                                                  "(long trajectories shortened); also logged at WARNING")
 
 
 class Health(BaseModel):

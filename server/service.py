@@ -1,29 +1,27 @@
-"""The state one app shares across requests: settings, the planner (loaded once), limiter, metrics."""
+"""The state one app shares across requests: settings, the planner (loaded once), limiter, metrics; and the
+one place a request's plan runs (``plan_or_422``), its runtime errors become 422s and its warnings log lines."""
 
 from __future__ import annotations
 
+import logging
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import cv2
 import numpy as np
 from fastapi import Request
 
-from canonnav.runtime import Camera, Plan, Planner
+from canonnav.runtime import Camera, InputError, Plan, Planner
 
 from .concurrency import PlanLimiter
 from .errors import ApiError
 from .metrics import Metrics
 from .settings import Settings
 
-if TYPE_CHECKING:
-    from .navdp import NavdpSession
+__all__ = ["Service", "get_service", "input_error", "plan_or_422"]
 
-__all__ = ["RUNTIME_FIELDS", "Service", "get_service", "plan_or_422", "runtime_field"]
-
-RUNTIME_FIELDS = {"goal_xy": "goal_x", "image_size": "image", "image": "image", "previous_path": "previous_path",
-                  "dist": "dist", **{k: k for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")}}
-"""Runtime ValueError messages start with the argument name: the request field each one maps to."""
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -35,23 +33,29 @@ class Service:
     limiter: PlanLimiter
     metrics: Metrics
     ready: bool = False
-    navdp: NavdpSession | None = None  # set by /navigator_reset
 
     def model_block(self) -> dict[str, Any]:
         """``{name, schema_version, manifest_sha256, trained}`` of the loaded model."""
         m = self.planner.manifest
-        return {"name": m["name"], "schema_version": m["schema_version"], "manifest_sha256": m.sha256,
+        return {"name": m.name, "schema_version": m.schema_version, "manifest_sha256": m.sha256,
                 "trained": self.planner.trained}
 
     def warning(self, camera: Camera | None = None) -> str | None:
         """Untrained model and/or a camera below the model's height range (``Planner.range_warning``)."""
         parts = []
         if not self.planner.trained:
-            parts.append(f"model {self.planner.manifest['name']!r} is untrained (manifest trained: false): "
+            parts.append(f"model {self.planner.manifest.name!r} is untrained (manifest trained: false): "
                          "its plans are not meaningful")
         if camera is not None and (why := self.planner.range_warning(camera)) is not None:
             parts.append(why)
         return "; ".join(parts) or None
+
+    def request_warning(self, route: str, camera: Camera | None = None) -> str | None:
+        """``warning(camera)`` for one request, logged once at WARNING when set (the response carries it too)."""
+        text = self.warning(camera)
+        if text is not None:
+            log.warning("%s: %s", route, text)
+        return text
 
 
 def get_service(request: Request) -> Service:
@@ -62,19 +66,26 @@ def get_service(request: Request) -> Service:
     return service
 
 
-def runtime_field(exc: ValueError) -> str | None:
-    """The request field a runtime ValueError names (its first word), or None when it names none."""
-    return RUNTIME_FIELDS.get(str(exc).split(" ", 1)[0])
+def input_error(exc: ValueError, fields: Mapping[str, str]) -> ApiError:
+    """A runtime ValueError as a 422. An :class:`InputError` whose ``field`` (the runtime argument) maps to a
+    request field in ``fields`` is ``invalid_field`` naming it; a plain ValueError, or an argument the request
+    does not carry, is ``unplannable``. The detail is the runtime's message, prefixed with the request field
+    where the two names differ."""
+    field = fields.get(exc.field) if isinstance(exc, InputError) else None
+    if field is None:
+        return ApiError(422, "unplannable", str(exc))
+    detail = str(exc) if field == exc.field else f"{field}: {exc}"
+    return ApiError(422, "invalid_field", detail, field)
 
 
-def plan_or_422(planner: Planner, *args: Any, **kwargs: Any) -> Plan:
-    """``planner.plan``; a ValueError or OpenCV error about the input becomes 422, and so does a plan
-    whose numbers are not finite (an input far outside what the network was built for)."""
+def plan_or_422(planner: Planner, fields: Mapping[str, str], *args: Any, **kwargs: Any) -> Plan:
+    """``planner.plan(*args, **kwargs)``; a ValueError or OpenCV error about the input becomes 422 (``fields``
+    maps the runtime's argument names to the request's, see ``input_error``), and so does a plan whose
+    numbers are not finite (an input far outside what the network was built for)."""
     try:
-        plan = planner.plan(*args, **kwargs)
-    except ValueError as exc:  # the input checks name a field; anything deeper means an unplannable input
-        field = runtime_field(exc)
-        raise ApiError(422, "invalid_field" if field else "unplannable", str(exc), field) from None
+        plan = planner.plan(*args, warn=False, **kwargs)  # the request reports its warning itself
+    except ValueError as exc:
+        raise input_error(exc, fields) from None
     except cv2.error as exc:
         raise ApiError(422, "unplannable", f"OpenCV rejected the camera or image: {exc.msg}") from None
     arrays = (plan.path, plan.candidates, plan.traversability, plan.scores, plan.reach_points,

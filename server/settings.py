@@ -12,7 +12,7 @@ from typing import Literal
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from canonnav.runtime.camera import MAX_ABS_PITCH_DEG
+from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, MAX_HEIGHT_M, MIN_HEIGHT_M
 
 __all__ = ["Settings"]
 
@@ -49,4 +49,5 @@ class Settings(BaseSettings):
     # NavDP adapter: camera pose when /navigator_reset does not give one.
     navdp_pitch_deg: float = Field(0.0, gt=-MAX_ABS_PITCH_DEG, lt=MAX_ABS_PITCH_DEG,
                                    description="NavDP camera pitch, degrees down")
-    navdp_height_m: float = Field(0.5, ge=0.01, le=100.0, description="NavDP camera height above ground, m")
+    navdp_height_m: float = Field(0.5, ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M,
+                                  description="NavDP camera height above ground, m")

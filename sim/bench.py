@@ -140,8 +140,8 @@ def _plan_once(ctx: _Context, planner, robot: Robot, sg: Subgoal, cam, prev_worl
     pose = robot.pose
     needs = planner.needs_image or (record is not None and ctx.renderer is not None)
     image = ctx.renderer.render(pose, cam, mask=False).rgb if needs else None
-    prev = None
-    if prev_world is not None and len(prev_world) == 16:
+    prev = None  # the last selected path, for the temporal-consistency score, when it has the planner's shape
+    if prev_world is not None and planner.num_waypoints is not None and len(prev_world) == planner.num_waypoints:
         prev = to_robot_frame(prev_world, pose)
     obs = Observation(pose=pose, goal_world=sg.goal, goal_xy=to_robot_frame(np.array(sg.goal), pose), camera=cam,
                       image=image if planner.needs_image else None, previous_path=prev, seed=seed)

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import cv2
-import mujoco
 import numpy as np
 
 from canonnav.runtime import Camera
@@ -93,6 +92,8 @@ def camera_extrinsics(pose: tuple[float, float, float], camera: Camera) -> tuple
 
 def mujoco_quat(yaw: float, pitch_deg: float) -> np.ndarray:
     """Quaternion (w, x, y, z) of a MuJoCo camera frame whose axes are (X, -Y, -Z) of the OpenCV camera."""
+    import mujoco  # here, so camera configs (benchmark reports, generator settings) need no MuJoCo
+
     axes = camera_axes(yaw, pitch_deg)
     mat = np.stack([axes[0], -axes[1], -axes[2]], axis=1)  # columns: MuJoCo camera x, y, z in the world
     quat = np.zeros(4)

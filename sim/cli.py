@@ -85,6 +85,13 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     g.add_argument("--family", nargs="+", choices=["outdoor", "indoor"], default=["outdoor"])
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--resolution", type=_resolution, default=(320, 240))
+    g.add_argument("--hfov-range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="horizontal FoV range of the drawn cameras, degrees (default 60 110)")
+    g.add_argument("--pitch-range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="pitch range, degrees, down positive (default -5 25)")
+    g.add_argument("--height-range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="camera height range, metres (default 0.4 1.0: not below the default --min-camera-height "
+                        "of canonnav train)")
     g.add_argument("--workers", type=_positive, default=1, help="processes (each renders its own worlds)")
     g.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
     g.add_argument("--no-progress", action="store_true")
@@ -212,10 +219,16 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from .generate import GenerateConfig, generate_dataset
+    from .generate import CameraRanges, GenerateConfig, generate_dataset
 
+    flags = {"hfov_deg": args.hfov_range, "pitch_deg": args.pitch_range, "height_m": args.height_range}
+    try:
+        ranges = CameraRanges(**{k: tuple(v) for k, v in flags.items() if v is not None})
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
     cfg = GenerateConfig(families=tuple(args.family), worlds=args.worlds, cameras_per_world=args.cameras_per_world,
-                         samples_per_camera=args.samples_per_camera, seed=args.seed, resolution=args.resolution)
+                         samples_per_camera=args.samples_per_camera, seed=args.seed, resolution=args.resolution,
+                         ranges=ranges)
     try:
         info = generate_dataset(cfg, args.out, workers=args.workers, progress=not args.no_progress,
                                 overwrite=args.overwrite)

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from canonnav.training.dataset_format import Footprint, Sample, write_index, write_shard
+from canonnav.dataset import Footprint, Sample, write_index, write_shard
 
 from .camera import CameraConfig
 from .expert import Expert, ExpertConfig, GoalField, polyline_length, resample_polyline
@@ -28,18 +28,34 @@ from .robot import to_robot_frame
 from .routes import heading_at
 from .worlds import FAMILIES, make_world
 
-__all__ = ["CameraRanges", "GenerateConfig", "world_seed", "generate_world", "generate_dataset"]
+__all__ = ["MIN_CAMERA_HEIGHT_M", "CameraRanges", "GenerateConfig", "world_seed", "generate_world",
+           "generate_dataset"]
 
 log = logging.getLogger(__name__)
 
 
+MIN_CAMERA_HEIGHT_M = 0.4
+"""Lowest default camera height: the default ``min_camera_height_m`` of training (``canonnav train
+--min-camera-height``, export ``ModelConfig``), which refuses lower cameras unless told otherwise. The
+shipped default model was trained on 0.3-1.0 m (``--height-range 0.3 1.0``) before this was aligned."""
+
+
 @dataclass(frozen=True)
 class CameraRanges:
-    """Uniform ranges the cameras are drawn from."""
+    """Uniform ranges the cameras are drawn from (lo <= hi each)."""
 
     hfov_deg: tuple[float, float] = (60.0, 110.0)
     pitch_deg: tuple[float, float] = (-5.0, 25.0)
-    height_m: tuple[float, float] = (0.3, 1.0)
+    height_m: tuple[float, float] = (MIN_CAMERA_HEIGHT_M, 1.0)
+
+    def __post_init__(self) -> None:
+        for name in ("hfov_deg", "pitch_deg", "height_m"):
+            lo, hi = (float(v) for v in getattr(self, name))
+            if not lo <= hi:
+                raise ValueError(f"{name} range must be (lo, hi) with lo <= hi, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, (lo, hi))
+        CameraConfig(self.hfov_deg[0], self.pitch_deg[0], self.height_m[0])  # validates both ends
+        CameraConfig(self.hfov_deg[1], self.pitch_deg[1], self.height_m[1])
 
     def draw(self, rng: np.random.Generator) -> CameraConfig:
         return CameraConfig(*(round(float(rng.uniform(*r)), 3) for r in (self.hfov_deg, self.pitch_deg,

@@ -2,7 +2,11 @@
 
 ``canonnav``: the runtime :class:`~canonnav.runtime.Planner` on the rendered RGB image (any model
 directory: the default, a trained one, its no-canonicalization twin). ``straight``: the straight line to
-the goal. ``oracle``: the expert on the true occupancy (the upper bound; it needs no image).
+the goal, with a model's N waypoints at its spacing (the embedded default's unless a model directory is
+given). ``oracle``: the expert on the true occupancy (the upper bound; it needs no image).
+
+Each planner has ``num_waypoints``: the length of the paths it returns, or None when that varies (oracle);
+the benchmark hands a planner its previous path only when it has that length.
 """
 
 from __future__ import annotations
@@ -23,7 +27,6 @@ __all__ = ["Observation", "Decision", "StraightPlanner", "OraclePlanner", "Canon
            "PLANNERS"]
 
 PLANNERS = ("canonnav", "straight", "oracle")
-NUM_WAYPOINTS, SPACING_M = 16, 0.33
 
 
 @dataclass
@@ -44,7 +47,7 @@ class Decision:
     traversability: np.ndarray | None = None  # (B, N)
 
 
-def straight_path(goal_xy: np.ndarray, n: int = NUM_WAYPOINTS, spacing: float = SPACING_M) -> np.ndarray:
+def straight_path(goal_xy: np.ndarray, n: int, spacing: float) -> np.ndarray:
     """n waypoints every ``spacing`` m toward the goal, stopping at it: (n, 2)."""
     goal = np.asarray(goal_xy, np.float64)
     r = math.hypot(*goal)
@@ -52,18 +55,34 @@ def straight_path(goal_xy: np.ndarray, n: int = NUM_WAYPOINTS, spacing: float = 
     return goal[None] * (s / max(r, 1e-9))[:, None]
 
 
+def model_horizon(model_dir: str | Path | None = None) -> tuple[int, float]:
+    """(N, waypoint spacing m) from a model directory's manifest (None: the embedded default)."""
+    from canonnav.models import default_model_dir
+    from canonnav.runtime.manifest import load_manifest
+
+    manifest = load_manifest(model_dir if model_dir is not None else default_model_dir())
+    return manifest.num_waypoints, manifest.waypoint_spacing_m
+
+
 class StraightPlanner:
     name, needs_image = "straight", False
+
+    def __init__(self, num_waypoints: int, spacing_m: float) -> None:
+        self.num_waypoints, self.spacing_m = int(num_waypoints), float(spacing_m)
 
     def bind(self, world, expert: Expert) -> None:
         pass
 
     def plan(self, obs: Observation) -> Decision:
-        return Decision(path=straight_path(obs.goal_xy))
+        return Decision(path=straight_path(obs.goal_xy, self.num_waypoints, self.spacing_m))
 
 
 class OraclePlanner:
     name, needs_image = "oracle", False
+    num_waypoints = None  # the expert's paths run to the goal: their length varies
+
+    def __init__(self, fallback: StraightPlanner) -> None:
+        self.fallback = fallback
 
     def bind(self, world, expert: Expert) -> None:
         self.expert = expert
@@ -71,7 +90,7 @@ class OraclePlanner:
     def plan(self, obs: Observation) -> Decision:
         path = self.expert.plan(np.array(obs.pose[:2]), np.array(obs.goal_world))
         if path is None:  # goal walled off: head for it anyway
-            return Decision(path=straight_path(obs.goal_xy))
+            return self.fallback.plan(obs)
         return Decision(path=to_robot_frame(path, obs.pose))
 
 
@@ -86,6 +105,7 @@ class CanonNavPlanner:
             self.planner = Planner.load(model_dir, threads=threads)
         self.model_dir = str(model_dir) if model_dir is not None else "default"
         self.name = f"canonnav:{Path(self.model_dir).name}"  # the table row; the manifest name is in .planner
+        self.num_waypoints = self.planner.num_waypoints
 
     def bind(self, world, expert: Expert) -> None:
         pass
@@ -96,11 +116,11 @@ class CanonNavPlanner:
 
 
 def make_planner(name: str, model_dir: str | Path | None = None, threads: int | None = None):
-    """``canonnav`` (with ``model_dir``), ``straight`` or ``oracle``."""
+    """``canonnav`` (the model in ``model_dir``), ``straight`` or ``oracle`` (their straight lines take N and the
+    spacing from ``model_dir``'s manifest, the embedded default's when None)."""
     if name == "canonnav":
         return CanonNavPlanner(model_dir, threads=threads)
-    if name == "straight":
-        return StraightPlanner()
-    if name == "oracle":
-        return OraclePlanner()
+    if name in ("straight", "oracle"):
+        straight = StraightPlanner(*model_horizon(model_dir))
+        return straight if name == "straight" else OraclePlanner(straight)
     raise ValueError(f"planner must be one of {PLANNERS}, got {name!r}")

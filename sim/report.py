@@ -1,5 +1,5 @@
 """Benchmark output: a table shaped like the paper's Table 1, the change in SR against hFoV and pitch
-(Fig. 4), and an image strip of one episode with the candidates and the selected path drawn."""
+(Fig. 3), and an image strip of one episode with the candidates and the selected path drawn."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from .worlds import World
 
 __all__ = ["format_table", "markdown_table", "plot_delta_sr", "draw_episode_strip", "bev_image"]
 
-REFERENCE = {"hfov_deg": 70.0, "pitch_deg": 0.0}  # Fig. 4's reference settings
+REFERENCE = {"hfov_deg": 70.0, "pitch_deg": 0.0}  # Fig. 3's reference settings
 
 
 def _columns(summaries: dict[str, dict[str, dict[str, dict[str, float]]]]) -> list[tuple[str, str]]:
@@ -69,7 +69,7 @@ def markdown_table(summaries: dict[str, dict[str, dict[str, dict[str, float]]]])
 
 
 def plot_delta_sr(sr_tables: dict[str, dict[str, dict[str, dict[float, float]]]], key: str, out: str | Path) -> Path:
-    """ΔSR (pp) against ``key`` (hfov_deg | pitch_deg) relative to Fig. 4's reference value (or the
+    """ΔSR (pp) against ``key`` (hfov_deg | pitch_deg) relative to Fig. 3's reference value (or the
     smallest one present): one panel per family, one line per planner and interval."""
     import matplotlib
 

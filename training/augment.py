@@ -1,6 +1,6 @@
 """Training-time geometry: yaw and flip augmentation, trajectory resampling, height normalization.
 
-Augmentation (Supplementary S2): a yaw psi in [-15, 15] deg replaces R_pitch^{-1} by R_yaw R_pitch^{-1} in
+Augmentation (Supplementary S2.2): a yaw psi in [-15, 15] deg replaces R_pitch^{-1} by R_yaw R_pitch^{-1} in
 Eq. 3 (``canonicalize(..., yaw_deg=psi)``), and an optional horizontal flip mirrors the canonical image
 about the principal column c~x. Every robot-frame quantity (trajectory, goal, SoR target) goes through the
 same map, p_aug = F(R(-psi) p) with F(x, y) = (x, -y), so a ground point's pixel and its trajectory point

@@ -1,4 +1,4 @@
-"""Pseudo-label geometry (Supplementary S3): the BEV grid, the flat-ground collision map and its SDF.
+"""Pseudo-label geometry (Supplementary S1.2): the BEV grid, the flat-ground collision map and its SDF.
 
 Robot frame x forward, y left, metres; the camera sits at the origin at height h, pitch positive down.
 A map's rows index x and its columns y; cell (i, j) has its centre at
@@ -19,10 +19,8 @@ from scipy import ndimage
 from canonnav.runtime.camera import Camera
 from canonnav.runtime.canonicalize import BEHIND_EPS, rotation_level_from_camera, within_lens_view
 
-from .dataset_format import Sample
-
-__all__ = ["UNKNOWN", "FREE", "OCCUPIED", "Extent", "camera_from_sample", "ground_in_camera", "bev_collision_map",
-           "signed_distance", "crop"]
+__all__ = ["UNKNOWN", "FREE", "OCCUPIED", "Extent", "ground_in_camera", "bev_collision_map", "signed_distance",
+           "crop"]
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 1
 
@@ -71,16 +69,6 @@ class Extent:
 
     def to_json(self) -> dict[str, float]:
         return {"x_min": self.x_min, "x_max": self.x_max, "y_min": self.y_min, "y_max": self.y_max}
-
-
-
-
-def camera_from_sample(sample: Sample) -> Camera:
-    """The sample's Camera (K skew is ignored; image_size from the image)."""
-    k = np.asarray(sample.K, np.float64)
-    dist = tuple(np.asarray(sample.dist, np.float64).ravel()) if len(sample.dist) else None
-    return Camera(fx=k[0, 0], fy=k[1, 1], cx=k[0, 2], cy=k[1, 2], pitch_deg=sample.pitch_deg,
-                  height_m=sample.height_m, dist=dist, image_size=(sample.image.shape[1], sample.image.shape[0]))
 
 
 def ground_in_camera(xy: np.ndarray, camera: Camera) -> np.ndarray:

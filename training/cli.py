@@ -12,12 +12,14 @@ from pathlib import Path
 
 from canonnav.export.config import CONFIG_NAMES, get_config
 
-from .data import DataConfig
-from .losses import EmbodimentParams
-from .objective import ObjectiveConfig
-from .trainer import TrainConfig, train
+__all__ = ["ABLATIONS", "build_parser", "run", "main"]
 
-__all__ = ["build_parser", "run", "main"]
+# The components of the paper's Table 2 (C, S, P) that ``--ablate`` switches off, and what each removes.
+ABLATIONS = {
+    "canonicalization": "C: resize images instead of the Eq. 3 warp, metric goals and trajectories",
+    "safety": "S: drop L_coll and L_trav",
+    "progress": "P: drop L_pred, L_neg and L_cons (local-progress supervision)",
+}
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -37,7 +39,11 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--log-every", type=int, default=10)
     p.add_argument("--waypoint-spacing", type=float, default=None, help="metres (default 0.33)")
     p.add_argument("--min-camera-height", type=float, default=None,
-                   help="lowest camera height the diffusion range covers (sets the trajectory scale; default 0.4 m)")
+                   help="lowest camera height the diffusion range covers (sets the trajectory scale; default 0.4 m); "
+                        "a dataset with lower cameras is refused unless --allow-low-cameras")
+    p.add_argument("--allow-low-cameras", action="store_true",
+                   help="train although some cameras sit below --min-camera-height (their far waypoints are clipped; "
+                        "the counts are logged and kept in RUN/config.json)")
     p.add_argument("--diffusion-draws", type=int, default=1, metavar="R",
                    help="(k, noise) draws per image for the denoiser terms (default 1; 8 trains the denoiser "
                         "~8x faster per step on CPU, where the encoder dominates the step time)")
@@ -46,9 +52,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="lora: DINOv3 frozen + LoRA (pretrained with --backbone-weights); scratch: train it all")
     g.add_argument("--backbone-weights", type=Path, default=None, help="official DINOv3 checkpoint (local)")
     a = p.add_argument_group("ablations (paper Table 2) and embodiment")
-    a.add_argument("--no-canonicalization", action="store_true", help="resize images, metric targets")
-    a.add_argument("--no-safety", action="store_true", help="drop L_coll and L_trav")
-    a.add_argument("--no-progress", action="store_true", help="drop L_pred, L_neg and L_cons")
+    a.add_argument("--ablate", nargs="+", choices=tuple(ABLATIONS), default=[], metavar="PART",
+                   help="switch off Table 2 components: " + "; ".join(f"{k} ({v})" for k, v in ABLATIONS.items()))
     a.add_argument("--no-augment", action="store_true", help="no yaw / flip augmentation")
     a.add_argument("--d-robot", type=float, default=0.25, help="robot radius for L_trav targets (m)")
     a.add_argument("--d-safe", type=float, default=0.75, help="safety margin of L_coll (m)")
@@ -56,20 +61,26 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
 
 
 def run(args: argparse.Namespace) -> int:
-    overrides: dict = {"canonicalize": not args.no_canonicalization}
+    from .data import DataConfig  # torch from here on; the parser above needs none
+    from .losses import EmbodimentParams
+    from .objective import ObjectiveConfig
+    from .trainer import TrainConfig, train
+
+    ablate = set(args.ablate)
+    overrides: dict = {"canonicalize": "canonicalization" not in ablate}
     if args.waypoint_spacing is not None:
         overrides["waypoint_spacing_m"] = args.waypoint_spacing
     if args.min_camera_height is not None:
         overrides["min_camera_height_m"] = args.min_camera_height
     cfg = get_config(args.config, **overrides)
     objective = ObjectiveConfig(embodiment=EmbodimentParams(d_robot=args.d_robot, d_safe=args.d_safe),
-                                safety=not args.no_safety, progress=not args.no_progress,
+                                safety="safety" not in ablate, progress="progress" not in ablate,
                                 diffusion_draws=args.diffusion_draws)
     tc = TrainConfig(
         epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, lr_lora=args.lr_lora,
         backbone=args.backbone, backbone_weights=str(args.backbone_weights) if args.backbone_weights else None,
         num_workers=args.workers, seed=args.seed, max_steps=args.max_steps, max_minutes=args.max_minutes,
-        log_every=args.log_every,
+        log_every=args.log_every, allow_low_cameras=args.allow_low_cameras,
         checkpoint_every=args.checkpoint_every, objective=objective, data=DataConfig(augment=not args.no_augment),
     )
     last = train(args.data, args.out, cfg, tc)

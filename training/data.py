@@ -5,7 +5,8 @@ deployment see identical images. Each item:
 
     image       (H~, W~, 3) uint8   canonical (or, in the no-canonicalization ablation, resized) image
     valid       (H~, W~) bool       pixels the source camera saw
-    goal        (2,)                (r / s, theta), s = camera height (Eq. 4) or 1 in the metric ablation
+    goal        (2,)                (r / s, theta), s = camera height (height normalization, Sec. 3.2) or 1 in
+                                    the metric ablation (``runtime.canonicalize.prepare_input`` chooses s)
     waypoints   (N, 2)              expert waypoints / s, augmented frame
     sor_target  (2,)                Scope-of-Reach target / s, augmented frame
     scale       ()                  s;  height ()  camera height in metres
@@ -20,18 +21,17 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from canonnav.dataset import Shard, camera_from_sample, open_dataset
 from canonnav.export.config import ModelConfig
-from canonnav.runtime.camera import Camera
-from canonnav.runtime.canonicalize import CanonicalCamera, canonicalize
+from canonnav.runtime import Camera
+from canonnav.runtime.canonicalize import CanonicalCamera, prepare_input
 from canonnav.runtime.geometry import goal_to_canonical
 
 from .augment import Augmentation, augment_points, flip_canonical, resample_waypoints
-from .dataset_format import Shard, open_dataset
 from .labels import load_labels
 
 __all__ = ["DataConfig", "TrainingDataset", "canonical_camera"]
@@ -78,14 +78,25 @@ class TrainingDataset(Dataset):
         self.seed = seed
         self.epoch = 0
         self.items: list[tuple[Path, int]] = []
+        heights = []
         for shard_path in self.index.shards:
             label_path = self.index.label_path(shard_path)
             if not label_path.is_file():
                 raise FileNotFoundError(f"{label_path}: no pseudo-labels; run `canonnav labels {self.index.root}`")
-            self.items += [(shard_path, i) for i in range(len(_shard(shard_path)))]
+            shard = _shard(shard_path)
+            self.items += [(shard_path, i) for i in range(len(shard))]
+            heights.append(np.asarray(shard.arrays["height_m"], np.float64))
+        self.heights = np.concatenate(heights) if heights else np.zeros(0)  # (len,) camera height of each item, m
 
     def __len__(self) -> int:
         return len(self.items)
+
+    def expert_waypoints(self, index: int) -> np.ndarray:
+        """Item ``index``'s expert waypoints (N, 2), metres, robot frame, un-augmented (no image is decoded)."""
+        shard_path, i = self.items[index]
+        a = _shard(shard_path).arrays
+        path = a["traj"][i, : int(a["traj_len"][i])].astype(np.float64)
+        return resample_waypoints(path, self.cfg.num_waypoints, self.cfg.waypoint_spacing_m)
 
     def set_epoch(self, epoch: int) -> None:
         """Different augmentation draws every epoch, reproducible for a given seed."""
@@ -97,30 +108,22 @@ class TrainingDataset(Dataset):
         rng = np.random.default_rng((self.seed, self.epoch, index))
         return Augmentation.draw(rng, self.data.max_yaw_deg, self.data.flip_probability)
 
-    def _image(self, sample, camera: Camera, aug: Augmentation) -> tuple[np.ndarray, np.ndarray]:
+    def _image(self, image: np.ndarray, camera: Camera, aug: Augmentation) -> tuple[np.ndarray, np.ndarray, float]:
+        """The runtime's own input preparation (warp or ablation resize, and the scale s), then the flip."""
         c = self.canonical
-        if self.cfg.canonicalize:
-            image, valid = canonicalize(sample.image, camera, c, yaw_deg=aug.yaw_deg)
-        else:
-            image = cv2.resize(sample.image, (c.width, c.height), interpolation=cv2.INTER_AREA)
-            valid = np.ones(image.shape[:2], bool)
+        image, valid, scale = prepare_input(image, camera, c, self.cfg.canonicalize, yaw_deg=aug.yaw_deg)
         if aug.flip:
             image, valid = flip_canonical(image, c), flip_canonical(valid, c)
-        return image, valid
+        return image, valid, scale
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         shard_path, i = self.items[index]
         sample = _shard(shard_path).sample(i)
         labels = _labels(self.index.label_path(shard_path))
-        h, w = sample.image.shape[:2]
-        k = sample.K
-        camera = Camera(k[0, 0], k[1, 1], k[0, 2], k[1, 2], sample.pitch_deg, sample.height_m,
-                        dist=tuple(sample.dist) if len(sample.dist) else None, image_size=(w, h))
         aug = self._augmentation(index)
         if not self.cfg.canonicalize:
             aug = Augmentation(0.0, aug.flip)  # yaw needs the rotation of Eq. 3; a flip of a resize is exact
-        image, valid = self._image(sample, camera, aug)
-        scale = sample.height_m if self.cfg.canonicalize else 1.0
+        image, valid, scale = self._image(sample.image, camera_from_sample(sample), aug)
         cfg = self.cfg
         waypoints = resample_waypoints(sample.trajectory, cfg.num_waypoints, cfg.waypoint_spacing_m)
         goal = augment_points(sample.goal, aug)

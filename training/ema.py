@@ -1,4 +1,4 @@
-"""Exponential moving average of the weights with a warm-up of the decay (Supplementary S2).
+"""Exponential moving average of the weights with a warm-up of the decay (Supplementary S2.2).
 
 decay(step) = min(max_decay, 1 - (1 + step) ** -power): 0 at the first step, rising towards max_decay
 (0.9999); power 0.75 reaches 0.999 after ~10k steps (the schedule Diffusion Policy / NoMaD use).

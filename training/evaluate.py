@@ -25,12 +25,11 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from canonnav.dataset import Shard, camera_from_sample, open_dataset
 from canonnav.runtime import Planner
 from canonnav.runtime.planner import UntrainedModelWarning
 
 from .augment import resample_waypoints
-from .bev_labels import camera_from_sample
-from .dataset_format import Shard, open_dataset
 
 __all__ = ["build_parser", "run", "roughness", "evaluate", "main"]
 
@@ -59,7 +58,7 @@ def evaluate(planner: Planner, data: Path, samples: int = 256, progress: bool = 
     if not shards:
         raise ValueError(f"{data}: the dataset has no shards")
     m = planner.manifest
-    n, spacing = int(m["num_waypoints"]), float(m["waypoint_spacing_m"])
+    n, spacing = m.num_waypoints, m.waypoint_spacing_m
     rows = []
     picks = _picks([len(s) for s in shards], samples)
     for seed, (si, i) in enumerate(tqdm(picks, desc="evaluate", unit="sample", disable=not progress)):
@@ -77,7 +76,7 @@ def evaluate(planner: Planner, data: Path, samples: int = 256, progress: bool = 
     keys = [k for k in rows[0] if k.endswith("_m") and k != "height_m"]
     summary = {k: {"mean": float(np.mean([r[k] for r in rows])), "median": float(np.median([r[k] for r in rows]))}
                for k in keys}
-    return {"model": m["name"], "trained": bool(m["trained"]), "data": str(data), "samples": len(rows),
+    return {"model": m.name, "trained": m.trained, "data": str(data), "samples": len(rows),
             "summary": summary, "rows": rows}
 
 

@@ -1,4 +1,4 @@
-"""Pseudo-labels (Supplementary S3): BEV collision map, its signed distance field, the Scope-of-Reach target.
+"""Pseudo-labels (Supplementary S1.2): BEV collision map, its signed distance field, the Scope-of-Reach target.
 
 Robot frame x forward, y left, metres; the camera sits at the origin at height h, pitch positive down.
 A map's rows index x and its columns y; cell (i, j) has its centre at
@@ -34,10 +34,10 @@ from typing import Any
 
 import numpy as np
 
+from canonnav.dataset import DatasetIndex, Footprint, Sample, Shard, camera_from_sample
 from canonnav.runtime.manifest import sha256_file
 
-from .bev_labels import UNKNOWN, Extent, bev_collision_map, camera_from_sample, crop, signed_distance
-from .dataset_format import DatasetIndex, Footprint, Sample, Shard
+from .bev_labels import UNKNOWN, Extent, bev_collision_map, crop, signed_distance
 from .sor_labels import in_blind_region, resample_path, sor_target
 
 __all__ = ["LABELS_VERSION", "LabelConfig", "Labels", "label_sample", "label_shard", "load_labels",
@@ -50,9 +50,9 @@ LABELS_VERSION = 1
 
 @dataclass(frozen=True)
 class LabelConfig:
-    """How labels are computed (S3); every field is recorded in the labels file's meta."""
+    """How labels are computed (S1.2); every field is recorded in the labels file's meta."""
 
-    # Full collision map per S3 (32 m forward, 32 m to either side, 0.1 m cells) and the stored crop.
+    # Full collision map per S1.2 (32 m forward, 32 m to either side, 0.1 m cells) and the stored crop.
     resolution_m: float = 0.1
     full_x: tuple[float, float] = (0.0, 32.0)
     full_y: tuple[float, float] = (-32.0, 32.0)

@@ -1,4 +1,4 @@
-"""``canonnav labels DATASET``: compute the pseudo-labels of every shard (Supplementary S3), resumably.
+"""``canonnav labels DATASET``: compute the pseudo-labels of every shard (Supplementary S1.2), resumably.
 
 Shards whose labels exist and are current (same shard sha256, same config) are skipped unless --force;
 ``--shard i/n`` takes every n-th shard of the index starting at i so machines can split a dataset;
@@ -16,7 +16,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from .dataset_format import DatasetIndex, open_dataset
+from canonnav.dataset import DatasetIndex, open_dataset
+
 from .labels import LabelConfig, label_shard, labels_are_current
 
 __all__ = ["build_parser", "run", "main", "parse_shard_spec", "select_shards"]

@@ -4,10 +4,12 @@
         + l_smooth L_smooth
 
 Spaces. The denoiser works in diffusion space z = tau~ / trajectory_scale (centre 0, see the manifest);
-``denoised_estimate`` returns z0_hat and the caller multiplies by ``cfg.trajectory_scale`` to get the
-height-normalized tau0_hat that L_cons, L_smooth and the traversability head read, and by the camera
-height h (and ``bev.inverse_augment``) to get the metric label-frame points that L_coll samples the SDF at.
-The SoR head predicts height-normalized (mu~, sigma~); L_pred uses them directly, L_neg wants h mu~, h sigma~.
+``denoised_estimate`` returns z0_hat. L_smooth reads z0_hat itself (diffusion units, a choice the paper
+leaves open: on tau~, up to ~35 units, it outweighed L_diff 12:1 at initialization). The caller multiplies
+z0_hat by ``cfg.trajectory_scale`` to get the height-normalized tau0_hat that L_cons and the traversability
+head read, and that by the camera height h (and ``bev.inverse_augment``) to get the metric label-frame
+points that L_coll samples the SDF at. The SoR head predicts height-normalized (mu~, sigma~); L_pred uses
+them directly, L_neg wants h mu~, h sigma~.
 
 Every loss returns a scalar: the mean over the batch of a per-sample value.
 """
@@ -57,7 +59,7 @@ class LossWeights:
 
 @dataclass(frozen=True)
 class EmbodimentParams:
-    """Per-platform distances (Supplementary "Embodiment-Specific Planning Parameters"), metres."""
+    """Per-platform distances (Supplementary S2.3, "Embodiment-Specific Planning Parameters"), metres."""
 
     d_robot: float = 0.25  # robot radius: L_trav target is 0 where M_sdf <= d_robot
     d_safe: float = 0.75  # safety margin of L_coll, extra clearance beyond the body
@@ -201,7 +203,9 @@ def sor_consistency_loss(
 def smoothness_loss(waypoints: torch.Tensor) -> torch.Tensor:
     """L_smooth: mean over batch and i of ||p_{i+1} - 2 p_i + p_{i-1}||^2, with p_0 = 0 (the robot).
 
-    waypoints (B, N, 2) height-normalized. Zero for a straight constant-speed path from the origin.
+    waypoints (B, N, 2) in any units with the robot at 0; ``Objective`` passes the diffusion-space estimate
+    z0_hat = tau0_hat / trajectory_scale (see the module docstring). Zero for a straight constant-speed path
+    from the origin.
     """
     p = torch.cat([torch.zeros_like(waypoints[:, :1]), waypoints], dim=1)  # (B, N + 1, 2)
     second = p[:, 2:] - 2.0 * p[:, 1:-1] + p[:, :-2]  # (B, N - 1, 2)

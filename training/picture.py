@@ -1,4 +1,4 @@
-"""``canonnav labels-picture``: draw a sample's pseudo-labels for a check by eye (as the paper's Fig. S3).
+"""``canonnav labels-picture``: draw a sample's pseudo-labels for a check by eye (as the paper's Fig. S2).
 
 Left: the image with the non-traversable pixels of the mask tinted red. Right: the BEV collision map
 (free light, occupied dark, unknown grey), cropped for display to 12 m on each side and 18 m forward, with
@@ -16,12 +16,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .dataset_format import DatasetIndex, Sample, Shard, open_dataset
+from canonnav.dataset import DatasetIndex, Sample, Shard, camera_from_sample, open_dataset
+
 from .labels import (
     Extent,
     LabelConfig,
     bev_collision_map,
-    camera_from_sample,
     label_sample,
     labels_are_current,
     load_labels,
@@ -60,7 +60,7 @@ def _to_px(xy: np.ndarray, view: Extent, scale: float) -> np.ndarray:
 
 def draw_labels(sample: Sample, labels_row: Mapping[str, np.ndarray], config: LabelConfig | None = None,
                 forward_m: float = 18.0, side_m: float = 12.0, path_step_m: float = 0.7) -> np.ndarray:
-    """Fig. S3-style picture (H, W_img + W_bev, 3) uint8 RGB of one sample; ``labels_row`` needs
+    """Fig. S2-style picture (H, W_img + W_bev, 3) uint8 RGB of one sample; ``labels_row`` needs
     ``sor_target`` (2,). The BEV map is recomputed on the display extent (it is wider than the crop)."""
     config = config or LabelConfig()
     view = Extent(0.0, forward_m, -side_m, side_m, config.resolution_m)

@@ -1,4 +1,4 @@
-"""The Scope-of-Reach target (Supplementary S3): walk the resampled expert path with the robot footprint
+"""The Scope-of-Reach target (Supplementary S1.2): walk the resampled expert path with the robot footprint
 until a pose collides (>= 30 % of its cells occupied) or leaves the camera's view."""
 
 from __future__ import annotations
@@ -8,11 +8,11 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from canonnav.dataset import Footprint
 from canonnav.runtime.camera import Camera
 from canonnav.runtime.canonicalize import BEHIND_EPS
 
 from .bev_labels import OCCUPIED, UNKNOWN, Extent, ground_in_camera
-from .dataset_format import Footprint
 
 __all__ = ["SOR_END", "SOR_COLLISION", "SOR_OUT_OF_VIEW", "SoR", "resample_path", "footprint_fraction",
            "in_blind_region", "sor_target"]
@@ -80,13 +80,13 @@ class SoR(NamedTuple):
 
 def sor_target(poses: np.ndarray, headings: np.ndarray, coll: np.ndarray, extent: Extent, footprint: Footprint,
                collision_fraction: float = 0.3, blind: np.ndarray | None = None) -> SoR:
-    """Scope-of-Reach target (S3) of resampled poses (K, 2) with headings (K,) on coll (Hx, Wy).
+    """Scope-of-Reach target (S1.2) of resampled poses (K, 2) with headings (K,) on coll (Hx, Wy).
 
     Walk the poses until one collides (>= collision_fraction of its footprint cells occupied; checked
     first) or leaves the view (its own cell unknown or off the map). The target is the last pose before
     it, the robot origin (index -1) when the first pose fails, the final pose when none fails. Leading
     poses flagged in ``blind`` (K,) bool, the near-field blind region the robot drives through before the
-    ground becomes visible, are excluded from the view test (S3), not treated as leaving the view."""
+    ground becomes visible, are excluded from the view test (S1.2), not treated as leaving the view."""
     if not len(poses):
         return SoR(np.zeros(2), -1, SOR_END)
     collides = footprint_fraction(poses, headings, coll, extent, footprint) >= collision_fraction - 1e-9

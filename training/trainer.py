@@ -14,7 +14,9 @@ import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import torch
 import torch.distributed as dist
 from torch.utils.data import DataLoader, DistributedSampler
@@ -29,14 +31,14 @@ from .ema import EMA
 from .labels import load_labels
 from .objective import Objective, ObjectiveConfig
 
-__all__ = ["TrainConfig", "train"]
+__all__ = ["TrainConfig", "camera_height_report", "train"]
 
 log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Optimisation settings (Supplementary S2 defaults where the paper gives them)."""
+    """Optimisation settings (Supplementary S2.2 defaults where the paper gives them)."""
 
     epochs: int = 70
     batch_size: int = 256  # total over all processes
@@ -54,6 +56,8 @@ class TrainConfig:
     max_minutes: float | None = None  # stop (and checkpoint) after this much wall-clock training time
     log_every: int = 10
     checkpoint_every: int = 0  # steps; 0 = at the end of each epoch
+    # Train although some cameras sit below the model's min_camera_height_m (see ``camera_height_report``).
+    allow_low_cameras: bool = False
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     data: DataConfig = field(default_factory=DataConfig)
 
@@ -90,6 +94,33 @@ def _optimizer(net: CanonNav, tc: TrainConfig) -> torch.optim.AdamW:
     return torch.optim.AdamW(groups, weight_decay=tc.weight_decay)
 
 
+def camera_height_report(dataset: TrainingDataset, cfg: ModelConfig, allow: bool = False) -> dict[str, Any]:
+    """Samples whose camera sits below ``cfg.min_camera_height_m``; refuses them unless ``allow``.
+
+    Below that height the diffusion range (clip * trajectory_scale, height-normalized) holds less than
+    N * spacing metres: training clips those samples' far waypoints and the exported model raises a
+    ``CameraRangeWarning`` on such cameras. Without ``allow`` a ValueError names the counts and the ways out;
+    with it they are logged as a warning. The returned counts go into the run's config.json.
+    """
+    if not cfg.canonicalize:  # metric targets: the range does not depend on the camera height
+        return {"min_camera_height_m": None, "below": 0, "clipped": 0}
+    low = np.flatnonzero(dataset.heights < cfg.min_camera_height_m)
+    reach = cfg.clip_sample_range * cfg.trajectory_scale  # height-normalized, per axis
+    clipped = sum(int(np.abs(dataset.expert_waypoints(i)).max() / dataset.heights[i] > reach) for i in low)
+    report = {"min_camera_height_m": cfg.min_camera_height_m, "below": len(low), "clipped": clipped,
+              "lowest_m": float(dataset.heights.min()) if len(dataset) else None}
+    if len(low):
+        shards = len({dataset.items[i][0] for i in low})
+        why = (f"{len(low)} of {len(dataset)} samples ({shards} shard(s)) have cameras below --min-camera-height "
+               f"{cfg.min_camera_height_m:g} m (lowest {report['lowest_m']:g} m); {clipped} of them have waypoints "
+               f"beyond the diffusion range, which training clips, and the model will warn on such cameras")
+        if not allow:
+            raise ValueError(f"{why}. Pass --min-camera-height {report['lowest_m']:g} (or lower), drop those "
+                             "shards, or pass --allow-low-cameras to train on them anyway")
+        log.warning("%s (--allow-low-cameras)", why)
+    return report
+
+
 def _grid(dataset: TrainingDataset) -> BevGrid:
     grids = {BevGrid.from_meta(load_labels(dataset.index.label_path(s)).meta) for s in dataset.index.shards}
     if len(grids) != 1:
@@ -119,6 +150,7 @@ def train(data_root: str | Path, run: str | Path, cfg: ModelConfig, tc: TrainCon
     rank, world = _distributed()
     run = Path(run)
     dataset = TrainingDataset(data_root, cfg, tc.data, seed=tc.seed)
+    heights = camera_height_report(dataset, cfg, tc.allow_low_cameras)
     grid = _grid(dataset)
     net = _build(cfg, tc)
     optimizer = _optimizer(net, tc)
@@ -136,7 +168,7 @@ def train(data_root: str | Path, run: str | Path, cfg: ModelConfig, tc: TrainCon
         run.mkdir(parents=True, exist_ok=True)
         summary = {"root": str(Path(data_root).resolve()), "samples": len(dataset),
                    "shards": len(dataset.index.shards), "info": dataset.index.info.get("description", ""),
-                   "generator": dataset.index.info.get("generator", {}).get("config")}
+                   "generator": dataset.index.info.get("generator", {}).get("config"), "camera_heights": heights}
         (run / "config.json").write_text(json.dumps(
             {"model": cfg.to_dict(), "train": asdict(tc), "data_summary": summary}, indent=2, default=str))
     objective = Objective(net, tc.objective, grid)

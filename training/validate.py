@@ -1,7 +1,7 @@
 """``canonnav validate DATASET``: report every bad sample of a ``canonnav-dataset`` with its path.
 
 Checks the index, each shard's file, meta, footprint and array shapes, and each sample's image and
-mask (decode, size), camera (finite K, positive focal lengths, |pitch| < 80, height > 0, distortion),
+mask (decode, size), camera (finite K without skew, positive focal lengths, |pitch| < 80, height > 0, distortion),
 trajectory (length in range, finite) and goal. Nothing raises; every problem becomes a ``Problem``.
 """
 
@@ -18,9 +18,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from canonnav.dataset import FORMAT_NAME, FORMAT_VERSION, Footprint, Shard, open_dataset
 from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, Camera
-
-from .dataset_format import FORMAT_NAME, FORMAT_VERSION, Footprint, Shard, open_dataset
 
 __all__ = ["Problem", "validate_dataset", "validate_shard", "build_parser", "run", "main"]
 
@@ -101,9 +100,8 @@ def _camera_problems(a: dict[str, np.ndarray], i: int) -> Iterator[str]:
     yield from before
     if not before:  # the remaining checks of the runtime's Camera (principal point inside the image, ...)
         try:
-            Camera(fx=k[0, 0], fy=k[1, 1], cx=k[0, 2], cy=k[1, 2], pitch_deg=pitch, height_m=height,
-                   dist=tuple(dist) if np.any(dist) else None,
-                   image_size=tuple(int(v) for v in a["image_size"][i]))
+            Camera.from_matrix(k, pitch, height, dist=tuple(dist) if np.any(dist) else None,
+                               image_size=tuple(int(v) for v in a["image_size"][i]))
         except ValueError as exc:
             yield f"camera: {exc}"
 

@@ -14,8 +14,8 @@ import cv2
 import numpy as np
 import pytest
 
-from canonnav.models import default_model_dir
 from canonnav.cli import COMMANDS, main
+from canonnav.models import default_model_dir
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from canonnav.export.schedule import ddpm_schedule, sampler_coefficients
 from canonnav.export.manifest import diffusion_schedule
+from canonnav.export.schedule import ddpm_schedule, sampler_coefficients
 from canonnav.runtime.sampler import DiffusionSampler
 
 T = 10

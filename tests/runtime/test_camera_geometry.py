@@ -34,7 +34,7 @@ from canonnav.runtime.geometry import (
     to_yawed_view,
 )
 
-# The paper's canonical camera (Sec. 4): 336 x 256, f~x = f~y = c~x = 168, c~y = 128.
+# The paper's canonical camera (Sec. 3.4): 336 x 256, f~x = f~y = c~x = 168, c~y = 128.
 CANON = CanonicalCamera(fx=168.0, fy=168.0, cx=168.0, cy=128.0, width=336, height=256)
 SMALL_DIST = (-0.08, 0.02, 0.001, -0.0005, 0.0)
 RUNTIME_DIR = Path(__file__).resolve().parents[2] / "runtime"

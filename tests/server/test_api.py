@@ -2,17 +2,23 @@
 
 from __future__ import annotations
 
+import logging
+import warnings
+
 import cv2
 import numpy as np
+import pytest
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
 
 from canonnav.models import default_model_dir
-from canonnav.runtime import Camera
+from canonnav.runtime import Camera, CameraRangeWarning
 from canonnav.runtime.manifest import load_manifest
+from canonnav.server.app import create_app
+from canonnav.server.settings import Settings
 
 MANIFEST = load_manifest(default_model_dir())
-B, N = MANIFEST["num_candidates"], MANIFEST["num_waypoints"]
+B, N = MANIFEST.num_candidates, MANIFEST.num_waypoints
 STAGES = {"canonicalize", "encoder", "sor_head", *(f"denoise_{j}" for j in range(10)), "traversability",
           "selection", "total"}
 
@@ -26,7 +32,7 @@ def test_healthz_readyz_model(client: TestClient) -> None:
     assert client.get("/healthz").json() == {"status": "ok"}
     ready = client.get("/readyz")
     assert ready.status_code == 200
-    assert ready.json() == {"status": "ready", "model": MANIFEST["name"], "trained": MANIFEST["trained"]}
+    assert ready.json() == {"status": "ready", "model": MANIFEST.name, "trained": MANIFEST.trained}
     summary = client.get("/v1/model").json()
     assert summary["manifest_sha256"] == MANIFEST.sha256
     assert summary["num_candidates"] == B and summary["num_waypoints"] == N
@@ -49,17 +55,9 @@ def test_plan_example(client: TestClient, example_png: bytes, example_form: dict
     assert len(out["reach_point"]) == 2 and set(out["scope_of_reach"]) == {"mean", "std"}
     assert set(out["timings_ms"]) == STAGES
     assert set(out["server_timings_ms"]) == {"queue_wait", "decode"}
-    assert out["model"] == {"name": MANIFEST["name"], "schema_version": MANIFEST["schema_version"],
-                            "manifest_sha256": MANIFEST.sha256, "trained": MANIFEST["trained"]}
-    assert (out["warning"] is None) if MANIFEST["trained"] else ("untrained" in out["warning"])
-
-
-def test_low_camera_is_flagged_in_the_warning(client: TestClient, example_png: bytes,
-                                               example_form: dict[str, str]) -> None:
-    h_min = MANIFEST["trajectory_normalization"]["min_camera_height_m"]
-    r = post_plan(client, example_png, {**example_form, "height_m": str(h_min / 2)})
-    assert r.status_code == 200, r.text
-    assert f"below the model's min_camera_height_m {h_min:g}" in r.json()["warning"]
+    assert out["model"] == {"name": MANIFEST.name, "schema_version": MANIFEST.schema_version,
+                            "manifest_sha256": MANIFEST.sha256, "trained": MANIFEST.trained}
+    assert (out["warning"] is None) if MANIFEST.trained else ("untrained" in out["warning"])
 
 
 def test_plan_matches_direct_call(client: TestClient, default_planner, example_png: bytes,
@@ -127,3 +125,34 @@ def test_openapi_documents_the_contract(client: TestClient) -> None:
     form = components["PlanForm"]["properties"]
     assert {"image", "fx", "fy", "cx", "cy", "pitch_deg", "height_m", "goal_x", "goal_y", "dist",
             "previous_path", "seed", "include_candidates"} <= set(form)
+
+
+def test_warnings_are_logged_per_request_not_printed(default_planner, example_png: bytes,
+                                                     example_form: dict[str, str],
+                                                     caplog: pytest.LogCaptureFixture) -> None:
+    """A camera below the model's range: every request gets the warning in its response and one WARNING log
+    record, and plan()'s CameraRangeWarning never reaches the warnings module's output."""
+    h_min = MANIFEST.trajectory_normalization.min_camera_height_m
+    low = {**example_form, "height_m": str(h_min / 2)}
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")  # nothing hidden by the once-per-location registry
+        with TestClient(create_app(Settings(), planner=default_planner)) as c, \
+                caplog.at_level(logging.WARNING, logger="canonnav"):
+            responses = [post_plan(c, example_png, low) for _ in range(3)]
+            fine = post_plan(c, example_png, example_form)
+    assert all(r.status_code == 200 for r in responses)
+    assert all(f"below the model's min_camera_height_m {h_min:g}" in r.json()["warning"] for r in responses)
+    records = [r for r in caplog.records if "min_camera_height_m" in r.getMessage()]
+    assert len(records) == 3 and all(r.levelno == logging.WARNING for r in records)
+    assert all(r.getMessage().startswith("POST /v1/plan: ") for r in records)
+    assert not [w for w in caught if issubclass(w.category, CameraRangeWarning)], [str(w.message) for w in caught]
+    assert fine.json()["warning"] is None if MANIFEST.trained else "untrained" in fine.json()["warning"]
+
+
+def test_far_goal_says_beyond_horizon(client: TestClient, example_png: bytes, example_form: dict[str, str]) -> None:
+    """A goal past the selection's goal scale rho_goal is reported, and the tie count is in the response."""
+    far = post_plan(client, example_png, {**example_form, "goal_x": "100", "goal_y": "0"})
+    near = post_plan(client, example_png, {**example_form, "goal_x": "2", "goal_y": "0"})
+    assert far.status_code == near.status_code == 200, far.text
+    assert far.json()["goal_beyond_horizon"] is True and near.json()["goal_beyond_horizon"] is False
+    assert far.json()["num_tied"] >= 1 and near.json()["num_tied"] >= 1

@@ -11,10 +11,14 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from canonnav.runtime import InputError
+from canonnav.runtime.camera import MAX_HEIGHT_M, MIN_HEIGHT_M
 from canonnav.server import imaging
 from canonnav.server.app import create_app
 from canonnav.server.errors import ApiError
-from canonnav.server.service import plan_or_422
+from canonnav.server.navdp import STEP_FIELDS
+from canonnav.server.routes import PLAN_FIELDS
+from canonnav.server.service import input_error, plan_or_422
 from canonnav.server.settings import Settings
 
 
@@ -196,24 +200,89 @@ def test_auth(default_planner, example_png: bytes, example_form: dict[str, str])
 
 
 def test_unplannable_inputs_are_422_not_500() -> None:
-    """A plan with non-finite numbers, or a runtime error naming no request field, is the input's fault."""
+    """A plan with non-finite numbers, or a plain runtime ValueError (no field), is the input's fault."""
     nan = np.full((3, 2), np.nan)
     plan = SimpleNamespace(path=nan, candidates=nan, traversability=nan, scores=nan, reach_points=nan,
                            sor_mean=nan, sor_std=nan, s_goal=nan, s_disp=nan, s_temp=nan)
     with pytest.raises(ApiError) as caught:
-        plan_or_422(SimpleNamespace(plan=lambda *a, **k: plan))
+        plan_or_422(SimpleNamespace(plan=lambda *a, **k: plan), PLAN_FIELDS)
     assert (caught.value.status, caught.value.error, caught.value.field) == (422, "unplannable", None)
 
     def deep(*args: object, **kwargs: object) -> None:
         raise ValueError("paths must be finite, got NaN or inf")
 
     with pytest.raises(ApiError) as caught:
-        plan_or_422(SimpleNamespace(plan=deep))
+        plan_or_422(SimpleNamespace(plan=deep), PLAN_FIELDS)
     assert (caught.value.status, caught.value.error, caught.value.field) == (422, "unplannable", None)
 
-    def camera(*args: object, **kwargs: object) -> None:
+    def worded(*args: object, **kwargs: object) -> None:  # starts with a field's name, but carries no field
         raise ValueError("height_m must be > 0, got 0")
 
     with pytest.raises(ApiError) as caught:
-        plan_or_422(SimpleNamespace(plan=camera))
-    assert (caught.value.error, caught.value.field) == ("invalid_field", "height_m")
+        plan_or_422(SimpleNamespace(plan=worded), PLAN_FIELDS)
+    assert (caught.value.error, caught.value.field) == ("unplannable", None)
+
+
+def raising(field: str, message: str) -> SimpleNamespace:
+    def plan(*args: object, **kwargs: object) -> None:
+        raise InputError(field, message)
+
+    return SimpleNamespace(plan=plan)
+
+
+@pytest.mark.parametrize(("runtime_field", "request_field"), [
+    ("height_m", "height_m"), ("goal_xy", "goal_x"), ("image_size", "image"), ("previous_path", "previous_path"),
+    ("dist", "dist"), ("cx", "cx")])
+def test_input_error_field_is_data_not_text(runtime_field: str, request_field: str) -> None:
+    """The request field comes from InputError.field: the message's first word says nothing (here: none)."""
+    with pytest.raises(ApiError) as caught:
+        plan_or_422(raising(runtime_field, "the camera is 25 m up, above a ground robot's range"), PLAN_FIELDS)
+    assert (caught.value.status, caught.value.error, caught.value.field) == (422, "invalid_field", request_field)
+    assert "25 m up" in caught.value.detail
+
+
+def test_input_error_without_a_request_field_is_unplannable() -> None:
+    """An argument the request does not carry (``noise``; a field another API maps) names no request field."""
+    for fields in (PLAN_FIELDS, STEP_FIELDS):
+        with pytest.raises(ApiError) as caught:
+            plan_or_422(raising("noise", "noise must have shape (10, 30, 16, 2)"), fields)
+        assert (caught.value.error, caught.value.field) == ("unplannable", None)
+    error = input_error(InputError("goal_xy", "goal_xy must be finite"), STEP_FIELDS)
+    assert (error.field, error.detail) == ("goal_data", "goal_data: goal_xy must be finite")
+
+
+class FieldRaisingPlanner:
+    """The real planner, but every plan raises a runtime InputError whose message does not start with its field."""
+
+    def __init__(self, planner, field: str) -> None:
+        self._planner, self.field = planner, field
+
+    def __getattr__(self, name: str):
+        return getattr(self._planner, name)
+
+    def plan(self, *args: object, **kwargs: object) -> None:
+        raise InputError(self.field, "out of the range this model was trained for")
+
+
+@pytest.mark.parametrize(("runtime_field", "request_field"), [("goal_xy", "goal_x"), ("pitch_deg", "pitch_deg")])
+def test_runtime_input_error_over_http(default_planner, example_png: bytes, example_form: dict[str, str],
+                                       runtime_field: str, request_field: str) -> None:
+    with TestClient(create_app(Settings(), planner=FieldRaisingPlanner(default_planner, runtime_field))) as c:
+        r = c.post("/v1/plan", files={"image": ("a.png", example_png, "image/png")}, data=example_form)
+    body = assert_error(r, 422, "invalid_field", request_field)
+    assert "out of the range" in body["detail"]
+
+
+def test_height_limits_are_the_runtimes(client: TestClient, example_png: bytes,
+                                        example_form: dict[str, str]) -> None:
+    """One source for the camera height range: the form, the NavDP reset and the settings use the runtime's."""
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+    for model in ("PlanForm", "NavdpReset"):
+        height = schemas[model]["properties"]["height_m"]
+        bounds = height.get("anyOf", [height])[0]
+        assert (bounds["minimum"], bounds["maximum"]) == (MIN_HEIGHT_M, MAX_HEIGHT_M), (model, height)
+    limits = {type(m).__name__: m for m in Settings.model_fields["navdp_height_m"].metadata}
+    assert (limits["Ge"].ge, limits["Le"].le) == (MIN_HEIGHT_M, MAX_HEIGHT_M)
+    r = client.post("/v1/plan", files={"image": ("a.png", example_png, "image/png")},
+                    data={**example_form, "height_m": str(MAX_HEIGHT_M * 1.5)})
+    assert_error(r, 422, "invalid_field", "height_m")

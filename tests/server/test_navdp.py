@@ -4,16 +4,19 @@ JSON resets, a multipart step with ``image`` (batch frames stacked vertically, c
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from canonnav.server import navdp
+from canonnav.runtime import InputError
+from canonnav.server import navdp, service
 from canonnav.server.app import create_app
 from canonnav.server.settings import Settings
 
@@ -81,10 +84,10 @@ def test_stacked_frames_reach_the_planner_in_order(nav: TestClient, monkeypatch:
     seen: list[tuple[np.ndarray, np.ndarray, object]] = []
     real = navdp.plan_or_422
 
-    def spy(planner, image, camera, goal, previous_path=None, seed=None):
+    def spy(planner, fields, image, camera, goal, previous_path=None, seed=None):
         seen.append((image, np.asarray(goal), previous_path))
         assert camera.image_size == (W, H) and camera.pitch_deg == 5.0 and camera.height_m == 0.45
-        return real(planner, image, camera, goal, previous_path=previous_path, seed=seed)
+        return real(planner, fields, image, camera, goal, previous_path=previous_path, seed=seed)
 
     monkeypatch.setattr(navdp, "plan_or_422", spy)
     reset(nav, 2)
@@ -111,7 +114,7 @@ def test_stacked_frames_reach_the_planner_in_order(nav: TestClient, monkeypatch:
 
     seen.clear()
     odometry = json.dumps({"dx": [0.5, 0.0], "dy": [0.0, 0.0], "dyaw": [0.0, 0.0]})
-    last = nav.app.state.service.navdp.previous[0].copy()
+    last = nav.app.state.navdp.session.previous[0].copy()
     nav.post("/pointgoal_step", **step_request(images, goals, odometry=odometry))
     np.testing.assert_allclose(seen[0][2], last - [0.5, 0.0])  # moved into the new robot frame
 
@@ -123,7 +126,7 @@ def test_stacked_frames_reach_the_planner_in_order(nav: TestClient, monkeypatch:
 
 def test_reset_pose_and_seed(nav: TestClient) -> None:
     reset(nav, 1, pitch_deg=12.0, height_m=0.8, seed=7)
-    session = nav.app.state.service.navdp
+    session = nav.app.state.navdp.session
     assert (session.camera.pitch_deg, session.camera.height_m) == (12.0, 0.8)
     goals = np.array([[3.0, 0.0]])
     a = nav.post("/pointgoal_step", **step_request(frames(1), goals)).json()
@@ -179,3 +182,40 @@ def test_protocol_errors(nav: TestClient) -> None:
     req = step_request(frames(2), goals)
     del req["files"]["depth"]  # depth is ignored, so it may be left out
     assert nav.post("/pointgoal_step", **req).status_code == 200
+
+
+def test_service_knows_nothing_of_navdp() -> None:
+    """The adapter's state is its own (app.state.navdp): the generic Service neither holds nor imports it."""
+    assert "navdp" not in Path(service.__file__).read_text().lower()
+    assert "navdp" not in {f.name for f in dataclasses.fields(service.Service)}
+
+
+def test_navdp_state_is_per_app(default_planner) -> None:
+    settings = Settings()
+    with TestClient(create_app(settings, planner=default_planner)) as a, \
+            TestClient(create_app(settings, planner=default_planner)) as b:
+        reset(a, 1)
+        assert isinstance(a.app.state.navdp, navdp.NavdpState) and a.app.state.navdp.session.batch_size == 1
+        assert b.app.state.navdp.session is None
+        assert b.post("/navigator_reset_env", json={"env_id": 0}).status_code == 409
+
+
+class GoalRejectingPlanner:
+    """The real planner, but plan() raises the runtime's InputError for the goal (a message not naming it first)."""
+
+    def __init__(self, planner) -> None:
+        self._planner = planner
+
+    def __getattr__(self, name: str):
+        return getattr(self._planner, name)
+
+    def plan(self, *args, **kwargs):
+        raise InputError("goal_xy", "this goal cannot be planned")
+
+
+def test_step_maps_runtime_fields_to_navdp_fields(default_planner) -> None:
+    with TestClient(create_app(Settings(), planner=GoalRejectingPlanner(default_planner))) as c:
+        reset(c, 1)
+        r = c.post("/pointgoal_step", **step_request(frames(1), np.array([[3.0, 0.0]])))
+    assert r.status_code == 422, r.text
+    assert (r.json()["error"], r.json()["field"]) == ("invalid_field", "goal_data")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -19,9 +20,10 @@ import numpy as np
 import pytest
 
 from canonnav.models import default_model_dir
+from canonnav.server.cli import SERVER_HINT
 
 ROOT = Path(__file__).resolve().parents[2]
-SERVE = [sys.executable, "-m", "canonnav.runtime.cli", "serve"]
+SERVE = [sys.executable, "-m", "canonnav.cli", "serve"]  # the canonnav front door, as the console script runs it
 BLOCK = textwrap.dedent("""
     import importlib.abc, sys
 
@@ -36,6 +38,7 @@ BLOCK = textwrap.dedent("""
 
 
 DEFAULT = json.loads((default_model_dir() / "manifest.json").read_text())
+LOW_CAMERA_M = DEFAULT["trajectory_normalization"]["min_camera_height_m"] / 2
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -82,12 +85,36 @@ def test_serve_plans_over_http(example_png: bytes, example_form: dict[str, str])
             assert bad.status_code == 422 and bad.json()["field"] == "pitch_deg"
             metrics = client.get("/metrics").text
             assert 'canonnav_http_requests_total{method="POST",route="/v1/plan",status="200"} 1.0' in metrics
+            low = {**example_form, "height_m": str(LOW_CAMERA_M)}  # below the model's min_camera_height_m
+            for _ in range(2):
+                r = client.post("/v1/plan", files={"image": ("scene.png", example_png, "image/png")}, data=low)
+                assert r.status_code == 200 and "min_camera_height_m" in r.json()["warning"], r.text
     finally:
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
-    assert proc.returncode == 0, err
+    assert proc.returncode == 0 and "Traceback" not in err, err  # Ctrl-C: graceful shutdown, nothing more
     assert ("untrained" in err) is not DEFAULT["trained"]  # an untrained model's warning, once at startup
     assert "1 plan slot(s), queue 3" in err  # flags and CANONNAV_* variables both reached the settings
+    # the low camera: one log line per request, at WARNING, and no raw `warnings` line (path:line: Category: ...)
+    low_lines = [line for line in err.splitlines() if "min_camera_height_m" in line]
+    assert len(low_lines) == 2 and all("warning" in line.lower() and "POST /v1/plan: " in line
+                                       for line in low_lines), err
+    assert "CameraRangeWarning" not in err and "warnings.warn" not in err and not re.search(r"\.py:\d+: ", err), err
+
+
+def test_sigterm_shuts_down_gracefully() -> None:
+    """systemd / docker stop send SIGTERM: the same graceful shutdown as Ctrl-C and exit status 0
+    (uvicorn alone re-raises the signal afterwards: status 143)."""
+    port = free_port()
+    proc = subprocess.Popen([*SERVE, "--port", str(port)], env=clean_env(CANONNAV_ACCESS_LOG="false"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_ready(proc, f"http://127.0.0.1:{port}")
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert "Application shutdown complete" in err and "Traceback" not in err, err
 
 
 def corrupted_model(tmp: Path) -> Path:
@@ -127,19 +154,49 @@ def run_blocked(blocked: set[str], body: str) -> subprocess.CompletedProcess:
                           env=clean_env(), cwd=ROOT)
 
 
+def not_installed(modules: set[str], body: str) -> subprocess.CompletedProcess:
+    """Run ``body`` with ``modules`` absent as if not installed (find_spec gives None, import fails)."""
+    script = f"import sys\nsys.modules.update(dict.fromkeys({sorted(modules)!r}))\n" + textwrap.dedent(body)
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120,
+                          env=clean_env(), cwd=ROOT)
+
+
 def test_serve_without_the_server_extra() -> None:
-    proc = run_blocked({"fastapi", "uvicorn"}, """
-        from canonnav.runtime.cli import main
+    proc = not_installed({"fastapi", "fastapi_offline", "uvicorn"}, """
+        from canonnav.cli import main
         raise SystemExit(main(["serve"]))
     """)
     assert proc.returncode == 2, proc.stderr
-    assert "needs the server extra: pip install 'canonnav-edge[server]'" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert "needs the server extra" in proc.stderr and "pip install '.[server]'" in proc.stderr, proc.stderr
+    # the serve subcommand itself, whoever calls it: a CliError naming the extra
+    proc = not_installed({"fastapi_offline"}, """
+        import argparse
+        from canonnav.runtime import CliError
+        from canonnav.server import cli
+        try:
+            cli.run(cli.build_parser(argparse.ArgumentParser()).parse_args([]))
+        except CliError as exc:
+            print(exc)
+    """)
+    assert proc.stdout.startswith(f"{SERVER_HINT} (missing: fastapi_offline"), proc.stdout + proc.stderr
+
+
+def test_loadtest_without_httpx_names_the_extra() -> None:
+    proc = not_installed({"httpx"}, """
+        import runpy
+        runpy.run_module("canonnav.server.loadtest", run_name="__main__")
+    """)
+    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        "python -m canonnav.server.loadtest needs the server extra (httpx): pip install '.[server]' from a clone "
+        "of canonnav-edge"], proc.stderr
 
 
 def test_server_never_imports_torch(example_png: bytes, example_form: dict[str, str]) -> None:
     proc = run_blocked({"torch"}, f"""
         import sys, warnings
-        import canonnav.runtime.cli
+        import canonnav.cli, canonnav.runtime.cli, canonnav.server.cli
         assert "fastapi" not in sys.modules, "the CLI imports FastAPI at import time"
         warnings.simplefilter("ignore")
         from fastapi.testclient import TestClient
@@ -156,11 +213,12 @@ def test_server_never_imports_torch(example_png: bytes, example_form: dict[str, 
 
 
 def test_serve_help_and_unavailable_provider(capsys: pytest.CaptureFixture[str]) -> None:
-    from canonnav.runtime.cli import main
+    from canonnav.cli import main
 
     assert main(["serve", "--help"]) == 0
     out = capsys.readouterr().out
-    assert all(flag in out for flag in ("--model", "--host", "--port", "--threads", "--max-concurrency"))
+    assert all(flag in out for flag in ("--model", "--host", "--port", "--threads", "--max-concurrency",
+                                        "--max-queue", "--verbose", "docs/server.md"))
     proc = subprocess.run([*SERVE, "--port", str(free_port())], capture_output=True, text=True, timeout=90,
                           env=clean_env(CANONNAV_PROVIDERS='["NoSuchExecutionProvider"]'))
     assert proc.returncode == 2 and "canonnav: error: providers" in proc.stderr, proc.stderr

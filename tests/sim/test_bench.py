@@ -7,11 +7,12 @@ import json
 import numpy as np
 import pytest
 
+from canonnav.runtime import Planner
 from canonnav.sim.bench import BenchConfig, paper_cameras, preset_config, run_benchmark, setup, summarize
 from canonnav.sim.camera import CameraConfig
 from canonnav.sim.cli import main
 from canonnav.sim.expert import Expert, polyline_length, resample_polyline
-from canonnav.sim.planners import make_planner
+from canonnav.sim.planners import Decision, Observation, make_planner, model_horizon, straight_path
 from canonnav.sim.routes import split_subgoals
 from canonnav.sim.worlds import Obstacle, World
 
@@ -128,3 +129,45 @@ def test_report_merges_runs_split_over_processes(tmp_path, capsys) -> None:
     err = capsys.readouterr().err
     assert "settings differ" in err and "success_radius_m" in err
     assert main(["report", str(tmp_path / "missing.json")]) == 2
+
+
+class RecordingPlanner:
+    """Straight lines of ``num_waypoints`` points; records the shape of the previous path of every replan."""
+
+    name, needs_image = "recorder", False
+
+    def __init__(self, num_waypoints: int) -> None:
+        self.num_waypoints, self.seen = num_waypoints, []
+
+    def bind(self, world, expert) -> None:
+        pass
+
+    def plan(self, obs: Observation) -> Decision:
+        self.seen.append(None if obs.previous_path is None else obs.previous_path.shape)
+        return Decision(path=straight_path(obs.goal_xy, self.num_waypoints, 0.33))
+
+
+@pytest.mark.parametrize("n", [8, 16, 24])
+def test_the_previous_path_comes_back_for_any_number_of_waypoints(blocked, n) -> None:
+    world, path, first = blocked
+    cfg = BenchConfig(family="outdoor", cameras=(CAMERA,), intervals_m=(first,), routes=1, timeout_base_s=2.0,
+                      timeout_factor=0.0)
+    planner = RecordingPlanner(n)
+    res = run_benchmark(cfg, [planner], progress=False, record_episode=False,
+                        context=setup(cfg, need_images=False, world=world, paths=[path]))
+    # every subgoal starts without one (the path is reset), every later replan gets its own last path back
+    assert planner.seen.count(None) == len(res["results"]) == 2
+    assert set(planner.seen) == {None, (n, 2)} and len(planner.seen) > 4
+
+
+def test_baselines_take_the_models_horizon() -> None:
+    n, spacing = model_horizon()
+    default = Planner.load(warmup=False)
+    assert (n, spacing) == (default.num_waypoints, default.waypoint_spacing_m)
+    obs = Observation(pose=(0.0, 0.0, 0.0), goal_world=(20.0, 0.0), goal_xy=np.array([20.0, 0.0]),
+                      camera=CAMERA.camera(64, 48), image=None, previous_path=None, seed=0)
+    straight = make_planner("straight")
+    line = straight.plan(obs).path
+    assert straight.num_waypoints == n and line.shape == (n, 2)
+    np.testing.assert_allclose(np.hypot(*np.diff(line, axis=0).T), spacing)
+    assert make_planner("oracle").num_waypoints is None  # its paths run to the goal: no previous path

@@ -1,4 +1,4 @@
-"""The generator writes a dataset that training.dataset_format reads back, with consistent cameras."""
+"""The generator writes a dataset that canonnav.dataset reads back, with consistent cameras."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
+from canonnav.dataset import Shard, open_dataset
 from canonnav.runtime import Camera
 from canonnav.sim.camera import project_points
 from canonnav.sim.cli import main
-from canonnav.sim.generate import GenerateConfig, generate_dataset
-from canonnav.training.dataset_format import Shard, open_dataset
+from canonnav.sim.generate import MIN_CAMERA_HEIGHT_M, CameraRanges, GenerateConfig, generate_dataset
 
 
 @pytest.fixture(scope="module")
@@ -70,3 +70,30 @@ def test_cli_generate_refuses_to_overwrite(dataset, capsys) -> None:
     assert main(["generate", "--out", str(out), "--worlds", "1", "--cameras-per-world", "1", "--no-progress"]) == 2
     assert "exists" in capsys.readouterr().err
     assert json.loads((out / "dataset.json").read_text())["format"] == "canonnav-dataset"
+
+
+def test_default_cameras_are_not_below_the_default_training_height() -> None:
+    from canonnav.export.config import ModelConfig
+
+    assert CameraRanges().height_m[0] == MIN_CAMERA_HEIGHT_M >= ModelConfig().min_camera_height_m
+
+
+def test_cli_camera_ranges_are_drawn_from_and_recorded(tmp_path) -> None:
+    out = tmp_path / "ranged"
+    assert main(["generate", "--out", str(out), "--worlds", "1", "--cameras-per-world", "2", "--samples-per-camera",
+                 "1", "--resolution", "64x48", "--height-range", "0.3", "0.35", "--pitch-range", "5", "5",
+                 "--no-progress"]) == 0
+    index = open_dataset(out)
+    ranges = index.info["generator"]["config"]["ranges"]
+    assert ranges["height_m"] == [0.3, 0.35] and ranges["pitch_deg"] == [5.0, 5.0]
+    assert ranges["hfov_deg"] == list(CameraRanges().hfov_deg)
+    samples = [Shard(p).sample(0) for p in index.shards]
+    assert len(samples) == 2 and all(0.3 <= s.height_m <= 0.35 and s.pitch_deg == 5.0 for s in samples)
+
+
+@pytest.mark.parametrize("flags, field", [(["--height-range", "1.0", "0.4"], "height_m"),
+                                          (["--hfov-range", "60", "190"], "hfov_deg")])
+def test_cli_refuses_a_bad_camera_range(tmp_path, capsys, flags, field) -> None:
+    out = tmp_path / "bad"
+    assert main(["generate", "--out", str(out), "--worlds", "1", "--cameras-per-world", "1", *flags]) == 2
+    assert field in capsys.readouterr().err and not out.exists()

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from canonnav.dataset import Footprint, Sample, write_index, write_shard
 from canonnav.runtime.camera import Camera
-from canonnav.training.dataset_format import Footprint, Sample, write_index, write_shard
 
 
 def _ground_hits(camera: Camera, w: int, h: int) -> tuple[np.ndarray, np.ndarray]:

@@ -8,11 +8,11 @@ import warnings
 import numpy as np
 import pytest
 
+from canonnav.cli import main as canonnav_main
+from canonnav.dataset import Shard, open_dataset
 from canonnav.runtime import Camera, Planner
-from canonnav.runtime.cli import main as canonnav_main
 from canonnav.runtime.planner import UntrainedModelWarning
 from canonnav.training.augment import resample_waypoints
-from canonnav.training.dataset_format import Shard, open_dataset
 from canonnav.training.evaluate import _picks, evaluate, roughness
 
 
@@ -51,7 +51,7 @@ def test_evaluate_matches_an_independent_computation(planner, synthetic_dataset)
     cam = Camera(fx=smp.K[0, 0], fy=smp.K[1, 1], cx=smp.K[0, 2], cy=smp.K[1, 2], pitch_deg=smp.pitch_deg,
                  height_m=smp.height_m, image_size=(w, h))
     plan = planner.plan(smp.image, cam, smp.goal, seed=0)
-    expert = resample_waypoints(smp.trajectory, planner.num_waypoints, planner.manifest["waypoint_spacing_m"])
+    expert = resample_waypoints(smp.trajectory, planner.num_waypoints, planner.waypoint_spacing_m)
     ade = [np.mean([np.hypot(*(c[k] - expert[k])) for k in range(len(expert))]) for c in plan.candidates]
     assert rows[0]["min_ade_m"] == pytest.approx(min(ade), rel=1e-6)
     assert rows[0]["selected_ade_m"] == pytest.approx(ade[plan.selected], rel=1e-6)

@@ -1,4 +1,4 @@
-"""Pseudo-labels on scenes whose geometry is known by construction (Supplementary S3), the labels file and CLI.
+"""Pseudo-labels on scenes whose geometry is known by construction (Supplementary S1.2), the labels file and CLI.
 
 The traversability masks are built by the inverse computation: each pixel's ray is intersected with the
 ground plane (the pitch rotation written out here, not taken from the runtime), and the pixel is marked
@@ -15,9 +15,9 @@ import cv2
 import numpy as np
 import pytest
 
+from canonnav.dataset import Footprint, Sample, open_dataset, write_index, write_shard
 from canonnav.runtime.camera import Camera
 from canonnav.training.bev_labels import Extent, bev_collision_map, crop, signed_distance
-from canonnav.training.dataset_format import Footprint, Sample, open_dataset, write_index, write_shard
 from canonnav.training.labels import LabelConfig, label_sample, labels_are_current, load_labels
 from canonnav.training.labels_cli import main as labels_main
 from canonnav.training.picture import draw_labels
@@ -425,7 +425,7 @@ def test_cli_bad_dataset_exits_2(tmp_path, capsys):
 def test_picture_tool(tmp_path):
     index = make_dataset(tmp_path, shards=1)
     shard = index.shards[0]
-    from canonnav.training.dataset_format import Shard
+    from canonnav.dataset import Shard
 
     sample = Shard(shard).sample(0)
     row = label_sample(sample, DISC, CFG)

@@ -66,7 +66,7 @@ def test_resume_continues_from_the_latest_checkpoint(labelled, tmp_path):
     assert len(rows) == 2 * len(first) and int(rows[len(first)]["epoch"]) == 1
 
 
-@pytest.mark.parametrize("flags", [["--no-canonicalization"], ["--no-safety", "--no-progress"],
+@pytest.mark.parametrize("flags", [["--ablate", "canonicalization"], ["--ablate", "safety", "progress"],
                                    ["--backbone", "scratch"]])
 def test_ablation_switches_train(labelled, tmp_path, flags):
     run = tmp_path / "run"
@@ -76,7 +76,9 @@ def test_ablation_switches_train(labelled, tmp_path, flags):
     rows = _rows(run)
     assert len(rows) == 2 and all(np.isfinite(float(r["total"])) for r in rows)
     cfg = json.loads((run / "config.json").read_text())
-    assert cfg["model"]["canonicalize"] is ("--no-canonicalization" not in flags)
+    assert cfg["model"]["canonicalize"] is ("canonicalization" not in flags)
+    objective = cfg["train"]["objective"]
+    assert (objective["safety"], objective["progress"]) == (("safety" not in flags), ("progress" not in flags))
     if "scratch" in flags:  # a checkpoint without LoRA adapters exports too
         from canonnav.export.model_dir import build_network, resolve_checkpoint
 
@@ -139,3 +141,88 @@ def test_diffusion_draws_is_validated():
 
     with pytest.raises(ValueError, match="diffusion_draws must be an integer >= 1, got 0"):
         ObjectiveConfig(diffusion_draws=0)
+
+
+def test_cameras_below_the_min_height_are_refused_unless_allowed(labelled, tmp_path, capsys):
+    """platform1 (6 samples) is mounted at 0.4 m: below --min-camera-height 0.5 its waypoints beyond
+    N * spacing * 0.4 / 0.5 = 4.22 m per axis leave the diffusion range."""
+    from canonnav.dataset import Shard, open_dataset
+    from canonnav.training.augment import resample_waypoints
+
+    shards = [Shard(p) for p in open_dataset(labelled).shards]
+    low = [smp for shard in shards for smp in map(shard.sample, range(len(shard))) if smp.height_m < 0.5]
+    reach = 16 * 0.33 / 0.5  # clip 1 x trajectory scale, height-normalized
+    clipped = sum(np.abs(resample_waypoints(s.trajectory, 16, 0.33)).max() / s.height_m > reach for s in low)
+    assert len(low) == 6 and clipped > 0
+    run = tmp_path / "run"
+    args = ["--data", str(labelled), "--out", str(run), "--config", "tiny", "--epochs", "1", "--batch-size", "6",
+            "--max-steps", "1", "--min-camera-height", "0.5"]
+    assert train_main(args) == 2
+    err = capsys.readouterr().err
+    assert f"6 of 12 samples (1 shard(s)) have cameras below --min-camera-height 0.5 m (lowest 0.4 m); {clipped} " \
+           "of them" in err and "--allow-low-cameras" in err
+    assert not run.exists()  # refused before anything was written
+    assert train_main([*args, "--allow-low-cameras"]) == 0
+    report = json.loads((run / "config.json").read_text())["data_summary"]["camera_heights"]
+    assert report == {"min_camera_height_m": 0.5, "below": 6, "clipped": clipped, "lowest_m": 0.4}
+    assert json.loads((run / "config.json").read_text())["train"]["allow_low_cameras"] is True
+
+
+def test_the_old_ablation_flag_is_gone(labelled, tmp_path, capsys):
+    """--no-progress hides progress bars elsewhere; train's local-progress ablation is --ablate progress."""
+    with pytest.raises(SystemExit) as info:
+        train_main(["--data", str(labelled), "--out", str(tmp_path / "run"), "--no-progress"])
+    assert info.value.code == 2 and "--no-progress" in capsys.readouterr().err
+
+
+def test_smoothness_reads_the_diffusion_space_estimate(labelled, monkeypatch):
+    """L_smooth gets z0_hat = tau0_hat / trajectory_scale; L_cons gets the height-normalized tau0_hat."""
+    from torch.utils.data import DataLoader
+
+    from canonnav.export.config import get_config
+    from canonnav.export.model_dir import build_network
+    from canonnav.training import losses
+    from canonnav.training.data import TrainingDataset
+    from canonnav.training.objective import Objective, ObjectiveConfig
+    from canonnav.training.trainer import _grid
+
+    seen = {}
+    for name in ("smoothness_loss", "sor_consistency_loss"):
+        original = getattr(losses, name)
+
+        def spy(waypoints, *rest, _name=name, _original=original, **kw):
+            seen[_name] = waypoints.detach().clone()
+            return _original(waypoints, *rest, **kw)
+
+        monkeypatch.setattr(losses, name, spy)
+    cfg = get_config("tiny")
+    dataset = TrainingDataset(labelled, cfg)
+    batch = next(iter(DataLoader(dataset, batch_size=4)))
+    objective = Objective(build_network(cfg, seed=0).eval(), ObjectiveConfig(min_abar=0.0), _grid(dataset))
+    objective(batch, generator=torch.Generator().manual_seed(0))
+    z0, tau0 = seen["smoothness_loss"], seen["sor_consistency_loss"]
+    assert z0.abs().max() <= cfg.clip_sample_range and tau0.abs().max() > cfg.clip_sample_range
+    torch.testing.assert_close(z0 * cfg.trajectory_scale, tau0)
+
+
+@pytest.mark.parametrize("canonicalize", [True, False])
+def test_dataset_items_are_the_planners_input(labelled, canonicalize):
+    """Training prepares images, goals and waypoints exactly as the runtime planner does (warp and s = h, or
+    the ablation's resize and s = 1)."""
+    from canonnav.dataset import Shard, camera_from_sample
+    from canonnav.export.config import get_config
+    from canonnav.runtime.canonicalize import prepare_input
+    from canonnav.runtime.geometry import goal_to_canonical
+    from canonnav.training.data import DataConfig, TrainingDataset, canonical_camera
+
+    cfg = get_config("tiny", canonicalize=canonicalize)
+    dataset = TrainingDataset(labelled, cfg, DataConfig(augment=False))
+    k = len(dataset) - 1  # platform1, 0.4 m
+    sample = Shard(dataset.items[k][0]).sample(dataset.items[k][1])
+    image, valid, scale = prepare_input(sample.image, camera_from_sample(sample), canonical_camera(cfg), canonicalize)
+    assert scale == (0.4 if canonicalize else 1.0)
+    item = dataset[k]
+    assert np.array_equal(item["image"].numpy(), image) and np.array_equal(item["valid"].numpy(), valid)
+    assert float(item["scale"]) == pytest.approx(scale)
+    np.testing.assert_allclose(item["goal"].numpy(), goal_to_canonical(sample.goal, scale), rtol=1e-6)
+    np.testing.assert_allclose(item["waypoints"].numpy() * scale, dataset.expert_waypoints(k), rtol=1e-5, atol=1e-6)

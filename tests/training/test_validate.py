@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from canonnav.training.dataset_format import Footprint, Sample, Shard, write_index, write_shard
+from canonnav.dataset import Footprint, Sample, Shard, write_index, write_shard
 from canonnav.training.validate import Problem, validate_dataset
 from canonnav.training.validate import main as validate_main
 
@@ -120,3 +120,23 @@ def test_clean_dataset_and_missing_index(tmp_path, capsys):
     assert len(problems) == 1 and problems[0].path.name == "dataset.json"
     (tmp_path / "shards" / "ok.npz").write_bytes(b"not a zip")
     assert "unreadable" in validate_dataset(tmp_path)[0].message
+
+
+def test_a_skewed_K_is_reported_and_refused_where_samples_become_cameras(tmp_path):
+    """Training reads cameras through ``camera_from_sample`` (Camera.from_matrix), which refuses a skew
+    instead of dropping it; validate reports the same sample first."""
+    from canonnav.dataset import camera_from_sample
+    from canonnav.runtime.errors import InputError
+
+    skewed = good_sample()
+    skewed.K = skewed.K.copy()
+    skewed.K[0, 1] = 0.5
+    write_shard(tmp_path / "shards" / "skew.npz", [good_sample(), skewed], DISC)
+    write_index(tmp_path)
+    found = by_place(validate_dataset(tmp_path))
+    assert list(found) == [("skew.npz", 1)] and "no skew" in found[("skew.npz", 1)][0]
+    shard = Shard(tmp_path / "shards" / "skew.npz")
+    assert camera_from_sample(shard.sample(0)).image_size == (32, 24)
+    with pytest.raises(InputError, match="no skew") as info:
+        camera_from_sample(shard.sample(1))
+    assert info.value.field == "K"

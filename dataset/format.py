@@ -5,7 +5,7 @@ Layout::
     DATASET/
       dataset.json            {"format": "canonnav-dataset", "version": 1, "shards": [...], "description": ...}
       shards/NAME.npz         one episode or chunk per file (numpy .npz, no pickles)
-      labels/NAME.npz         pseudo-labels written by ``canonnav labels`` (see training/labels.py)
+      labels/NAME.npz         pseudo-labels written by ``canonnav labels`` (see canonnav.training.labels)
 
 A shard holds S samples recorded by one platform (one robot footprint). Arrays in ``shards/NAME.npz``:
 
@@ -25,7 +25,8 @@ A shard holds S samples recorded by one platform (one robot footprint). Arrays i
     traj_len       (S,) int32
     goal           (S, 2)       goal in the robot frame, metres
 
-Numbers only; no torch here, so datasets can be written and checked on any machine.
+Numbers only: numpy, OpenCV and ``canonnav.runtime`` (for the ``Camera`` of a sample), no torch, so datasets
+can be written (``canonnav sim generate``) and checked (``canonnav validate``) on any machine.
 """
 
 from __future__ import annotations
@@ -38,8 +39,10 @@ from typing import Any
 import cv2
 import numpy as np
 
+from canonnav.runtime import Camera
+
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "Footprint", "Sample", "Shard", "write_shard", "write_index",
-           "open_dataset", "DatasetIndex"]
+           "open_dataset", "DatasetIndex", "camera_from_sample"]
 
 FORMAT_NAME = "canonnav-dataset"
 FORMAT_VERSION = 1
@@ -103,6 +106,17 @@ class Sample:
     trajectory: np.ndarray  # (M, 2) metres, robot frame
     goal: np.ndarray  # (2,)
     dist: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (D,)
+
+
+def camera_from_sample(sample: Sample) -> Camera:
+    """The sample's source camera: K, pitch, height, distortion (none when D = 0), image_size from the image.
+
+    The one place a dataset sample becomes a ``canonnav.runtime.Camera`` (training inputs, labels, the
+    labels picture, evaluation). A skewed K is refused (``Camera.from_matrix``), never silently dropped.
+    """
+    dist = tuple(np.asarray(sample.dist, np.float64).ravel()) if len(sample.dist) else None
+    return Camera.from_matrix(sample.K, sample.pitch_deg, sample.height_m, dist=dist,
+                              image_size=(sample.image.shape[1], sample.image.shape[0]))
 
 
 def _encode(images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

@@ -7,12 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from canonnav.training.dataset_format import (
+from canonnav.dataset import (
     FORMAT_NAME,
     FORMAT_VERSION,
     Footprint,
     Sample,
     Shard,
+    camera_from_sample,
     open_dataset,
     write_index,
     write_shard,
@@ -111,3 +112,14 @@ def test_wrong_versions_and_missing_arrays_are_rejected(tmp_path, samples):
     (tmp_path / "dataset.json").write_text(json.dumps({"format": FORMAT_NAME, "version": 2, "shards": []}))
     with pytest.raises(ValueError, match="v2"):
         open_dataset(tmp_path)
+
+
+def test_camera_from_sample_reads_every_field_after_a_round_trip(tmp_path, samples):
+    path = write_shard(tmp_path / "shards" / "cams.npz", samples, Footprint("disc", radius_m=0.3))
+    shard = Shard(path)
+    for i, original in enumerate(samples):
+        cam = camera_from_sample(shard.sample(i))
+        np.testing.assert_array_equal(cam.K(), original.K)
+        assert (cam.pitch_deg, cam.height_m) == (original.pitch_deg, original.height_m)
+        assert cam.image_size == (original.image.shape[1], original.image.shape[0])
+        assert cam.dist == (tuple(original.dist) if len(original.dist) else None)

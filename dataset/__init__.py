@@ -1,0 +1,23 @@
+"""The ``canonnav-dataset`` v1 format: image-goal-trajectory demonstrations from many platforms, no torch.
+
+Written by ``canonnav sim generate`` (or a converter of real logs), checked by ``canonnav validate`` and read by
+``canonnav labels`` / ``train`` / ``evaluate``. numpy, OpenCV and ``canonnav.runtime`` only, so the simulator
+and any data tooling can use it without the training extra. The layout is documented in
+``canonnav.dataset.format``.
+"""
+
+from .format import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    DatasetIndex,
+    Footprint,
+    Sample,
+    Shard,
+    camera_from_sample,
+    open_dataset,
+    write_index,
+    write_shard,
+)
+
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "DatasetIndex", "Footprint", "Sample", "Shard", "camera_from_sample",
+           "open_dataset", "write_index", "write_shard"]

@@ -1,0 +1,69 @@
+"""The simulator and the dataset format import and generate data in a process where importing torch fails."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+BLOCK_TORCH = """
+import importlib.abc, sys
+
+class BlockTorch(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" or name.startswith("torch."):
+            raise ImportError("torch is blocked in this test")
+        return None
+
+sys.meta_path.insert(0, BlockTorch())
+try:
+    import torch  # noqa: F401
+    raise SystemExit("torch import was not blocked")
+except ImportError:
+    pass
+"""
+
+SIM_MODULES = ("bench", "camera", "cli", "control", "expert", "generate", "layouts", "planners", "render", "report",
+               "robot", "routes", "scene", "worlds")
+
+
+def _run(body: str, tmp_path) -> subprocess.CompletedProcess:
+    script = BLOCK_TORCH + textwrap.dedent(body)
+    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+
+
+def test_sim_and_dataset_modules_import_without_torch(tmp_path) -> None:
+    result = _run(f"""
+        import importlib
+        for name in {SIM_MODULES!r}:
+            importlib.import_module("canonnav.sim." + name)
+        import canonnav.dataset, canonnav.dataset.format
+        heavy = [m for m in ("torch", "transformers", "peft", "onnx", "safetensors") if m in sys.modules]
+        assert not heavy, heavy
+        print("OK")
+        """, tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.strip() == "OK"
+
+
+def test_sim_generate_writes_a_valid_dataset_without_torch(tmp_path) -> None:
+    """``canonnav sim generate`` through the front door, then the torch-free ``validate`` reads it back."""
+    out = tmp_path / "data"
+    result = _run(f"""
+        from canonnav.cli import main
+        rc = main(["sim", "generate", "--out", {str(out)!r}, "--worlds", "1", "--cameras-per-world", "1",
+                   "--samples-per-camera", "2", "--resolution", "64x48", "--no-progress"])
+        assert rc == 0, rc
+        from canonnav.dataset import Shard, open_dataset
+        from canonnav.training.validate import validate_dataset
+        assert validate_dataset({str(out)!r}) == []
+        index = open_dataset({str(out)!r})
+        assert sum(len(Shard(p)) for p in index.shards) == 2
+        assert "torch" not in sys.modules
+        print("OK")
+        """, tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert result.stdout.strip().endswith("OK")
+    summary = json.loads(result.stdout.strip().splitlines()[0])  # generate's one-line JSON summary
+    assert summary["samples"] == 2 and summary["shards"] == 1
