@@ -73,6 +73,8 @@ COMMANDS: dict[str, Command] = {
     "bench": Command("canonnav.runtime.cli:bench", "per-stage latency percentiles over repeated plans"),
     "serve": Command("canonnav.server.cli", "run the HTTP planning service", "server", _SERVER),
     "export": Command("canonnav.export.cli", "export a model directory (torch)", "export", _EXPORT),
+    "optimize": Command("canonnav.export.optimize", "add the fused sampler graph / INT8 to a model directory, "
+                        "gated against fp32", "export", _EXPORT),
     "export-bench": Command("canonnav.export.bench", "onnxruntime vs torch eager plan latency, side by side",
                             "export", _EXPORT),
     "train": Command("canonnav.training.cli", "train a network on a canonnav dataset", "train", _TRAIN),

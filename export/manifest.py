@@ -17,14 +17,14 @@ import onnx
 
 from canonnav.runtime.canonicalize import CanonicalCamera
 from canonnav.runtime.manifest import GraphEntry, ImageInput, Manifest, TensorSpec, sha256_file
-from canonnav.runtime.sampler import DiffusionSchedule, TrajectoryNormalization
+from canonnav.runtime.sampler import TrajectoryNormalization
 from canonnav.runtime.selection import SelectionParams
 
 from .config import ModelConfig
 from .onnx_export import OPSET, GraphSpec
-from .schedule import ddpm_schedule, sampler_coefficients
+from .schedule import diffusion_schedule
 
-__all__ = ["build_manifest", "diffusion_schedule", "graph_entry"]
+__all__ = ["build_manifest", "graph_entry"]
 
 _ONNX_DTYPES = {1: "float32", 2: "uint8", 3: "int8", 6: "int32", 7: "int64", 9: "bool", 10: "float16"}
 _PACKAGES = ("canonnav-edge", "torch", "transformers", "peft", "onnx", "onnxscript", "onnxruntime", "numpy")
@@ -65,17 +65,6 @@ def _versions() -> dict[str, str]:
         except metadata.PackageNotFoundError:
             continue
     return out
-
-
-def diffusion_schedule(num_steps: int, beta_schedule: str, clip_sample_range: float) -> DiffusionSchedule:
-    """The manifest's diffusion section: the DDPM schedule and the reverse sampler's coefficients."""
-    sched = ddpm_schedule(num_steps, beta_schedule)
-    return DiffusionSchedule(
-        num_train_timesteps=num_steps, beta_schedule=beta_schedule, prediction_type="epsilon",
-        variance_type="fixed_small", clip_sample=True, clip_sample_range=clip_sample_range,
-        betas=tuple(sched["betas"].tolist()), alphas_cumprod=tuple(sched["alphas_cumprod"].tolist()),
-        sampler=tuple(sampler_coefficients(sched)),
-    )
 
 
 def build_manifest(cfg: ModelConfig, specs: list[GraphSpec], out_dir: Path, *, name: str, trained: bool,

@@ -17,14 +17,18 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from .network import CanonNav
+from canonnav.runtime.sampler import DiffusionSchedule
 
-__all__ = ["OPSET", "GRAPH_NAMES", "GraphSpec", "graph_specs", "export_graphs"]
+from .network import CanonNav
+from .sampler_graph import UnrolledSampler
+from .schedule import diffusion_schedule
+
+__all__ = ["OPSET", "GRAPH_NAMES", "GraphSpec", "export_graph", "export_graphs", "graph_specs", "sampler_spec"]
 
 log = logging.getLogger(__name__)
 
 OPSET = 18  # opset 18 runs on onnxruntime >= 1.14, which covers JetPack 5/6 builds
-GRAPH_NAMES = ("encoder", "sor_head", "denoiser", "traversability")
+GRAPH_NAMES = ("encoder", "sor_head", "denoiser", "traversability", "sampler")
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,14 @@ class GraphSpec:
     @property
     def file(self) -> str:
         return f"{self.name}.onnx"
+
+
+def sampler_spec(unet: nn.Module, schedule: DiffusionSchedule, cond_dim: int, num_waypoints: int) -> GraphSpec:
+    """The unrolled reverse loop (``sampler_graph.UnrolledSampler``): f_cond (1, D), noise (T, B, N, 2) -> x_0."""
+    t = len(schedule.sampler)
+    example = (torch.randn(1, cond_dim), torch.randn(t, 3, num_waypoints, 2))
+    return GraphSpec("sampler", UnrolledSampler(unet, schedule).eval(), example, ("f_cond", "noise"), ("sample",),
+                     {"noise": {1: "batch"}, "sample": {0: "batch"}})
 
 
 def graph_specs(net: CanonNav) -> list[GraphSpec]:
@@ -64,6 +76,8 @@ def graph_specs(net: CanonNav) -> list[GraphSpec]:
                   {"sample": {0: "batch"}, "step": {0: "batch"}, "f_cond": {0: "batch"}, "epsilon": {0: "batch"}}),
         GraphSpec("traversability", net.traversability, (waypoints, f_image), ("waypoints", "f_image"), ("q",),
                   {"waypoints": {0: "batch"}, "q": {0: "batch"}}),
+        sampler_spec(net.denoiser, diffusion_schedule(cfg.num_diffusion_steps, cfg.beta_schedule,
+                                                      cfg.clip_sample_range), cfg.cond_dim, n),
     ]
 
 

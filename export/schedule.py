@@ -13,7 +13,9 @@ import math
 
 import numpy as np
 
-__all__ = ["ddpm_schedule", "sampler_coefficients"]
+from canonnav.runtime.sampler import DiffusionSchedule
+
+__all__ = ["ddpm_schedule", "diffusion_schedule", "sampler_coefficients"]
 
 
 def ddpm_schedule(num_steps: int, kind: str = "squaredcos_cap_v2") -> dict[str, np.ndarray]:
@@ -49,3 +51,14 @@ def sampler_coefficients(schedule: dict[str, np.ndarray]) -> list[dict[str, floa
             "std": math.sqrt(variance),
         })
     return steps
+
+
+def diffusion_schedule(num_steps: int, beta_schedule: str, clip_sample_range: float) -> DiffusionSchedule:
+    """The manifest's diffusion section: the DDPM schedule and the reverse sampler's coefficients."""
+    sched = ddpm_schedule(num_steps, beta_schedule)
+    return DiffusionSchedule(
+        num_train_timesteps=num_steps, beta_schedule=beta_schedule, prediction_type="epsilon",
+        variance_type="fixed_small", clip_sample=True, clip_sample_range=clip_sample_range,
+        betas=tuple(sched["betas"].tolist()), alphas_cumprod=tuple(sched["alphas_cumprod"].tolist()),
+        sampler=tuple(sampler_coefficients(sched)),
+    )

@@ -131,11 +131,19 @@ class _ResBlock(nn.Module):
         self.film = nn.Sequential(ExpMish(), nn.Linear(cond_dim, 2 * cout))
         self.residual = ops.conv(cin, cout, 1) if cin != cout else nn.Identity()
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+    def film_params(self, cond: torch.Tensor) -> torch.Tensor:
+        """(R, cond_dim) condition rows -> (R, 2 cout) FiLM scale and bias."""
+        return self.film(cond)
+
+    def forward_with_film(self, x: torch.Tensor, film: torch.Tensor) -> torch.Tensor:
+        """``film`` (B or 1, 2 cout) from :meth:`film_params`; one row broadcasts over every candidate."""
         out = self.block1(x)
-        scale, bias = self.film(cond).chunk(2, dim=-1)  # (B, cout) each
+        scale, bias = film.chunk(2, dim=-1)  # (B, cout) each
         out = self.ops.expand(scale) * out + self.ops.expand(bias)
         return self.block2(out) + self.residual(x)
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        return self.forward_with_film(x, self.film_params(cond))
 
 
 class ConditionalUnet1D(nn.Module):
@@ -169,20 +177,36 @@ class ConditionalUnet1D(nn.Module):
             ]))
         self.final = nn.Sequential(_ConvBlock(ops, dims[0], dims[0], k, g), ops.conv(dims[0], 2, 1))
 
-    def forward(self, sample: torch.Tensor, step: torch.Tensor, f_cond: torch.Tensor) -> torch.Tensor:
-        cond = torch.cat([self.step_encoder(step), f_cond], dim=-1)  # (B, e + D)
+    def res_blocks(self) -> list[_ResBlock]:
+        """Every FiLM-conditioned residual block in execution order."""
+        return [*(b for level in self.down for b in level[:2]), *self.mid, *(b for level in self.up for b in level[:2])]
+
+    def films(self, step: torch.Tensor, f_cond: torch.Tensor) -> list[torch.Tensor]:
+        """(R,) steps and (R, D) conditions -> each residual block's FiLM parameters (R, 2 C_block).
+
+        They depend only on (k, f_cond): a plan computes them once per step, never once per candidate.
+        """
+        cond = torch.cat([self.step_encoder(step), f_cond], dim=-1)  # (R, e + D)
+        return [block.film_params(cond) for block in self.res_blocks()]
+
+    def forward_with_films(self, sample: torch.Tensor, films: list[torch.Tensor]) -> torch.Tensor:
+        """(B, N, 2) noisy sample and :meth:`films` rows (B or 1 each) -> (B, N, 2) predicted noise."""
+        film = iter(films)
         x = self.ops.to_layout(sample)
         skips = []
         for res1, res2, downsample in self.down:
-            x = res2(res1(x, cond), cond)
+            x = res2.forward_with_film(res1.forward_with_film(x, next(film)), next(film))
             skips.append(x)
             x = downsample(x)
         for res in self.mid:
-            x = res(x, cond)
+            x = res.forward_with_film(x, next(film))
         for res1, res2, upsample in self.up:
             x = torch.cat([x, skips.pop()], dim=1)
-            x = upsample(res2(res1(x, cond), cond))
+            x = upsample(res2.forward_with_film(res1.forward_with_film(x, next(film)), next(film)))
         return self.ops.from_layout(self.final(x))  # (B, N, 2)
+
+    def forward(self, sample: torch.Tensor, step: torch.Tensor, f_cond: torch.Tensor) -> torch.Tensor:
+        return self.forward_with_films(sample, self.films(step, f_cond))
 
 
 def conv1d_state_to_conv2d(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:

@@ -68,7 +68,7 @@ def system_info(planner: Planner) -> dict[str, Any]:
 def _stage_order(keys: list[str]) -> list[str]:
     """Plan.timings_ms order with a summed ``denoise_all`` row after the last ``denoise_j``."""
     denoise = [k for k in keys if k.startswith("denoise_")]
-    if not denoise:
+    if not denoise or "denoise_all" in keys:  # the fused sampler graph times all steps as one stage
         return keys
     at = keys.index(denoise[-1]) + 1
     return keys[:at] + ["denoise_all"] + keys[at:]
@@ -79,8 +79,8 @@ def run_bench(planner: Planner, image: np.ndarray, camera: Camera, goal: Any, ru
     """Plan ``warmup`` times untimed, then ``runs`` times; per-stage p50/p90/p99/mean in ms.
 
     image (H, W, 3) uint8 RGB. Stages are the keys of ``Plan.timings_ms`` plus ``denoise_all`` (the
-    sum of the denoising steps). Returns ``{"runs", "warmup", "stages": {stage: {p50, p90, p99,
-    mean}}, "samples_ms": {stage: [runs floats]}}``.
+    sum of the denoising steps, or the fused sampler graph's one call). Returns ``{"runs", "warmup",
+    "stages": {stage: {p50, p90, p99, mean}}, "samples_ms": {stage: [runs floats]}}``.
     """
     if runs < 1 or warmup < 0:
         raise ValueError(f"runs must be >= 1 and warmup >= 0, got runs={runs!r} warmup={warmup!r}")
@@ -89,10 +89,10 @@ def run_bench(planner: Planner, image: np.ndarray, camera: Camera, goal: Any, ru
     samples: dict[str, list[float]] = {}
     for i in range(runs):
         timings = dict(planner.plan(image, camera, goal, seed=seed + warmup + i).timings_ms)
-        timings["denoise_all"] = sum(v for k, v in timings.items() if k.startswith("denoise_"))
+        order = _stage_order(list(timings))
+        timings.setdefault("denoise_all", sum(v for k, v in timings.items() if k.startswith("denoise_")))
         for key, value in timings.items():
             samples.setdefault(key, []).append(float(value))
-    order = _stage_order([k for k in samples if k != "denoise_all"])
     stages = {}
     for key in order:
         values = np.asarray(samples[key])

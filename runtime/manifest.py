@@ -21,8 +21,8 @@ from .errors import ModelError
 from .sampler import DiffusionSchedule, TrajectoryNormalization
 from .selection import SelectionParams
 
-__all__ = ["GRAPH_NAMES", "SCHEMA_VERSION", "SUPPORTED_SCHEMA_VERSIONS", "GraphEntry", "ImageInput", "Manifest",
-           "TensorSpec", "load_manifest", "sha256_file"]
+__all__ = ["GRAPH_NAMES", "OPTIONAL_GRAPHS", "PRECISIONS", "SCHEMA_VERSION", "SUPPORTED_SCHEMA_VERSIONS", "GraphEntry",
+           "ImageInput", "Manifest", "TensorSpec", "load_manifest", "sha256_file"]
 
 log = logging.getLogger(__name__)
 
@@ -31,6 +31,10 @@ SCHEMA_VERSION = 1
 SUPPORTED_SCHEMA_VERSIONS = (1,)
 """The versions this code reads."""
 GRAPH_NAMES = ("encoder", "sor_head", "denoiser", "traversability")
+"""Graphs every model directory has."""
+OPTIONAL_GRAPHS = ("sampler",)
+"""Graphs a model directory may add: ``sampler``, the ten denoiser steps unrolled in one graph."""
+PRECISIONS = ("fp32", "fp16", "int8-dynamic", "int8-qdq")
 INPUT_DESCRIPTION = "true: Eq. 3 warp and height normalization; false: resize, metric"
 
 
@@ -119,6 +123,8 @@ class Manifest:
         selection: the S1 scoring constants.
         opset: ONNX opset of every graph.
         quantization: per graph, what was quantized and how (empty: fp32 everywhere).
+        precision: per graph, its arithmetic (``PRECISIONS``; a graph not listed is fp32).
+        accuracy_gate: the figures of the accuracy check a faster mode passed against fp32 (empty for fp32).
         graphs: the four graph files with sha256, size and I/O.
         export: commit and package versions of the export.
         network: the full network configuration (to rebuild the torch model).
@@ -147,6 +153,8 @@ class Manifest:
     export: dict[str, Any]
     network: dict[str, Any] = field(default_factory=dict)
     quantization: dict[str, Any] = field(default_factory=dict)
+    precision: dict[str, str] = field(default_factory=dict)
+    accuracy_gate: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
     schema_version: int = SCHEMA_VERSION
     directory: Path | None = field(default=None, compare=False)
@@ -162,9 +170,18 @@ class Manifest:
         if type(version) is not int or version not in SUPPORTED_SCHEMA_VERSIONS:
             raise ModelError(f"{where}: schema_version {version!r} is not supported by this runtime "
                              f"(supported: {SUPPORTED_SCHEMA_VERSIONS}); re-export the model or upgrade canonnav-edge")
-        missing = [g for g in GRAPH_NAMES if g not in data.get("graphs", {})]
+        graphs = data.get("graphs", {})
+        missing = [g for g in GRAPH_NAMES if g not in graphs]
         if missing:
             raise ModelError(f"{where}: manifest lists no graph for {missing}")
+        unknown = [g for g in graphs if g not in GRAPH_NAMES + OPTIONAL_GRAPHS]
+        if unknown:
+            raise ModelError(f"{where}: unknown graph(s) {unknown}; this runtime knows {GRAPH_NAMES + OPTIONAL_GRAPHS}")
+        precision = data.get("precision", {})
+        bad = {g: p for g, p in precision.items() if g not in graphs or p not in PRECISIONS} if isinstance(
+            precision, dict) else precision
+        if bad:
+            raise ModelError(f"{where}: precision {bad!r}: each entry must name a listed graph and one of {PRECISIONS}")
         try:
             return cls._parse(data, directory, sha256)
         except KeyError as exc:
@@ -196,6 +213,7 @@ class Manifest:
             selection=SelectionParams.from_manifest(d["selection"]), opset=number("opset", int),
             graphs={k: GraphEntry.from_dict(v) for k, v in d["graphs"].items()}, export=dict(d["export"]),
             network=dict(d.get("network", {})), quantization=dict(d.get("quantization", {})),
+            precision=dict(d.get("precision", {})), accuracy_gate=dict(d.get("accuracy_gate", {})),
             provenance=dict(d.get("provenance", {})), schema_version=d["schema_version"],
             directory=directory, sha256=sha256,
         )
@@ -215,6 +233,8 @@ class Manifest:
             "selection": dataclasses.asdict(self.selection), "opset": self.opset, "quantization": self.quantization,
             "graphs": {k: v.to_dict() for k, v in self.graphs.items()}, "export": self.export,
             "network": self.network, "provenance": self.provenance,
+            **({"precision": self.precision} if self.precision else {}),
+            **({"accuracy_gate": self.accuracy_gate} if self.accuracy_gate else {}),
         }
 
     def write(self, out_dir: str | Path) -> Path:
@@ -222,6 +242,10 @@ class Manifest:
         path = Path(out_dir) / "manifest.json"
         path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
         return path
+
+    def graph_precision(self, name: str) -> str:
+        """The arithmetic of graph ``name`` (fp32 unless the manifest says otherwise)."""
+        return self.precision.get(name, "fp32")
 
     def graph_path(self, name: str) -> Path:
         if self.directory is None:
@@ -237,6 +261,7 @@ class Manifest:
             "canonical_camera": dataclasses.asdict(self.canonical_camera), "canonicalize": self.canonicalize,
             "diffusion_steps": self.diffusion.num_train_timesteps, "opset": self.opset,
             "export_commit": self.export.get("commit", "unknown"), "quantization": self.quantization,
+            "precision": {g: self.graph_precision(g) for g in self.graphs}, "accuracy_gate": self.accuracy_gate,
             "graphs": {k: {"size_bytes": v.size_bytes, "sha256": v.sha256} for k, v in self.graphs.items()},
         }
 
@@ -266,7 +291,7 @@ def load_manifest(model_dir: str | Path) -> Manifest:
         raise ModelError(f"{path}: not valid JSON ({exc})") from exc
     manifest = Manifest.from_dict(data, where=str(path), directory=directory.resolve(),
                                   sha256=hashlib.sha256(raw).hexdigest())
-    for name in GRAPH_NAMES:
-        _verify_graph(directory, name, manifest.graphs[name])
+    for name, entry in manifest.graphs.items():
+        _verify_graph(directory, name, entry)
     log.debug("verified model %s in %s", manifest.name, directory)
     return manifest

@@ -81,7 +81,8 @@ class Plan:
         return out
 
 
-def _session(path: Path, providers: list[str], threads: int | None) -> ort.InferenceSession:
+def _session(path: Path, providers: list[str], threads: int | None,
+             provider_options: list[dict[str, Any]] | None = None) -> ort.InferenceSession:
     opts = ort.SessionOptions()
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.inter_op_num_threads = 1
@@ -90,7 +91,12 @@ def _session(path: Path, providers: list[str], threads: int | None) -> ort.Infer
     opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     if threads is not None:
         opts.intra_op_num_threads = threads
-    return ort.InferenceSession(str(path), sess_options=opts, providers=providers)
+    return ort.InferenceSession(str(path), sess_options=opts, providers=providers, provider_options=provider_options)
+
+
+SAMPLER_MODES = ("auto", "graph", "loop")
+"""``graph``: the manifest's unrolled ``sampler`` graph, one call per plan; ``loop``: the per-step ``denoiser``
+graph called T times from numpy; ``auto``: the graph when the model has one."""
 
 
 def check_session_io(sessions: dict[str, ort.InferenceSession], manifest: Manifest) -> None:
@@ -113,13 +119,37 @@ def _check_providers(providers: list[str] | None) -> list[str]:
     return list(providers)
 
 
+def _check_provider_options(options: object, providers: list[str]) -> list[dict[str, Any]] | None:
+    """One dict of onnxruntime provider options per provider (e.g. OpenVINO's ``load_config``), or None."""
+    if options is None:
+        return None
+    if not isinstance(options, list | tuple) or len(options) != len(providers) or not all(
+            isinstance(o, dict) for o in options):
+        raise InputError("provider_options", f"provider_options must be a list of {len(providers)} dict(s), one per "
+                                             f"provider {providers}, got {options!r}")
+    return [{str(k): str(v) for k, v in o.items()} for o in options]
+
+
+def _sampler_mode(mode: object, manifest: Manifest) -> str:
+    if mode not in SAMPLER_MODES:
+        raise InputError("sampler", f"sampler must be one of {SAMPLER_MODES}, got {mode!r}")
+    has_graph = "sampler" in manifest.graphs
+    if mode == "graph" and not has_graph:
+        raise ModelError(f"model {manifest.name!r} has no sampler graph (add one with canonnav optimize)")
+    return "graph" if has_graph and mode != "loop" else "loop"
+
+
 class Planner:
     """ONNX CanonNav planner. Build with :meth:`load`, then call :meth:`plan`."""
 
-    def __init__(self, manifest: Manifest, providers: list[str] | None = None, threads: int | None = None) -> None:
+    def __init__(self, manifest: Manifest, providers: list[str] | None = None, threads: int | None = None,
+                 provider_options: list[dict[str, Any]] | None = None, sampler: str = "auto") -> None:
         self.manifest = manifest
         self.providers = _check_providers(providers)
+        self.provider_options = _check_provider_options(provider_options, self.providers)
         self.threads = threads
+        self.sampler_mode = _sampler_mode(sampler, manifest)
+        self._recording: dict[str, list[dict[str, np.ndarray]]] | None = None
         self.canonical = manifest.canonical_camera
         self.canonicalizes = manifest.canonicalize  # False only for the Table 2 ablation models
         self.num_waypoints = manifest.num_waypoints
@@ -129,8 +159,9 @@ class Planner:
         self.normalization = manifest.trajectory_normalization
         self.min_camera_height_m = manifest.trajectory_normalization.min_camera_height_m
         self.selection = manifest.selection
-        self._sessions = {name: _session(manifest.graph_path(name), self.providers, threads)
-                          for name in manifest.graphs}
+        unused = "denoiser" if self.sampler_mode == "graph" else "sampler"
+        self._sessions = {name: _session(manifest.graph_path(name), self.providers, threads, self.provider_options)
+                          for name in manifest.graphs if name != unused}
         check_session_io(self._sessions, manifest)
         if not manifest.trained:
             warnings.warn(f"model {manifest.name!r} is untrained (manifest trained: false): its plans are not "
@@ -138,13 +169,15 @@ class Planner:
 
     @classmethod
     def load(cls, model_dir: str | Path | None = None, providers: list[str] | None = None,
-             threads: int | None = None, warmup: bool = True) -> Planner:
+             threads: int | None = None, warmup: bool = True, provider_options: list[dict[str, Any]] | None = None,
+             sampler: str = "auto") -> Planner:
         """Load and verify a model directory (``None``: the embedded default), then run one warm-up plan."""
         if model_dir is None:
             from canonnav.models import default_model_dir
 
             model_dir = default_model_dir()
-        planner = cls(load_manifest(model_dir), providers=providers, threads=threads)
+        planner = cls(load_manifest(model_dir), providers=providers, threads=threads,
+                      provider_options=provider_options, sampler=sampler)
         if warmup:
             planner.warmup()
         return planner
@@ -193,8 +226,37 @@ class Planner:
         canon, valid, _ = prepare_input(image_rgb, camera, self.canonical, self.canonicalizes)
         return canon, valid
 
+    def _denoise(self, f_cond: np.ndarray, noise: np.ndarray, lap: Any) -> np.ndarray:
+        """f_cond (1, D), noise (T, B, N, 2) -> x_0 (B, N, 2) in diffusion space.
+
+        One f_cond row and one step per call: the U-Net's FiLM parameters depend on (k, f_cond) only and
+        broadcast over the B candidates, so nothing is computed B times.
+        """
+        if self.sampler_mode == "graph":
+            (z0,) = self._run("sampler", {"f_cond": f_cond, "noise": noise})
+            lap("denoise_all")
+            return z0
+
+        def denoise(x: np.ndarray, step: np.ndarray) -> np.ndarray:
+            return self._run("denoiser", {"sample": x, "step": step[:1], "f_cond": f_cond})[0]
+
+        return self.sampler.sample(denoise, noise, on_step=lambda j: lap(f"denoise_{j}"))
+
     def _run(self, name: str, feeds: dict[str, np.ndarray]) -> list[np.ndarray]:
+        if self._recording is not None:
+            self._recording.setdefault(name, []).append({k: np.array(v) for k, v in feeds.items()})
         return self._sessions[name].run(None, feeds)
+
+    def record_inputs(self, image_rgb: np.ndarray, camera: Camera, goal_xy: Any, noise: np.ndarray | None = None,
+                      seed: int | None = None) -> dict[str, list[dict[str, np.ndarray]]]:
+        """The feeds every graph received during one plan, per graph in call order (the per-step denoiser
+        T times in loop mode): calibration data for quantization, or inputs for a cross-implementation check."""
+        self._recording = {}
+        try:
+            self.plan(image_rgb, camera, goal_xy, noise=noise, seed=seed, warn=False)
+            return self._recording
+        finally:
+            self._recording = None
 
     def _check_inputs(self, goal_xy: object, previous_path: object, noise: object) -> tuple:
         goal = finite_array("goal_xy", goal_xy, (2,))
@@ -237,12 +299,7 @@ class Planner:
         lap("sor_head")
         if noise is None:
             noise = self.sampler.draw_noise(np.random.default_rng(seed), self.num_candidates, self.num_waypoints)
-        cond = np.repeat(f_cond, self.num_candidates, axis=0)  # (B, D)
-
-        def denoise(x: np.ndarray, step: np.ndarray) -> np.ndarray:
-            return self._run("denoiser", {"sample": x, "step": step, "f_cond": cond})[0]
-
-        z0 = self.sampler.sample(denoise, noise, on_step=lambda j: lap(f"denoise_{j}"))
+        z0 = self._denoise(f_cond, noise, lap)
         tau = self.normalization.to_height_normalized(z0).astype(np.float32)  # (B, N, 2) height-normalized
         (q,) = self._run("traversability", {"waypoints": tau, "f_image": f_image})
         lap("traversability")

@@ -14,7 +14,7 @@ ALLOWED = {
     "models": set(),
     "runtime": {"models"},
     "dataset": {"runtime", "models"},
-    "export": {"runtime", "models"},
+    "export": {"runtime", "models", "dataset"},
     "training": {"runtime", "models", "dataset", "export"},
     "sim": {"runtime", "models", "dataset"},
     "server": {"runtime", "models"},

@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from canonnav.export.manifest import diffusion_schedule
-from canonnav.export.schedule import ddpm_schedule, sampler_coefficients
+from canonnav.export.schedule import ddpm_schedule, diffusion_schedule, sampler_coefficients
 from canonnav.runtime.sampler import DiffusionSampler
 
 T = 10
