@@ -78,12 +78,12 @@ COMMANDS: dict[str, Command] = {
     "export-bench": Command("canonnav.export.bench", "onnxruntime vs torch eager plan latency, side by side",
                             "export", _EXPORT),
     "train": Command("canonnav.training.cli", "train a network on a canonnav dataset", "train", _TRAIN),
-    # Parts of the train extra that run without torch (e.g. with only the sim extra installed).
-    "labels": Command("canonnav.training.labels_cli", "compute pseudo-labels of a dataset", "train",
+    # Data tools of the training package that need no torch: the sim extra (or the train extra) has them.
+    "labels": Command("canonnav.training.labels_cli", "compute pseudo-labels of a dataset", "sim",
                       ("scipy", "tqdm")),
     "validate": Command("canonnav.training.validate", "report every bad sample of a dataset"),
-    "labels-picture": Command("canonnav.training.picture", "draw a sample's pseudo-labels", "train", ("scipy",)),
-    "evaluate": Command("canonnav.training.evaluate", "open-loop accuracy of a model on a dataset", "train",
+    "labels-picture": Command("canonnav.training.picture", "draw a sample's pseudo-labels", "sim", ("scipy",)),
+    "evaluate": Command("canonnav.training.evaluate", "open-loop accuracy of a model on a dataset", "sim",
                         ("tqdm",)),
     "sim": Command("canonnav.sim.cli", "simulator: generate demonstrations, closed-loop benchmark", "sim", _SIM),
 }

@@ -68,9 +68,10 @@ def example_scenes() -> list[Scene]:
     return out
 
 
-def gate_scenes(data: str | Path | None, limit: int | None = None) -> list[Scene]:
-    """The examples plus every sample of the canonnav dataset ``data`` (its recorded goal), up to ``limit``."""
-    scenes = example_scenes()
+def gate_scenes(data: str | Path | None, limit: int | None = None, examples: bool = True) -> list[Scene]:
+    """The examples (unless ``examples=False``) plus every sample of the canonnav dataset ``data`` with its
+    recorded goal, up to ``limit`` scenes."""
+    scenes = example_scenes() if examples else []
     if data is not None:
         for shard_path in open_dataset(data).shards:
             shard = Shard(shard_path)

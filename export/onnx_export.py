@@ -21,14 +21,14 @@ from canonnav.runtime.sampler import DiffusionSchedule
 
 from .network import CanonNav
 from .sampler_graph import UnrolledSampler
-from .schedule import diffusion_schedule
 
 __all__ = ["OPSET", "GRAPH_NAMES", "GraphSpec", "export_graph", "export_graphs", "graph_specs", "sampler_spec"]
 
 log = logging.getLogger(__name__)
 
 OPSET = 18  # opset 18 runs on onnxruntime >= 1.14, which covers JetPack 5/6 builds
-GRAPH_NAMES = ("encoder", "sor_head", "denoiser", "traversability", "sampler")
+GRAPH_NAMES = ("encoder", "sor_head", "denoiser", "traversability")
+"""What ``canonnav export`` writes; ``canonnav optimize`` adds ``sampler`` (``sampler_spec``)."""
 
 
 @dataclass(frozen=True)
@@ -76,8 +76,6 @@ def graph_specs(net: CanonNav) -> list[GraphSpec]:
                   {"sample": {0: "batch"}, "step": {0: "batch"}, "f_cond": {0: "batch"}, "epsilon": {0: "batch"}}),
         GraphSpec("traversability", net.traversability, (waypoints, f_image), ("waypoints", "f_image"), ("q",),
                   {"waypoints": {0: "batch"}, "q": {0: "batch"}}),
-        sampler_spec(net.denoiser, diffusion_schedule(cfg.num_diffusion_steps, cfg.beta_schedule,
-                                                      cfg.clip_sample_range), cfg.cond_dim, n),
     ]
 
 
@@ -96,6 +94,7 @@ def _dynamic_shapes(spec: GraphSpec) -> tuple:
 
 def export_graph(spec: GraphSpec, path: Path) -> None:
     """Export one graph with the dynamo exporter, weights inlined."""
+    quiet_exporter_logs()
     spec.module.eval()
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -58,7 +58,7 @@ def unet_from_onnx(path: str | Path, cfg: ModelConfig, check_tol: float = 1e-4) 
     if len(affines) != len(norms):
         raise ValueError(f"{path}: {len(affines)} GroupNorms in the graph, {len(norms)} in the {cfg.name!r} U-Net")
     new = {}
-    for key, value in state.items():
+    for key in state:
         if key in inits:
             new[key] = torch.from_numpy(inits[key].copy())
     for prefix, (weight, bias) in zip(norms, affines):

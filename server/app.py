@@ -4,14 +4,16 @@
     app = create_app(Settings(max_concurrency=2))      # ASGI app; the lifespan loads the model
     serve(Settings(port=8000))                          # uvicorn; returns the exit status
 
-A model directory that is missing or corrupted makes the lifespan fail, and ``serve`` exit with one
-``canonnav: error: ...`` line and status 2 instead of a half-alive server.
+``serve`` binds the socket, then loads and verifies the model, and only then starts uvicorn: an address that
+cannot be bound (in use, not ours, unknown host), a model directory that is missing or corrupted, or an
+unavailable execution provider is one ``canonnav: error: ...`` line and status 2, never a half-alive server.
 """
 
 from __future__ import annotations
 
 import logging
 import signal
+import socket
 import sys
 import threading
 import warnings
@@ -59,7 +61,6 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         if planner is None:
             planner = load_planner(settings)
     except (ModelError, ValueError, OSError) as exc:
-        app.state.startup_error = exc
         log.error("cannot load the model: %s", exc)
         raise
     limiter = PlanLimiter(settings.max_concurrency, settings.max_queue, settings.retry_after_s)
@@ -68,8 +69,9 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     app.state.navdp = navdp.NavdpState()
     service = Service(settings=settings, planner=planner, limiter=limiter, metrics=metrics, ready=True)
     app.state.service = service
-    log.info("model %s (%s) ready on %s; %d plan slot(s), queue %d", planner.manifest.name,
-             planner.manifest.sha256[:12], ",".join(planner.providers), limiter.max_running, limiter.max_queued)
+    log.info("model %s (%s) ready on %s; %d plan slot(s), queue %d%s", planner.manifest.name,
+             planner.manifest.sha256[:12], ",".join(planner.providers), limiter.max_running, limiter.max_queued,
+             f"; serving {app.state.url}" if app.state.url else "")
     try:
         yield
     finally:
@@ -84,7 +86,7 @@ def create_app(settings: Settings | None = None, planner: Planner | None = None)
                   description="Monocular-RGB diffusion navigation planner over HTTP: the native API "
                               "(/v1/plan) and a NavDP-compatible adapter. Errors are {error, detail, field}.")
     app.state.settings, app.state.preloaded_planner = settings, planner
-    app.state.startup_error, app.state.service, app.state.navdp = None, None, None
+    app.state.url, app.state.service, app.state.navdp = None, None, None  # url: set by serve
     app.state.metrics = Metrics()
     install_error_handlers(app)
     app.include_router(routes.router)
@@ -96,17 +98,6 @@ def create_app(settings: Settings | None = None, planner: Planner | None = None)
         app.add_middleware(AuthMiddleware, token=settings.api_token.get_secret_value())
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
     return app
-
-
-class _QuietStartupFailure(logging.Filter):
-    """Drop the traceback uvicorn logs for a model error we report in one line ourselves."""
-
-    def __init__(self, app: FastAPI) -> None:
-        super().__init__()
-        self.app = app
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        return self.app.state.startup_error is None or not str(record.msg).startswith("Traceback")
 
 
 def _uvicorn_server(config: uvicorn.Config) -> uvicorn.Server:
@@ -130,27 +121,56 @@ def _uvicorn_server(config: uvicorn.Config) -> uvicorn.Server:
     return StopOnSignal(config)
 
 
+def bind_socket(host: str, port: int) -> socket.socket:
+    """The listening address, bound before uvicorn starts (as uvicorn's own ``Config.bind_socket``: IPv6 when
+    the host has a colon, SO_REUSEADDR); raises OSError (in use, not ours, unknown host)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host, port))
+    except BaseException:
+        sock.close()
+        raise
+    return sock
+
+
+def _error(message: str) -> int:
+    print(f"canonnav: error: {message}", file=sys.stderr)
+    return 2
+
+
 def serve(settings: Settings) -> int:
-    """Run uvicorn until interrupted (SIGINT, SIGTERM: graceful shutdown, status 0); returns the exit status
-    (2: the model could not be loaded)."""
+    """Bind, load the model, run uvicorn until interrupted (SIGINT, SIGTERM: graceful shutdown, status 0);
+    returns the exit status. 2, after one ``canonnav: error: ...`` line: the address cannot be bound or the
+    model cannot be loaded (the cheap check first, so a port in use does not wait for the warm-up)."""
+    logging.getLogger("canonnav").setLevel(settings.log_level.upper())
+    try:
+        sock = bind_socket(settings.host, settings.port)
+    except OSError as exc:
+        return _error(f"cannot serve on {settings.host}:{settings.port}: {exc.strerror or exc}")
+    with sock:
+        try:
+            planner = load_planner(settings)
+        except (ModelError, ValueError, OSError) as exc:
+            return _error(str(exc))
+        return _run_uvicorn(create_app(settings, planner=planner), sock)
+
+
+def _run_uvicorn(app: FastAPI, sock: socket.socket) -> int:
+    """uvicorn on the bound socket (the app's planner already loaded); the exit status."""
     import uvicorn
 
-    logging.getLogger("canonnav").setLevel(settings.log_level.upper())
-    app = create_app(settings)
-    config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level=settings.log_level,
+    settings: Settings = app.state.settings
+    host, port = sock.getsockname()[:2]  # port 0: the one the system chose
+    app.state.url = f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
+    config = uvicorn.Config(app, host=settings.host, port=port, log_level=settings.log_level,
                             access_log=settings.access_log, lifespan="on", timeout_graceful_shutdown=10)
-    logging.getLogger("uvicorn.error").addFilter(_QuietStartupFailure(app))
     server = _uvicorn_server(config)
     try:
-        server.run()
+        server.run(sockets=[sock])
     except KeyboardInterrupt:  # a Ctrl-C before uvicorn took the signals over
         return 0
-    except SystemExit as exc:  # 3: the lifespan failed; 1: cannot bind
-        if app.state.startup_error is None:
-            print(f"canonnav: error: cannot serve on {settings.host}:{settings.port} (see the log above)",
-                  file=sys.stderr)
-            return exc.code if isinstance(exc.code, int) and exc.code else 2
-    if app.state.startup_error is not None:
-        print(f"canonnav: error: {app.state.startup_error}", file=sys.stderr)
-        return 2
-    return 0 if server.started else 1
+    except (SystemExit, OSError):  # uvicorn's startup failed after all (it logged why)
+        return _error(f"cannot serve on {app.state.url} (see the log above)")
+    return 0

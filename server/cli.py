@@ -4,8 +4,10 @@
                    [--max-queue Q] [-v]
 
 Settings not given as flags come from CANONNAV_* environment variables (flags win); docs/server.md lists
-every one. A model directory that is missing or corrupted exits with status 2 and one
-``canonnav: error: ...`` line; Ctrl-C and SIGTERM shut down gracefully (status 0).
+every one. A model directory that is missing or corrupted, an unavailable execution provider, a setting out
+of range or an address that cannot be bound (port in use) exits with status 2 and one ``canonnav: error: ...``
+line; a flag out of range is an argparse usage error (the usage, then the error; status 2). Ctrl-C and SIGTERM
+shut down gracefully (status 0).
 """
 
 from __future__ import annotations
@@ -51,7 +53,8 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--threads", type=_at_least(1), default=None, metavar="N",
                         help="onnxruntime intra-op threads per session (CANONNAV_THREADS)")
     parser.add_argument("-v", "--verbose", action="count", default=0,
-                        help="log more: -v info, -vv debug (overrides CANONNAV_LOG_LEVEL)")
+                        help="-v: log level info (the default; overrides a quieter CANONNAV_LOG_LEVEL), "
+                             "-vv: debug")
     parser.add_argument("--host", default=None, help="bind address (default 127.0.0.1; CANONNAV_HOST)")
     parser.add_argument("--port", type=_at_least(0), default=None,
                         help="TCP port (default 8000, 0: any free port; CANONNAV_PORT)")
@@ -66,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     """Build the Settings (flags over CANONNAV_* variables) and serve until interrupted; the exit status.
 
     Raises CliError for a missing server extra or a setting out of range; returns 2 for a model that
-    cannot be loaded (the app's lifespan reports it in one line).
+    cannot be loaded or an address that cannot be bound (``serve`` prints the one line).
     """
     try:
         from pydantic import ValidationError

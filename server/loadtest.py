@@ -2,10 +2,16 @@
 
     python -m canonnav.server.loadtest                      # 30 s per client count, 1000 requests for RSS
     python -m canonnav.server.loadtest --duration 10 --json loadtest.json
+    python -m canonnav.server.loadtest --image my.jpg --camera my.json --goal 6 0
 
 It needs only the server extra (``pip install '.[server]'`` from a clone), which includes its HTTP client
-(httpx). It starts its own ``canonnav serve`` subprocess on a free loopback port (default settings: one plan
-slot, a queue of 8, access log off) and measures, in this order:
+(httpx). The scene is ``--image`` (PNG or JPEG) with ``--camera`` (a JSON object as in ``examples/``: fx, fy,
+cx, cy, pitch_deg, height_m, optional dist and goal; default: the image's ``.json`` sibling). Without
+``--image`` it is the clone's ``examples/outdoor_path.png``, found beside the package (an editable install) or
+under the current directory (run from the clone); when neither has it the load test refuses (status 2) rather
+than measure another image, since decode time and plan time depend on the image. The first line of its output
+and the JSON report name the image used. It starts its own ``canonnav serve`` subprocess on a free loopback
+port (default settings: one plan slot, a queue of 8, access log off) and measures, in this order:
 
 1. RSS of the server (``/proc/<pid>/status`` VmRSS) when ready and after ``--requests`` plans;
 2. HTTP overhead: round trips of ``POST /v1/plan`` against direct ``Planner.plan`` calls on the same
@@ -28,33 +34,94 @@ import tempfile
 import threading
 import time
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 
-from canonnav.runtime import Camera, Planner
+from canonnav.runtime import Camera, CliError, Planner
 
 try:
     import httpx
-except ImportError:
-    sys.exit("python -m canonnav.server.loadtest needs the server extra (httpx): pip install '.[server]' from a "
-             "clone of canonnav-edge")
+except ImportError:  # main() answers with one line naming the extra
+    httpx = None  # type: ignore[assignment]
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+PROG = "python -m canonnav.server.loadtest"
+EXTRA_HINT = f"{PROG} needs the server extra (missing: httpx): pip install '.[server]' from a clone of canonnav-edge"
+EXAMPLE = Path("examples") / "outdoor_path.png"
+CAMERA_KEYS = ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")
+MIME = {b"\x89PNG": ("scene.png", "image/png"), b"\xff\xd8": ("scene.jpg", "image/jpeg")}
 
 
-def scene() -> tuple[bytes, dict[str, str]]:
-    """The example PNG and its camera + goal as form fields (a synthetic image if examples/ is absent)."""
-    png, cam = EXAMPLES / "outdoor_path.png", EXAMPLES / "outdoor_path.json"
-    if png.is_file() and cam.is_file():
-        c = json.loads(cam.read_text())
-        form = {k: str(c[k]) for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")}
-        return png.read_bytes(), {**form, "goal_x": str(c["goal"][0]), "goal_y": str(c["goal"][1]), "seed": "0"}
-    image = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
-    form = {"fx": "381.36", "fy": "381.36", "cx": "319.5", "cy": "239.5", "pitch_deg": "12", "height_m": "0.6"}
-    return cv2.imencode(".png", image)[1].tobytes(), {**form, "goal_x": "8", "goal_y": "0.5", "seed": "0"}
+@dataclass(frozen=True)
+class Scene:
+    """The load test's request: image bytes and their part name and type, the camera and goal, the form."""
+
+    path: Path
+    camera_path: Path
+    image: bytes
+    part: tuple[str, str]  # (file name, content type)
+    camera: Camera
+    goal: tuple[float, float]
+    form: dict[str, str]
+
+    def describe(self) -> dict[str, Any]:
+        w, h = self.camera.image_size or (None, None)
+        return {"image": str(self.path), "camera": str(self.camera_path), "bytes": len(self.image),
+                "size": [w, h], "goal": list(self.goal)}
+
+
+def default_image() -> Path:
+    """The clone's examples/outdoor_path.png: beside the package (editable install) or under the working dir."""
+    for root in (Path(__file__).resolve().parents[1], Path.cwd()):
+        if (root / EXAMPLE).is_file():
+            return root / EXAMPLE
+    raise CliError(f"no --image given and {EXAMPLE} is neither beside the package (an installed, non-editable "
+                   f"package has no examples/) nor under {Path.cwd()}: run from a clone of canonnav-edge, or pass "
+                   "--image FILE --camera FILE")
+
+
+def _read_camera(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except OSError as exc:
+        raise CliError(f"--camera {path}: {exc.strerror or exc} (give the camera JSON of the image)") from None
+    except json.JSONDecodeError as exc:
+        raise CliError(f"--camera {path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise CliError(f"--camera {path}: expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+def load_scene(image: Path | None, camera: Path | None, goal: list[float] | None) -> Scene:
+    """``--image`` / ``--camera`` / ``--goal`` (defaults: the example, the image's .json, the camera's goal)."""
+    path = default_image() if image is None else image
+    camera_path = path.with_suffix(".json") if camera is None else camera
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise CliError(f"--image {path}: {exc.strerror or exc}") from None
+    part = MIME.get(data[:4]) or MIME.get(data[:2])
+    rgb = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if part else None
+    if rgb is None:
+        raise CliError(f"--image {path}: not a PNG or JPEG that OpenCV can decode")
+    c = _read_camera(camera_path)
+    missing = [k for k in CAMERA_KEYS if c.get(k) is None]
+    goal = goal if goal is not None else c.get("goal")
+    if missing or goal is None:
+        raise CliError(f"--camera {camera_path}: missing {' '.join(missing + ([] if goal else ['goal']))}")
+    try:
+        cam = Camera(*(float(c[k]) for k in CAMERA_KEYS), dist=c.get("dist"),
+                     image_size=(rgb.shape[1], rgb.shape[0]))
+        gx, gy = (float(v) for v in goal)
+    except (TypeError, ValueError) as exc:
+        raise CliError(f"--camera {camera_path}: {exc}") from None
+    form = {k: str(c[k]) for k in CAMERA_KEYS} | {"goal_x": str(gx), "goal_y": str(gy), "seed": "0"}
+    if c.get("dist") is not None:
+        form["dist"] = json.dumps(c["dist"])
+    return Scene(path, camera_path, data, part, cam, (gx, gy), form)
 
 
 def free_port() -> int:
@@ -91,48 +158,47 @@ def start_server(args: argparse.Namespace, log: Path) -> tuple[subprocess.Popen,
     raise SystemExit("server not ready after 120 s")
 
 
-def post(client: httpx.Client, image: bytes, form: dict[str, str]) -> httpx.Response:
-    return client.post("/v1/plan", files={"image": ("scene.png", image, "image/png")}, data=form)
+def post(client: httpx.Client, scene: Scene, form: dict[str, str] | None = None) -> httpx.Response:
+    return client.post("/v1/plan", files={"image": (scene.part[0], scene.image, scene.part[1])},
+                       data=scene.form if form is None else form)
 
 
-def rss_phase(url: str, pid: int, image: bytes, form: dict[str, str], requests: int) -> dict[str, Any]:
+def rss_phase(url: str, pid: int, scene: Scene, requests: int) -> dict[str, Any]:
     """RSS when ready and every quarter of ``requests`` sequential plans."""
     samples = [(0, rss_mib(pid))]
     with httpx.Client(base_url=url, timeout=60) as client:
         for i in range(1, requests + 1):
-            assert post(client, image, form).status_code == 200
+            r = post(client, scene)
+            assert r.status_code == 200, r.text
             if i % max(1, requests // 4) == 0:
                 samples.append((i, rss_mib(pid)))
     return {"requests": requests, "rss_mib": samples, "growth_mib": samples[-1][1] - samples[0][1]}
 
 
-def overhead_phase(url: str, image: bytes, form: dict[str, str], threads: int | None, blocks: int,
-                   per_block: int) -> dict[str, Any]:
+def overhead_phase(url: str, scene: Scene, threads: int | None, blocks: int, per_block: int) -> dict[str, Any]:
     """Median HTTP round trip vs median direct Planner.plan, interleaved; plus the server's own timings."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         planner = Planner.load(threads=threads)
-    rgb = cv2.cvtColor(cv2.imdecode(np.frombuffer(image, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
-    f = {k: float(v) for k, v in form.items()}
-    camera = Camera(f["fx"], f["fy"], f["cx"], f["cy"], f["pitch_deg"], f["height_m"])
-    lean = {**form, "include_candidates": "false"}
+    rgb = cv2.cvtColor(cv2.imdecode(np.frombuffer(scene.image, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    lean = {**scene.form, "include_candidates": "false"}
     rows: dict[str, list[float]] = {k: [] for k in ("http", "http_lean", "direct", "server_plan", "decode")}
     with httpx.Client(base_url=url, timeout=60) as client:
-        post(client, image, form)  # warm the connection
+        post(client, scene)  # warm the connection
         for _ in range(blocks):
             for _ in range(per_block):
                 start = time.perf_counter()
-                r = post(client, image, form)
+                r = post(client, scene)
                 rows["http"].append((time.perf_counter() - start) * 1e3)
                 out = r.json()
                 rows["server_plan"].append(out["timings_ms"]["total"])
                 rows["decode"].append(out["server_timings_ms"]["decode"])
                 start = time.perf_counter()
-                post(client, image, lean)
+                post(client, scene, lean)
                 rows["http_lean"].append((time.perf_counter() - start) * 1e3)
             for _ in range(per_block):
                 start = time.perf_counter()
-                planner.plan(rgb, camera, (f["goal_x"], f["goal_y"]), seed=0)
+                planner.plan(rgb, scene.camera, scene.goal, seed=0, warn=False)
                 rows["direct"].append((time.perf_counter() - start) * 1e3)
     med = {k: statistics.median(v) for k, v in rows.items()}
     per_request = statistics.median(h - p for h, p in zip(rows["http"], rows["server_plan"]))
@@ -141,21 +207,20 @@ def overhead_phase(url: str, image: bytes, form: dict[str, str], threads: int | 
             "median_round_trip_minus_server_plan_ms": per_request}
 
 
-def client_loop(url: str, image: bytes, form: dict[str, str], stop_at: float, out: list[tuple[int, float]]) -> None:
+def client_loop(url: str, scene: Scene, stop_at: float, out: list[tuple[int, float]]) -> None:
     with httpx.Client(base_url=url, timeout=120) as client:
         while time.perf_counter() < stop_at:
             start = time.perf_counter()
-            r = post(client, image, form)
+            r = post(client, scene)
             out.append((r.status_code, (time.perf_counter() - start) * 1e3))
             if r.status_code == 503:
                 time.sleep(float(r.headers.get("retry-after", "1")))
 
 
-def throughput_phase(url: str, image: bytes, form: dict[str, str], clients: int, duration_s: float) -> dict:
+def throughput_phase(url: str, scene: Scene, clients: int, duration_s: float) -> dict:
     results: list[list[tuple[int, float]]] = [[] for _ in range(clients)]
     stop_at = time.perf_counter() + duration_s
-    workers = [threading.Thread(target=client_loop, args=(url, image, form, stop_at, results[i]))
-               for i in range(clients)]
+    workers = [threading.Thread(target=client_loop, args=(url, scene, stop_at, results[i])) for i in range(clients)]
     start = time.perf_counter()
     for w in workers:
         w.start()
@@ -171,9 +236,14 @@ def throughput_phase(url: str, image: bytes, form: dict[str, str], clients: int,
             "p99_ms": round(float(np.percentile(ok, 99)), 1) if len(ok) else None}
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m canonnav.server.loadtest", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--image", type=Path, default=None, metavar="FILE",
+                   help=f"PNG or JPEG to plan on (default: the clone's {EXAMPLE})")
+    p.add_argument("--camera", type=Path, default=None, metavar="FILE",
+                   help="its camera JSON: fx fy cx cy pitch_deg height_m [dist] [goal] (default: the image's .json)")
+    p.add_argument("--goal", type=float, nargs=2, default=None, metavar=("X", "Y"),
+                   help="goal in metres, robot frame (default: the camera JSON's goal)")
     p.add_argument("--duration", type=float, default=30.0, help="seconds per client count (default 30)")
     p.add_argument("--clients", type=int, nargs="+", default=[1, 4, 16], help="concurrent clients")
     p.add_argument("--requests", type=int, default=1000, help="plans between the two RSS readings")
@@ -181,25 +251,45 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--per-block", type=int, default=10, help="requests and direct plans per block")
     p.add_argument("--threads", type=int, default=None, help="onnxruntime threads, server and direct alike")
     p.add_argument("--json", type=Path, default=None, help="also write the results here")
-    args = p.parse_args(argv)
-    image, form = scene()
-    report: dict[str, Any] = {"cpu_count": os.cpu_count(), "threads": args.threads}
+    return p
+
+
+def measure(args: argparse.Namespace, scene: Scene) -> dict[str, Any]:
+    """Start the server, run the three phases (printing each result as it comes), stop it."""
+    report: dict[str, Any] = {"cpu_count": os.cpu_count(), "threads": args.threads, "scene": scene.describe()}
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "server.log"
         proc, url = start_server(args, log)
         try:
-            report["rss"] = rss_phase(url, proc.pid, image, form, args.requests)
+            report["rss"] = rss_phase(url, proc.pid, scene, args.requests)
             print(f"RSS: {report['rss']['rss_mib']} (requests, MiB)", flush=True)
-            report["overhead"] = overhead_phase(url, image, form, args.threads, args.blocks, args.per_block)
+            report["overhead"] = overhead_phase(url, scene, args.threads, args.blocks, args.per_block)
             print(f"overhead: {json.dumps(report['overhead'])}", flush=True)
             report["throughput"] = []
             for clients in args.clients:
-                row = throughput_phase(url, image, form, clients, args.duration)
+                row = throughput_phase(url, scene, clients, args.duration)
                 report["throughput"].append(row)
                 print(f"throughput: {json.dumps(row)}", flush=True)
         finally:
             proc.send_signal(signal.SIGINT)
             proc.wait(timeout=30)
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The exit status: 0, or 2 after one ``canonnav: error: ...`` line (no httpx, a bad scene)."""
+    args = build_parser().parse_args(argv)
+    try:
+        if httpx is None:
+            raise CliError(EXTRA_HINT)
+        scene = load_scene(args.image, args.camera, args.goal)
+    except CliError as exc:
+        print(f"canonnav: error: {exc}", file=sys.stderr)
+        return 2
+    d = scene.describe()
+    print(f"scene: {d['image']} ({d['size'][0]}x{d['size'][1]}, {d['bytes'] / 1e3:.0f} kB), camera {d['camera']}, "
+          f"goal {d['goal']}", flush=True)
+    report = measure(args, scene)
     if args.json is not None:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
     return 0

@@ -63,7 +63,8 @@ class PlanForm(BaseModel):
                                       description="JSON list of [x, y]: last selected path in the current "
                                                   "robot frame, for the temporal-consistency score")
     seed: int | None = Field(None, ge=0, le=2**63 - 1, description="sampler seed; unset: fresh noise")
-    include_candidates: bool = Field(True, description="false: leave out candidates, traversability, scores")
+    include_candidates: bool = Field(True, description="false: candidates, traversability, reach_points and "
+                                                       "scores come back null (the keys stay)")
 
 
 class ScoreComponents(BaseModel):
@@ -106,10 +107,13 @@ class PlanResponse(BaseModel):
     timings_ms: dict[str, float] = Field(description="planner stages: canonicalize, encoder, sor_head, "
                                                      "denoise_0..9, traversability, selection, total")
     server_timings_ms: dict[str, float] = Field(description="queue_wait, decode")
-    candidates: list[list[list[float]]] | None = Field(None, description="(B, N, 2) all candidates")
-    traversability: list[list[float]] | None = Field(None, description="(B, N) q per waypoint")
-    reach_points: list[list[float]] | None = Field(None, description="(B, 2) expected reach points")
-    scores: ScoreComponents | None = None
+    candidates: list[list[list[float]]] | None = Field(None, description="(B, N, 2) all candidates; "
+                                                                         "null with include_candidates=false")
+    traversability: list[list[float]] | None = Field(None, description="(B, N) q per waypoint; null with "
+                                                                       "include_candidates=false")
+    reach_points: list[list[float]] | None = Field(None, description="(B, 2) expected reach points; null with "
+                                                                     "include_candidates=false")
+    scores: ScoreComponents | None = Field(None, description="null with include_candidates=false")
     model: ModelBlock
     warning: str | None = Field(None, description="set when the model is untrained (plans not meaningful) or "
                                                   "the camera is mounted below the model's min_camera_height_m "

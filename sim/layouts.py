@@ -242,10 +242,10 @@ def _room_row(rng: np.random.Generator, placer: _Placer, bounds: tuple, side: in
     cuts.append(x1)
     walls, patches, doors = [], [], []
     for i, (a, b) in enumerate(zip(cuts[:-1], cuts[1:])):
-        if rng.random() < 0.15:  # an open lounge: no wall to the corridor
+        if rng.random() < 0.15 or b - a < 1.5:  # an open lounge (or a sliver of a room): no wall to the corridor
             doors.append((a, b))
         else:
-            w = _u(rng, 0.9, 1.4)
+            w = min(_u(rng, 0.9, 1.4), b - a - 0.8)  # a short last room gets a narrower door (same draws)
             lo = _u(rng, a + 0.4, b - 0.4 - w)
             doors.append((lo, lo + w))
         door_mid = (doors[-1][0] + doors[-1][1]) / 2
@@ -253,7 +253,7 @@ def _room_row(rng: np.random.Generator, placer: _Placer, bounds: tuple, side: in
         if i > 0:  # the partition between room i-1 and room i, sometimes with a door
             inner = []
             if rng.random() < 0.35:
-                w = _u(rng, 0.9, 1.2)
+                w = min(_u(rng, 0.9, 1.2), hi_y - lo_y - 0.8)
                 lo = _u(rng, lo_y + 0.4, hi_y - 0.4 - w)
                 inner = [(lo, lo + w)]
                 placer.keep_out += [(a - 1.0, lo + w / 2, 1.0), (a + 1.0, lo + w / 2, 1.0)]

@@ -245,7 +245,7 @@ LEAN = textwrap.dedent("""
     (["canonnav", "export", "--out", "m"], "export"), (["canonnav-export", "bench", "--config", "tiny"], "export"),
     (["canonnav-export", "--out", "m"], "export"), (["canonnav", "sim", "generate", "--help"], "sim"),
     (["canonnav", "sim", "eval"], "sim"), (["canonnav", "train", "--data", "d", "--out", "r"], "train"),
-    (["canonnav", "labels", "--help"], "train"), (["canonnav", "serve"], "server")])
+    (["canonnav", "labels", "--help"], "sim"), (["canonnav", "serve"], "server")])
 def test_lean_install_names_the_extra(argv: list[str], extra: str, tmp_path: Path) -> None:
     """Every optional command in a lean install: one line naming the extra, exit 2, no traceback."""
     proc = subprocess.run([sys.executable, "-c", LEAN, *argv], capture_output=True, text=True, timeout=120,

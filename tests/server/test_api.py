@@ -74,8 +74,10 @@ def test_plan_matches_direct_call(client: TestClient, default_planner, example_p
 
 def test_plan_options(client: TestClient, example_png: bytes, example_form: dict[str, str]) -> None:
     lean = post_plan(client, example_png, {**example_form, "include_candidates": "false"}).json()
-    assert lean["candidates"] is None and lean["scores"] is None and lean["traversability"] is None
     full = post_plan(client, example_png, example_form).json()
+    assert set(lean) == set(full)  # the same keys: the candidate arrays come back null, as documented
+    assert all(lean[k] is None for k in ("candidates", "traversability", "reach_points", "scores"))
+    assert all(full[k] is not None for k in ("candidates", "traversability", "reach_points", "scores"))
     assert lean["path"] == full["path"]  # same seed, same plan
     other = post_plan(client, example_png, {**example_form, "seed": "1"}).json()
     assert other["candidates"] != full["candidates"]

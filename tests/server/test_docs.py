@@ -94,3 +94,19 @@ def test_install_commands_work_from_a_clone() -> None:
         assert "canonnav-edge[" not in text, name
     assert "pip install '.[server]'" in cli.SERVER_HINT
     assert 'pip install ".[server]"' in http and 'pip install ".[server]"' in SERVER_MD.read_text()
+
+
+def test_server_md_names_every_module_of_the_package() -> None:
+    """The module list at the top of docs/server.md names each file of server/, and nothing that is not there."""
+    intro = SERVER_MD.read_text().split("\n\n")[1]
+    named = set(re.findall(r"`([a-z_]+\.py)`", intro))
+    actual = {p.name for p in (ROOT / "server").glob("*.py")} - {"__init__.py"}
+    assert named == actual, (actual - named, named - actual)
+
+
+def test_ini_blocks_have_no_trailing_comments() -> None:
+    """systemd takes everything after `=` as the value: a comment must be a line of its own."""
+    blocks = re.findall(r"```ini\n(.*?)```", SERVER_MD.read_text(), re.S)
+    assert blocks
+    for line in (line.strip() for block in blocks for line in block.splitlines()):
+        assert line.startswith(("#", "[")) or not line or "#" not in line, line

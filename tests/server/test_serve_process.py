@@ -143,9 +143,24 @@ def test_serve_refuses_a_bad_model(tmp_path: Path, make, message: str) -> None:
     proc = subprocess.run([*SERVE, "--model", str(model), "--port", str(free_port())], env=clean_env(),
                           capture_output=True, text=True, timeout=90)
     assert proc.returncode == 2, proc.stderr
-    last = proc.stderr.strip().splitlines()[-1]
-    assert last.startswith("canonnav: error: ") and message in last, proc.stderr
-    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()  # the model is checked before uvicorn starts: no uvicorn lines
+    assert len(lines) == 1 and lines[0].startswith("canonnav: error: ") and message in lines[0], proc.stderr
+
+
+def test_serve_refuses_a_port_in_use() -> None:
+    """The address is bound before the model loads: a port in use is status 2 and one line, at once."""
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        start = time.monotonic()
+        proc = subprocess.run([*SERVE, "--port", str(port)], env=clean_env(), capture_output=True, text=True,
+                              timeout=90)
+        elapsed = time.monotonic() - start
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        f"canonnav: error: cannot serve on 127.0.0.1:{port}: Address already in use"], proc.stderr
+    assert elapsed < 30, elapsed  # no model load and warm-up before the refusal (generous: a loaded CI box)
 
 
 def run_blocked(blocked: set[str], body: str) -> subprocess.CompletedProcess:
@@ -187,10 +202,10 @@ def test_loadtest_without_httpx_names_the_extra() -> None:
         import runpy
         runpy.run_module("canonnav.server.loadtest", run_name="__main__")
     """)
-    assert proc.returncode == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip().splitlines() == [
-        "python -m canonnav.server.loadtest needs the server extra (httpx): pip install '.[server]' from a clone "
-        "of canonnav-edge"], proc.stderr
+        "canonnav: error: python -m canonnav.server.loadtest needs the server extra (missing: httpx): "
+        "pip install '.[server]' from a clone of canonnav-edge"], proc.stderr
 
 
 def test_server_never_imports_torch(example_png: bytes, example_form: dict[str, str]) -> None:
@@ -221,4 +236,7 @@ def test_serve_help_and_unavailable_provider(capsys: pytest.CaptureFixture[str])
                                         "--max-queue", "--verbose", "docs/server.md"))
     proc = subprocess.run([*SERVE, "--port", str(free_port())], capture_output=True, text=True, timeout=90,
                           env=clean_env(CANONNAV_PROVIDERS='["NoSuchExecutionProvider"]'))
-    assert proc.returncode == 2 and "canonnav: error: providers" in proc.stderr, proc.stderr
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("canonnav: error: providers"), proc.stderr
+    assert "CPUExecutionProvider" in lines[0], proc.stderr  # names the available ones

@@ -60,3 +60,14 @@ def test_capped_distance_is_the_distance_clipped() -> None:
     np.testing.assert_allclose(world.distance(pts, cap_m=0.8), np.minimum(world.distance(pts), 0.8), atol=1e-12)
     one = pts[:1]
     assert world.distance(one, cap_m=5.0)[0] == pytest.approx(min(world.distance(one)[0], 5.0))
+
+
+def test_indoor_layouts_never_fail_on_short_rooms() -> None:
+    """Regression: a short last room left no room for a door and ``rng.uniform(lo, hi)`` got hi < lo
+    (``canonnav sim generate --worlds 2 --seed 200 --family outdoor indoor`` failed with 'high - low < 0')."""
+    import numpy as np
+
+    from canonnav.sim.layouts import indoor_layout
+
+    for seed in range(300):
+        indoor_layout(np.random.default_rng(seed))

@@ -1,0 +1,153 @@
+"""``canonnav optimize``: a faster model directory from an exported one, gated against its fp32 plans.
+
+    canonnav optimize --model DIR --out FAST --precision fp32            # + the fused sampler graph
+    canonnav optimize --model DIR --out FAST --precision int8 --calibration CAL_DATA --gate GATE_DATA
+
+Works on the model directory alone (no training run needed): the U-Net is rebuilt from ``denoiser.onnx``
+(``recover.unet_from_onnx``, checked against the graph) and traced again as ``sampler.onnx``, the ten
+reverse steps unrolled with the FiLM parameters computed once per plan. ``--precision int8`` then
+quantizes the sampler's convolutions statically (QDQ, per-channel, calibrated on f_cond recorded from the
+planner on the ``--calibration`` dataset's frames) and the encoder's MatMuls dynamically.
+
+The result is planned against the source's fp32 four-graph plans on the examples plus the ``--gate``
+dataset's frames under the same injected noise (``gate.compare_planners``). A trained model that fails
+the gate is not written (exit 2 with the figures); an untrained one records the figures beside the fp32
+noise floor (the same fp32 plans at another thread count), since random weights cannot judge precision.
+The manifest records ``precision`` per graph, the ``quantization`` parameters with the calibration data's
+sha256, and the ``accuracy_gate`` figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from canonnav.models import default_model_dir
+from canonnav.runtime import CliError, Planner
+from canonnav.runtime.manifest import GRAPH_NAMES, Manifest, load_manifest
+
+from .config import ModelConfig
+from .gate import GateThresholds, Scene, compare_planners, gate_scenes, passes, thresholds_dict
+from .manifest import graph_entry
+from .onnx_export import export_graph, sampler_spec
+from .quantize import quantize_graph, quantize_static_graph
+from .recover import unet_from_onnx
+
+__all__ = ["build_parser", "optimize", "run"]
+
+log = logging.getLogger(__name__)
+PRECISIONS = ("fp32", "int8")
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    p = parser or argparse.ArgumentParser(prog="canonnav optimize", description=__doc__)
+    p.add_argument("--model", type=Path, default=None, help="source model directory (default: the embedded model)")
+    p.add_argument("--out", type=Path, required=True, help="directory to write (must not be the source)")
+    p.add_argument("--precision", choices=PRECISIONS, default="fp32",
+                   help="fp32: add the fused sampler graph only; int8: also quantize sampler and encoder")
+    p.add_argument("--calibration", type=Path, default=None, metavar="DATA",
+                   help="canonnav dataset whose frames calibrate the int8 ranges (not the gate's frames)")
+    p.add_argument("--calibration-scenes", type=int, default=32, help="frames of --calibration used (default 32)")
+    p.add_argument("--gate", type=Path, default=None, metavar="DATA",
+                   help="canonnav dataset of gate frames (planned with the examples against fp32)")
+    p.add_argument("--min-gate-scenes", type=int, default=50, help="refuse a gate on fewer scenes (default 50)")
+    p.add_argument("--name", default=None, help="model name (default: <source name>-<precision>)")
+    p.add_argument("--threads", type=int, default=2, help="onnxruntime threads of the gate's planners")
+    return p
+
+
+def _calibration_feeds(reference: Planner, scenes: list[Scene], seed: int = 1000) -> list[dict[str, np.ndarray]]:
+    """Sampler inputs of real plans: f_cond from the encoder on each frame, with fresh sampler noise."""
+    feeds = []
+    for k, scene in enumerate(scenes):
+        recorded = reference.record_inputs(scene.image, scene.camera, scene.goal, seed=seed + k)
+        noise = reference.sampler.draw_noise(np.random.default_rng(seed + k), reference.num_candidates,
+                                             reference.num_waypoints)
+        feeds.append({"f_cond": recorded["sor_head"][0]["f_cond"], "noise": noise})
+    return feeds
+
+
+def _write_graphs(src: Manifest, out: Path, precision: str, calibration: list[Scene], threads: int
+                  ) -> tuple[dict[str, str], dict[str, Any]]:
+    """Copy the four graphs, trace sampler.onnx, quantize for int8; returns (precision, quantization)."""
+    out.mkdir(parents=True, exist_ok=True)
+    for name in GRAPH_NAMES:
+        shutil.copy2(src.graph_path(name), out / src.graphs[name].file)
+    cfg = ModelConfig.from_dict(src.network)
+    unet = unet_from_onnx(src.graph_path("denoiser"), cfg)
+    export_graph(sampler_spec(unet, src.diffusion, cfg.cond_dim, src.num_waypoints), out / "sampler.onnx")
+    modes = {name: src.graph_precision(name) for name in GRAPH_NAMES if src.graph_precision(name) != "fp32"}
+    quantization = dict(src.quantization)
+    if precision == "int8":
+        reference = Planner(src, threads=threads, sampler="loop")
+        feeds = _calibration_feeds(reference, calibration)
+        quantization["sampler"] = quantize_static_graph(out / "sampler.onnx", feeds)
+        modes["sampler"] = "int8-qdq"
+        if "encoder" not in quantization:
+            quantization["encoder"] = quantize_graph(out / src.graphs["encoder"].file)
+        modes["encoder"] = "int8-dynamic"
+    return modes, quantization
+
+
+def optimize(model_dir: Path, out: Path, precision: str, calibration: list[Scene], gate: list[Scene],
+             name: str | None = None, threads: int = 2, thresholds: GateThresholds | None = None) -> Manifest:
+    """Write the faster model directory ``out`` and its gated manifest; raises CliError when the gate fails."""
+    thresholds = thresholds or GateThresholds()
+    src = load_manifest(model_dir)
+    if out.resolve() == src.directory:
+        raise CliError(f"--out {out} is the source model directory; write the fast mode beside it")
+    modes, quantization = _write_graphs(src, out, precision, calibration, threads)
+    files = {**{k: v.file for k, v in src.graphs.items() if k in GRAPH_NAMES}, "sampler": "sampler.onnx"}
+    manifest = dataclasses.replace(
+        src, name=name or f"{src.name}-{precision}", graphs={k: graph_entry(out / f) for k, f in files.items()},
+        precision=modes, quantization=quantization,
+        provenance={**src.provenance, "optimized_from": {"name": src.name, "manifest_sha256": src.sha256,
+                                                         "precision": precision}})
+    manifest.write(out)
+    figures = _gate(src, load_manifest(out), gate, threads)
+    ok, why = passes(figures["fast"], thresholds)
+    figures.update({"thresholds": thresholds_dict(thresholds), "passed": ok, "reasons": why,
+                    "gated": src.trained})
+    if src.trained and not ok:
+        shutil.rmtree(out)
+        raise CliError(f"{precision} fails the accuracy gate against fp32: {'; '.join(why)} ({figures['fast']})")
+    if not ok:
+        log.warning("untrained model: gate figures recorded, not enforced (%s)", "; ".join(why))
+    manifest = dataclasses.replace(load_manifest(out), accuracy_gate=figures)
+    manifest.write(out)
+    return load_manifest(out)
+
+
+def _gate(src: Manifest, fast: Manifest, scenes: list[Scene], threads: int) -> dict[str, Any]:
+    reference = Planner(src, threads=threads, sampler="loop")
+    floor = compare_planners(reference, Planner(src, threads=1 if threads != 1 else 2, sampler="loop"), scenes)
+    figures = compare_planners(reference, Planner(fast, threads=threads, sampler="graph"), scenes)
+    log.info("gate on %d scenes: agreement %.1f%%, selected path max %.4f m, median candidate %.4f m "
+             "(fp32 thread noise floor: %.2g m)", figures["scenes"], 100 * figures["agreement"],
+             figures["selected_path_dev_m"]["max"], figures["candidate_dev_m"]["median"],
+             floor["candidate_dev_m"]["max"])
+    return {"fast": figures, "fp32_noise_floor": floor,
+            "scenes": [s.name for s in scenes][:8] + ([f"... {len(scenes)} in all"] if len(scenes) > 8 else [])}
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.precision == "int8" and args.calibration is None:
+        raise CliError("--precision int8 needs --calibration DATA (frames whose activations set the int8 ranges)")
+    scenes = gate_scenes(args.gate)
+    if len(scenes) < args.min_gate_scenes:
+        raise CliError(f"the gate has {len(scenes)} scenes (examples + --gate), fewer than --min-gate-scenes "
+                       f"{args.min_gate_scenes}")
+    calibration = gate_scenes(args.calibration, args.calibration_scenes, examples=False) if args.calibration else []
+    manifest = optimize(args.model or default_model_dir(), args.out, args.precision, calibration, scenes,
+                        name=args.name, threads=args.threads)
+    gate = manifest.accuracy_gate["fast"]
+    print(f"{manifest.directory / 'manifest.json'}  precision {manifest.precision or 'fp32'}; gate on "
+          f"{gate['scenes']} scenes: same candidate {gate['agreement']:.1%}, selected path max "
+          f"{gate['selected_path_dev_m']['max']:.4f} m, median candidate {gate['candidate_dev_m']['median']:.4f} m")
+    return 0
