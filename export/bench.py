@@ -1,188 +1,247 @@
-"""``canonnav-export bench``: onnxruntime plan latency side by side with torch eager, in one run.
+"""``canonnav-export bench``: every execution mode of one network, side by side in one run.
 
-For a config (``paper`` or ``tiny``, random init): exports the model to a temporary directory, times N
-full plans through the lean runtime (per stage), times the same network in torch eager with a Python
-sampling loop (Conv1d denoiser, its fastest layout there), and times the denoiser's three layouts (Conv1d,
-Conv2d over (1, k), batch folded into the height axis) in onnxruntime and torch at batch B. Prints medians
-in ms and the ratios.
+For a config (``paper`` or ``tiny``, random init) or a model directory (``--model``, e.g. the trained
+default): the same plan (the example scene, the same injected noise) in
+
+- torch eager fp32 and torch eager bf16 autocast (a Python sampling loop, Conv1d denoiser);
+- onnxruntime fp32, four graphs with the per-step denoiser loop (the reference of the accuracy gate);
+- onnxruntime fp32 with the fused ``sampler`` graph; int8-encoder; int8 (``canonnav optimize`` modes).
+
+Per mode: plan p50 / p90, encoder, denoise (all steps and per step), ratio to torch eager fp32, achieved
+GFLOP/s (FLOPs counted on the torch modules) and the fraction of this machine's GEMM peak measured in the
+same run (fp32, bf16, int8); for the onnxruntime fast modes the accuracy-gate figures against the fp32 loop
+(random weights: beside the fp32 thread noise floor, not gated). ``--json OUT`` writes the same.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import copy
-import dataclasses
+import json
 import statistics
 import tempfile
+import time
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
+from torch.utils.flop_counter import FlopCounterMode
 
-from .config import CONFIG_NAMES, get_config
+from .config import CONFIG_NAMES, ModelConfig, get_config
+from .gate import example_scenes, gate_scenes
 from .model_dir import build_network, export_model_dir
-from .onnx_export import export_graph, graph_specs
+from .optimize import build_fast_dir
 from .reference import torch_plan
-from .unet import LAYOUTS, ConditionalUnet1D
+from .unet import ConditionalUnet1D
 
-__all__ = ["build_parser", "main", "run"]
+__all__ = ["bench", "build_parser", "main", "run"]
 
-
-def _median(samples: list[float]) -> float:
-    return statistics.median(samples)
+FAST_MODES = ("fp32", "int8-encoder", "int8")
 
 
-def _time(fn, runs: int, warmup: int = 2) -> float:
-    import time
-
-    for _ in range(warmup):
-        fn()
-    out = []
-    for _ in range(runs):
-        t = time.perf_counter()
-        fn()
-        out.append((time.perf_counter() - t) * 1e3)
-    return _median(out)
+def _stats(samples: list[float]) -> dict[str, float]:
+    return {"p50": statistics.median(samples), "p90": float(np.percentile(samples, 90))}
 
 
-def _runtime_stages(planner, runs: int) -> dict[str, float]:
-    from canonnav.runtime import Camera
-
-    rng = np.random.default_rng(0)
-    image = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)
-    camera = Camera(500.0, 500.0, 320.0, 240.0, pitch_deg=10.0, height_m=0.6)
-    for s in range(2):
-        planner.plan(image, camera, (5.0, 1.0), seed=s)
-    stats: dict[str, list[float]] = {}
-    for s in range(runs):
-        for k, v in planner.plan(image, camera, (5.0, 1.0), seed=s).timings_ms.items():
-            stats.setdefault(k, []).append(v)
-    stats["denoise_all"] = [sum(v) for v in zip(*(stats[k] for k in stats if k.startswith("denoise_")))]
-    return {k: _median(v) for k, v in stats.items()}
-
-
-def _torch_stages(net, planner, runs: int) -> dict[str, float]:
-    rng = np.random.default_rng(0)
-    image = rng.integers(0, 256, (planner.canonical.height, planner.canonical.width, 3), dtype=np.uint8)
-    shape = (planner.sampler.num_steps, planner.num_candidates, planner.num_waypoints, 2)
+def _planner_mode(planner, scene, runs: int) -> dict[str, Any]:
+    noise = planner.sampler.draw_noise(np.random.default_rng(0), planner.num_candidates, planner.num_waypoints)
     for _ in range(2):
-        torch_plan(net, image, np.array([8.0, 0.2]), rng.standard_normal(shape))
-    stats: dict[str, list[float]] = {}
+        planner.plan(scene.image, scene.camera, scene.goal, noise=noise, warn=False)
+    rows: dict[str, list[float]] = {}
     for _ in range(runs):
-        for k, v in torch_plan(net, image, np.array([8.0, 0.2]), rng.standard_normal(shape)).timings_ms.items():
-            stats.setdefault(k, []).append(v)
-    return {k: _median(v) for k, v in stats.items()}
+        t = planner.plan(scene.image, scene.camera, scene.goal, noise=noise, warn=False).timings_ms
+        t = {**t, "denoise_all": t.get("denoise_all", sum(v for k, v in t.items() if k.startswith("denoise_")))}
+        for k, v in t.items():
+            rows.setdefault(k, []).append(v)
+    return {"total": _stats(rows["total"]), "encoder": statistics.median(rows["encoder"]),
+            "denoise": statistics.median(rows["denoise_all"])}
 
 
-def _unet_formulations(net, out: Path, threads: int, runs: int) -> dict[str, float]:
-    """Denoiser at batch B in each layout (same weights): onnxruntime and torch eager, median ms."""
+def _torch_mode(net, planner, scene, runs: int, bf16: bool) -> dict[str, Any]:
+    canon, _ = planner.canonicalize(scene.image, scene.camera)
+    goal = np.array([np.hypot(*scene.goal) / scene.camera.height_m, np.arctan2(scene.goal[1], scene.goal[0])])
+    noise = planner.sampler.draw_noise(np.random.default_rng(0), planner.num_candidates, planner.num_waypoints)
+    ctx = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else torch.autocast("cpu", enabled=False)
+    rows: dict[str, list[float]] = {}
+    with ctx:
+        for i in range(runs + 2):
+            t = torch_plan(net, canon, goal, noise).timings_ms
+            for k, v in t.items():
+                if i >= 2:
+                    rows.setdefault(k, []).append(v)
+    return {"total": _stats(rows["total"]), "encoder": statistics.median(rows["encoder"]),
+            "denoise": statistics.median(rows["denoise_all"])}
+
+
+@torch.no_grad()
+def plan_flops(net, cfg: ModelConfig) -> dict[str, float]:
+    """FLOPs of one plan, counted by torch on the modules: encoder pass, T denoiser passes at batch B."""
+    image = torch.zeros(1, cfg.canonical_height, cfg.canonical_width, 3, dtype=torch.uint8)
+    with FlopCounterMode(display=False) as enc:
+        net.encoder(image, torch.tensor([[8.0, 0.1]]))
+    b, n = cfg.num_candidates, cfg.num_waypoints
+    with FlopCounterMode(display=False) as den:
+        net.denoiser(torch.randn(b, n, 2), torch.full((b,), 5), torch.randn(b, cfg.cond_dim))
+    return {"encoder": float(enc.get_total_flops()), "denoise": float(den.get_total_flops()) * cfg.num_diffusion_steps}
+
+
+def gemm_peaks(threads: int, size: int = 2048, runs: int = 5) -> dict[str, float]:
+    """This machine's GEMM rate in GFLOP/s (GOP/s for int8) at ``threads``: torch fp32, torch bf16 (AMX where
+    present), onnxruntime int8 (dynamically quantized MatMul, the kernel the INT8 modes use)."""
+    import onnx
     import onnxruntime as ort
+    from onnx import TensorProto, helper, numpy_helper
+    from onnxruntime.quantization import QuantType, quantize_dynamic
 
-    cfg = net.cfg
-    state2d = net.denoiser.state_dict()
-    state1d = {k: v[:, :, 0, :] if v.ndim == 4 else v for k, v in state2d.items()}
-    spec = next(s for s in graph_specs(net) if s.name == "denoiser")
-    b = cfg.num_candidates
-    feeds = {"sample": np.random.randn(b, cfg.num_waypoints, 2).astype(np.float32),
-             "step": np.full(b, 5, np.int64), "f_cond": np.random.randn(b, cfg.cond_dim).astype(np.float32)}
-    tin = [torch.from_numpy(feeds[k]) for k in ("sample", "step", "f_cond")]
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    res = {}
-    for layout in LAYOUTS:
-        unet = ConditionalUnet1D(cfg, layout=layout).eval()
-        unet.load_state_dict(state1d if layout == "conv1d" else state2d)
-        path = out / f"denoiser_{layout}.onnx"
-        export_graph(dataclasses.replace(spec, module=unet), path)
-        sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-        res[f"ort_{layout}"] = _time(lambda s=sess: s.run(None, feeds), runs)
-        with torch.no_grad():
-            res[f"torch_{layout}"] = _time(lambda u=unet: u(*tin), runs)
-        path.unlink()
-    return res
-
-
-def _model_bytes(planner) -> int:
-    """Graphs listed in the manifest plus the manifest itself."""
-    graphs = planner.manifest.graphs.values()
-    return sum(g.size_bytes for g in graphs) + (planner.manifest.directory / "manifest.json").stat().st_size
-
-
-def _eager_twin(net):
-    """The same weights with the textbook Conv1d denoiser, torch eager's fastest layout."""
-    twin = copy.deepcopy(net)
-    unet = ConditionalUnet1D(net.cfg, layout="conv1d").eval()
-    unet.load_state_dict({k: v[:, :, 0, :] if v.ndim == 4 else v for k, v in net.denoiser.state_dict().items()})
-    twin.denoiser = unet
-    return twin
+    out, flops = {}, 2.0 * size**3
+    for name, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16)):
+        a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
+        for _ in range(2):
+            a @ b
+        t = time.perf_counter()
+        for _ in range(runs):
+            a @ b
+        out[name] = flops * runs / (time.perf_counter() - t) / 1e9
+    w = numpy_helper.from_array(np.random.randn(size, size).astype(np.float32), "w")
+    graph = helper.make_graph([helper.make_node("MatMul", ["x", "w"], ["y"])], "g",
+                              [helper.make_tensor_value_info("x", TensorProto.FLOAT, [size, size])],
+                              [helper.make_tensor_value_info("y", TensorProto.FLOAT, [size, size])], [w])
+    with tempfile.TemporaryDirectory() as tmp:
+        fp32, int8 = Path(tmp) / "m.onnx", Path(tmp) / "q.onnx"
+        onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)]), fp32)
+        quantize_dynamic(fp32, int8, weight_type=QuantType.QInt8)
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        sess = ort.InferenceSession(str(int8), opts, providers=["CPUExecutionProvider"])
+        x = {"x": np.random.randn(size, size).astype(np.float32)}
+        for _ in range(2):
+            sess.run(None, x)
+        t = time.perf_counter()
+        for _ in range(runs):
+            sess.run(None, x)
+        out["int8"] = flops * runs / (time.perf_counter() - t) / 1e9
+    return out
 
 
-def bench(config: str, runs: int, threads: int, keep: Path | None = None, quantize_encoder: bool = False) -> dict:
+def bench(config: str, runs: int, threads: int, model: Path | None = None, modes: tuple[str, ...] = FAST_MODES,
+          gate: Path | None = None, calibration: Path | None = None, keep: Path | None = None) -> dict[str, Any]:
+    """Every mode's figures (see the module docstring) as one dict."""
+    from canonnav.runtime import Planner
+    from canonnav.runtime.manifest import load_manifest
+
+    from .onnx_export import export_graph, sampler_spec
+    from .optimize import gate_figures
+    from .recover import unet_from_onnx
+
     torch.set_num_threads(threads)
-    net = build_network(get_config(config), seed=0)
-    net.merge_lora()
-    ctx = contextlib.nullcontext(str(keep)) if keep else tempfile.TemporaryDirectory()
-    with ctx as tmp:
-        out = Path(tmp)
-        export_model_dir(copy.deepcopy(net), out, name=f"bench-{config}", trained=False,
-                         quantize=("encoder",) if quantize_encoder else ())
-        from canonnav.runtime import Planner
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            planner = Planner.load(out, threads=threads)
-        result = {
-            "config": config, "threads": threads, "runs": runs, "int8_encoder": quantize_encoder,
-            "model_dir_bytes": _model_bytes(planner),
-            "runtime": _runtime_stages(planner, runs),
-            "torch": _torch_stages(_eager_twin(net), planner, runs),
-            "denoiser_batch": _unet_formulations(net, out, threads, runs),
+    tmp_ctx = tempfile.TemporaryDirectory()
+    root = Path(keep) if keep else Path(tmp_ctx.name)
+    root.mkdir(parents=True, exist_ok=True)
+    if model is None:
+        net = build_network(get_config(config), seed=0)
+        model = root / "reference"
+        if not (model / "manifest.json").is_file():  # --keep: reuse an earlier run's export
+            export_model_dir(net, model, name=f"bench-{config}", trained=False)
+    src = load_manifest(model)
+    cfg = ModelConfig.from_dict(src.network)
+    unet = unet_from_onnx(src.graph_path("denoiser"), cfg)
+    twin = _eager_twin(src, cfg, unet)
+    if not (root / "sampler.onnx").is_file() or keep is None:
+        export_graph(sampler_spec(unet, src.diffusion, cfg.cond_dim, src.num_waypoints), root / "sampler.onnx")
+    scene = example_scenes()[0]
+    calib = gate_scenes(calibration, 32, examples=False) if calibration else example_scenes()
+    scenes = gate_scenes(gate)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reference = Planner(src, threads=threads, sampler="loop")
+        flops = plan_flops(twin, cfg)
+        result: dict[str, Any] = {
+            "config": cfg.name, "model": src.name, "trained": src.trained, "threads": threads, "runs": runs,
+            "steps": cfg.num_diffusion_steps, "gflop_per_plan": {k: v / 1e9 for k, v in flops.items()},
+            "peak_gflops": gemm_peaks(threads), "gate_scenes": len(scenes), "modes": {},
         }
+        result["modes"]["torch eager fp32"] = _torch_mode(twin, reference, scene, runs, bf16=False)
+        result["modes"]["torch eager bf16 autocast"] = _torch_mode(twin, reference, scene, runs, bf16=True)
+        result["modes"]["onnxruntime fp32 (4 graphs, step loop)"] = _planner_mode(reference, scene, runs)
+        for mode in modes:
+            fast = build_fast_dir(src, root / mode, mode, calib, threads=threads, sampler_onnx=root / "sampler.onnx")
+            row = _planner_mode(Planner(fast, threads=threads, sampler="graph"), scene, runs)
+            row["gate"] = gate_figures(src, fast, scenes, threads)
+            row["precision"] = fast.precision
+            result["modes"][f"onnxruntime {mode} (fused sampler)"] = row
+    _derive(result)
+    tmp_ctx.cleanup()
     return result
 
 
-def _print(r: dict) -> None:
-    rt, th = r["runtime"], r["torch"]
-    precision = "int8 encoder MatMuls, rest fp32" if r["int8_encoder"] else "fp32"
-    print(f"# config={r['config']} threads={r['threads']} runs={r['runs']} "
-          f"model_dir={r['model_dir_bytes'] / 1e6:.1f} MB ({precision}; torch eager is fp32)")
-    print(f"{'stage':<16}{'onnxruntime ms':>16}{'torch eager ms':>16}{'ort/torch':>11}")
-    for stage in ("canonicalize", "encoder", "sor_head", "denoise_all", "traversability", "selection", "total"):
-        a, b = rt.get(stage), th.get(stage)
-        ratio = f"{a / b:.2f}" if a is not None and b else ""
-        print(f"{stage:<16}{a if a is not None else float('nan'):>16.2f}"
-              f"{b if b is not None else float('nan'):>16.2f}{ratio:>11}")
-    per_step = [f"{rt[k]:.1f}" for k in sorted((k for k in rt if k.startswith("denoise_") and k[-1].isdigit()),
-                                                key=lambda k: int(k.split("_")[1]))]
-    print("onnxruntime denoise steps ms:", " ".join(per_step))
-    d = r["denoiser_batch"]
-    print("denoiser at batch B, median ms: " + ", ".join(f"{k} {v:.2f}" for k, v in d.items()))
-    print(f"onnxruntime conv1d / folded: {d['ort_conv1d'] / d['ort_folded']:.2f}x, conv2d / folded: "
-          f"{d['ort_conv2d'] / d['ort_folded']:.2f}x; ort folded / torch eager conv1d: "
-          f"{d['ort_folded'] / d['torch_conv1d']:.2f}x")
+def _eager_twin(src, cfg: ModelConfig, unet: ConditionalUnet1D):
+    """A torch network with the model's denoiser weights (Conv1d layout, torch eager's fastest) and an encoder
+    of the same config (random weights unless the config is the bench's own: timing only)."""
+    net = build_network(cfg, seed=0)
+    net.merge_lora()
+    conv1d = ConditionalUnet1D(cfg, layout="conv1d").eval()
+    conv1d.load_state_dict({k: v[:, :, 0, :] if v.ndim == 4 else v for k, v in unet.state_dict().items()})
+    net.denoiser = conv1d
+    return net.eval()
+
+
+def _derive(r: dict[str, Any]) -> None:
+    """Ratios to torch eager fp32, GFLOP/s and the fraction of the matching peak."""
+    base = r["modes"]["torch eager fp32"]["total"]["p50"]
+    total_gflop = sum(r["gflop_per_plan"].values())
+    for name, row in r["modes"].items():
+        peak = r["peak_gflops"]["bf16" if "bf16" in name else "int8" if "int8" in name else "fp32"]
+        row["ratio_to_torch_fp32"] = base / row["total"]["p50"]
+        row["denoise_per_step"] = row["denoise"] / r["steps"]
+        row["gflops"] = total_gflop / (row["total"]["p50"] / 1e3)
+        row["fraction_of_peak"] = row["gflops"] / peak
+        row["encoder_gflops"] = r["gflop_per_plan"]["encoder"] / (row["encoder"] / 1e3)
+        row["denoise_gflops"] = r["gflop_per_plan"]["denoise"] / (row["denoise"] / 1e3)
+
+
+def format_table(r: dict[str, Any]) -> str:
+    peaks = ", ".join(f"{k} {v:.0f}" for k, v in r["peak_gflops"].items())
+    lines = [f"# {r['model']} ({r['config']}, {'trained' if r['trained'] else 'random weights'}), "
+             f"{r['threads']} threads, {r['runs']} plans per mode; plan = "
+             f"{sum(r['gflop_per_plan'].values()):.1f} GFLOP (encoder {r['gflop_per_plan']['encoder']:.1f}, "
+             f"denoise {r['gflop_per_plan']['denoise']:.1f}); GEMM peak GFLOP/s: {peaks}",
+             f"{'mode':<42}{'p50':>8}{'p90':>8}{'enc':>7}{'den':>8}{'/step':>7}{'x torch':>8}{'GFLOP/s':>9}"
+             f"{'%peak':>7}  gate: same / path max / cand median (m)"]
+    for name, m in r["modes"].items():
+        gate = ""
+        if "gate" in m:
+            g, floor = m["gate"]["fast"], m["gate"]["fp32_noise_floor"]
+            gate = (f"{g['agreement']:.0%} / {g['selected_path_dev_m']['max']:.4f} / "
+                    f"{g['candidate_dev_m']['median']:.4f} (floor {floor['candidate_dev_m']['max']:.1e})")
+        lines.append(f"{name:<42}{m['total']['p50']:>8.1f}{m['total']['p90']:>8.1f}{m['encoder']:>7.1f}"
+                     f"{m['denoise']:>8.1f}{m['denoise_per_step']:>7.1f}{m['ratio_to_torch_fp32']:>8.2f}"
+                     f"{m['gflops']:>9.0f}{100 * m['fraction_of_peak']:>6.0f}%  {gate}")
+    return "\n".join(lines)
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
     p = parser or argparse.ArgumentParser(prog="canonnav-export bench", description=__doc__)
-    p.add_argument("--config", choices=CONFIG_NAMES, default="tiny")
+    p.add_argument("--config", choices=CONFIG_NAMES, default="tiny", help="random-init network (without --model)")
+    p.add_argument("--model", type=Path, default=None, help="a model directory instead (e.g. models/default)")
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--keep", type=Path, default=None, help="keep the exported model directory here")
+    p.add_argument("--modes", nargs="*", choices=FAST_MODES, default=list(FAST_MODES), help="fast modes to run")
+    p.add_argument("--gate", type=Path, default=None, metavar="DATA", help="gate frames (with the examples)")
+    p.add_argument("--calibration", type=Path, default=None, metavar="DATA",
+                   help="int8 calibration frames (default: the examples)")
+    p.add_argument("--keep", type=Path, default=None,
+                   help="keep the model directories here (a second run with the same --keep reuses the export)")
     p.add_argument("--json", type=Path, default=None, help="also write the figures as JSON")
-    p.add_argument("--quantize-encoder", action="store_true", help="export the encoder with INT8 MatMuls")
     return p
 
 
 def run(args: argparse.Namespace) -> int:
-    result = bench(args.config, args.runs, args.threads, args.keep, args.quantize_encoder)
-    _print(result)
+    result = bench(args.config, args.runs, args.threads, args.model, tuple(args.modes), args.gate,
+                   args.calibration, args.keep)
+    print(format_table(result))
     if args.json:
-        import json
-
-        args.json.write_text(json.dumps(result, indent=2))
+        args.json.write_text(json.dumps(result, indent=2) + "\n")
     return 0
 
 

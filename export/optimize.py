@@ -39,10 +39,12 @@ from .onnx_export import export_graph, sampler_spec
 from .quantize import quantize_graph, quantize_static_graph
 from .recover import unet_from_onnx
 
-__all__ = ["build_parser", "optimize", "run"]
+__all__ = ["PRECISIONS", "build_fast_dir", "build_parser", "gate_figures", "optimize", "run"]
 
 log = logging.getLogger(__name__)
-PRECISIONS = ("fp32", "int8")
+PRECISIONS = ("fp32", "int8-encoder", "int8")
+"""fp32: the fused sampler graph only; int8-encoder: + dynamic INT8 encoder MatMuls; int8: + static QDQ INT8
+sampler convolutions."""
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
@@ -50,7 +52,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--model", type=Path, default=None, help="source model directory (default: the embedded model)")
     p.add_argument("--out", type=Path, required=True, help="directory to write (must not be the source)")
     p.add_argument("--precision", choices=PRECISIONS, default="fp32",
-                   help="fp32: add the fused sampler graph only; int8: also quantize sampler and encoder")
+                   help="fp32: add the fused sampler graph only; int8-encoder: also INT8 encoder MatMuls (dynamic); "
+                        "int8: also INT8 sampler convolutions (static QDQ, needs --calibration)")
     p.add_argument("--calibration", type=Path, default=None, metavar="DATA",
                    help="canonnav dataset whose frames calibrate the int8 ranges (not the gate's frames)")
     p.add_argument("--calibration-scenes", type=int, default=32, help="frames of --calibration used (default 32)")
@@ -73,15 +76,18 @@ def _calibration_feeds(reference: Planner, scenes: list[Scene], seed: int = 1000
     return feeds
 
 
-def _write_graphs(src: Manifest, out: Path, precision: str, calibration: list[Scene], threads: int
-                  ) -> tuple[dict[str, str], dict[str, Any]]:
+def _write_graphs(src: Manifest, out: Path, precision: str, calibration: list[Scene], threads: int,
+                  sampler_onnx: Path | None = None) -> tuple[dict[str, str], dict[str, Any]]:
     """Copy the four graphs, trace sampler.onnx, quantize for int8; returns (precision, quantization)."""
     out.mkdir(parents=True, exist_ok=True)
     for name in GRAPH_NAMES:
         shutil.copy2(src.graph_path(name), out / src.graphs[name].file)
-    cfg = ModelConfig.from_dict(src.network)
-    unet = unet_from_onnx(src.graph_path("denoiser"), cfg)
-    export_graph(sampler_spec(unet, src.diffusion, cfg.cond_dim, src.num_waypoints), out / "sampler.onnx")
+    if sampler_onnx is not None:  # the fp32 fused sampler of this very source, traced before
+        shutil.copy2(sampler_onnx, out / "sampler.onnx")
+    else:
+        cfg = ModelConfig.from_dict(src.network)
+        unet = unet_from_onnx(src.graph_path("denoiser"), cfg)
+        export_graph(sampler_spec(unet, src.diffusion, cfg.cond_dim, src.num_waypoints), out / "sampler.onnx")
     modes = {name: src.graph_precision(name) for name in GRAPH_NAMES if src.graph_precision(name) != "fp32"}
     quantization = dict(src.quantization)
     if precision == "int8":
@@ -89,20 +95,19 @@ def _write_graphs(src: Manifest, out: Path, precision: str, calibration: list[Sc
         feeds = _calibration_feeds(reference, calibration)
         quantization["sampler"] = quantize_static_graph(out / "sampler.onnx", feeds)
         modes["sampler"] = "int8-qdq"
+    if precision in ("int8", "int8-encoder"):
         if "encoder" not in quantization:
             quantization["encoder"] = quantize_graph(out / src.graphs["encoder"].file)
         modes["encoder"] = "int8-dynamic"
     return modes, quantization
 
 
-def optimize(model_dir: Path, out: Path, precision: str, calibration: list[Scene], gate: list[Scene],
-             name: str | None = None, threads: int = 2, thresholds: GateThresholds | None = None) -> Manifest:
-    """Write the faster model directory ``out`` and its gated manifest; raises CliError when the gate fails."""
-    thresholds = thresholds or GateThresholds()
-    src = load_manifest(model_dir)
+def build_fast_dir(src: Manifest, out: Path, precision: str, calibration: list[Scene], name: str | None = None,
+                   threads: int = 2, sampler_onnx: Path | None = None) -> Manifest:
+    """Write ``out`` (graphs + manifest, not yet gated) for ``precision``; returns its loaded manifest."""
     if out.resolve() == src.directory:
         raise CliError(f"--out {out} is the source model directory; write the fast mode beside it")
-    modes, quantization = _write_graphs(src, out, precision, calibration, threads)
+    modes, quantization = _write_graphs(src, out, precision, calibration, threads, sampler_onnx)
     files = {**{k: v.file for k, v in src.graphs.items() if k in GRAPH_NAMES}, "sampler": "sampler.onnx"}
     manifest = dataclasses.replace(
         src, name=name or f"{src.name}-{precision}", graphs={k: graph_entry(out / f) for k, f in files.items()},
@@ -110,7 +115,16 @@ def optimize(model_dir: Path, out: Path, precision: str, calibration: list[Scene
         provenance={**src.provenance, "optimized_from": {"name": src.name, "manifest_sha256": src.sha256,
                                                          "precision": precision}})
     manifest.write(out)
-    figures = _gate(src, load_manifest(out), gate, threads)
+    return load_manifest(out)
+
+
+def optimize(model_dir: Path, out: Path, precision: str, calibration: list[Scene], gate: list[Scene],
+             name: str | None = None, threads: int = 2, thresholds: GateThresholds | None = None) -> Manifest:
+    """Write the faster model directory ``out`` and its gated manifest; raises CliError when the gate fails."""
+    thresholds = thresholds or GateThresholds()
+    src = load_manifest(model_dir)
+    fast = build_fast_dir(src, out, precision, calibration, name, threads)
+    figures = gate_figures(src, fast, gate, threads)
     ok, why = passes(figures["fast"], thresholds)
     figures.update({"thresholds": thresholds_dict(thresholds), "passed": ok, "reasons": why,
                     "gated": src.trained})
@@ -124,7 +138,8 @@ def optimize(model_dir: Path, out: Path, precision: str, calibration: list[Scene
     return load_manifest(out)
 
 
-def _gate(src: Manifest, fast: Manifest, scenes: list[Scene], threads: int) -> dict[str, Any]:
+def gate_figures(src: Manifest, fast: Manifest, scenes: list[Scene], threads: int) -> dict[str, Any]:
+    """The fast mode against the source's fp32 loop, beside the fp32 thread-count noise floor."""
     reference = Planner(src, threads=threads, sampler="loop")
     floor = compare_planners(reference, Planner(src, threads=1 if threads != 1 else 2, sampler="loop"), scenes)
     figures = compare_planners(reference, Planner(fast, threads=threads, sampler="graph"), scenes)

@@ -63,7 +63,10 @@ def unet_from_onnx(path: str | Path, cfg: ModelConfig, check_tol: float = 1e-4) 
             new[key] = torch.from_numpy(inits[key].copy())
     for prefix, (weight, bias) in zip(norms, affines):
         new[f"{prefix}.weight"], new[f"{prefix}.bias"] = torch.from_numpy(weight.copy()), torch.from_numpy(bias.copy())
-    unet.load_state_dict(new, strict=True)
+    try:
+        unet.load_state_dict(new, strict=True)
+    except RuntimeError as exc:
+        raise ValueError(f"{path}: the graph's weights do not fit the {cfg.name!r} U-Net ({str(exc)[:200]})") from None
     _check(unet, path, cfg, check_tol)
     return unet
 

@@ -63,5 +63,5 @@ def torch_plan(net: CanonNav, canonical_image: np.ndarray, goal_tilde: np.ndarra
     q = net.traversability(waypoints, f_image)
     times["traversability"] = (time.perf_counter() - t3) * 1e3
     times["total"] = (time.perf_counter() - t0) * 1e3
-    return TorchPlan(f_image.numpy(), f_cond.numpy(), sor_mean.numpy(), sor_std.numpy(), waypoints.numpy(),
-                     q.numpy(), times)
+    arrays = (t.float().numpy() for t in (f_image, f_cond, sor_mean, sor_std, waypoints, q))  # bf16 under autocast
+    return TorchPlan(*arrays, timings_ms=times)

@@ -58,6 +58,8 @@ def system_info(planner: Planner) -> dict[str, Any]:
         "cpu": cpu_info(), "onnxruntime": ort.__version__, "providers": list(planner.providers),
         "available_providers": ort.get_available_providers(),
         "intra_op_threads": planner.threads if planner.threads is not None else "onnxruntime default",
+        "provider_options": planner.provider_options, "sampler": planner.sampler_mode,
+        "precision": {g: m.graph_precision(g) for g in m.graphs},
         "model": {"name": m.name, "config": m.config, "trained": planner.trained,
                   "num_candidates": planner.num_candidates, "num_waypoints": planner.num_waypoints,
                   "diffusion_steps": planner.sampler.num_steps,
@@ -115,6 +117,9 @@ def format_report(info: dict[str, Any], result: dict[str, Any], profiling: bool 
         f"model:       {model['name']} (config {model['config']}, trained {model['trained']}), "
         f"B={model['num_candidates']} N={model['num_waypoints']} T={model['diffusion_steps']}, "
         f"canonical {model['canonical_size'][0]}x{model['canonical_size'][1]}",
+        f"mode:        sampler {info['sampler']}, precision "
+        + ", ".join(f"{g} {p}" for g, p in info["precision"].items())
+        + (f", provider options {info['provider_options']}" if info["provider_options"] else ""),
         f"runs:        {result['runs']} after {result['warmup']} warm-up"
         + ("  (onnxruntime profiling ON: times include its overhead)" if profiling else ""),
         "",

@@ -62,9 +62,27 @@ def _goal(value: Any, where: str) -> tuple[float, float]:
     return x, y
 
 
+def _provider_options(text: str) -> list[dict[str, Any]]:
+    """argparse type: a JSON list with one object of onnxruntime provider options per provider."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not valid JSON ({exc}): {text!r}") from None
+    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+        raise argparse.ArgumentTypeError(f"expected a JSON list of objects, one per provider, got {text!r}")
+    return value
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, default=None, help="model directory (default: the embedded model)")
     p.add_argument("--threads", type=_count(1), default=None, help="onnxruntime intra-op threads")
+    p.add_argument("--providers", nargs="+", default=None, metavar="P",
+                   help="onnxruntime execution providers in order (default CPUExecutionProvider)")
+    p.add_argument("--provider-options", type=_provider_options, default=None, metavar="JSON",
+                   help="a JSON list, one object of onnxruntime provider options per provider (e.g. OpenVINO's "
+                        "device_type and load_config; README 'Speed')")
+    p.add_argument("--sampler", choices=("auto", "graph", "loop"), default="auto",
+                   help="the fused sampler graph (when the model has one) or the per-step loop")
     p.add_argument("-v", "--verbose", action="count", default=0, help="log more (-v info, -vv debug)")
 
 
@@ -105,8 +123,6 @@ def _bench_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     _common(p)
     p.add_argument("--runs", type=_count(1), default=20, help="timed plans (default 20)")
     p.add_argument("--warmup", type=_count(0), default=3, help="untimed plans first (default 3)")
-    p.add_argument("--providers", nargs="+", default=None, metavar="P",
-                   help="onnxruntime execution providers (default CPUExecutionProvider)")
     p.add_argument("--profile", type=Path, default=None, metavar="OUT.json",
                    help="onnxruntime per-node profile, merged into one Chrome-trace JSON")
     p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the statistics as JSON")
@@ -159,9 +175,11 @@ def camera_from_args(args: argparse.Namespace) -> tuple[Camera, tuple[float, flo
     return camera, None if data.get("goal") is None else _goal(data["goal"], str(args.camera))
 
 
-def load_planner(model: Path | None, threads: int | None, providers: list[str] | None = None) -> Planner:
-    """Planner.load without its warm-up (an untrained model warns; the front door logs warnings)."""
-    return Planner.load(model, providers=providers, threads=threads, warmup=False)
+def load_planner(args: argparse.Namespace) -> Planner:
+    """Planner.load of the ``_common`` flags, without its warm-up (an untrained model warns; the front door
+    logs warnings)."""
+    return Planner.load(args.model, providers=args.providers, threads=args.threads, warmup=False,
+                        provider_options=args.provider_options, sampler=args.sampler)
 
 
 def model_block(planner: Planner) -> dict[str, Any]:
@@ -175,7 +193,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     camera, goal = camera_from_args(args)
     if goal is None:
         raise CliError("no goal: give --goal X Y or a \"goal\" in the --camera file")
-    planner = load_planner(args.model, args.threads)
+    planner = load_planner(args)
     plan = planner.plan(image, camera, goal, seed=args.seed)
     model = model_block(planner)
     if args.viz is not None:
@@ -218,7 +236,7 @@ def _bench_inputs(args: argparse.Namespace) -> tuple[np.ndarray, Camera, tuple[f
 
 def cmd_bench(args: argparse.Namespace) -> int:
     image, camera, goal = _bench_inputs(args)
-    planner = load_planner(args.model, args.threads, args.providers)
+    planner = load_planner(args)
     info = system_info(planner)
     with tempfile.TemporaryDirectory(prefix="canonnav-profile-") as tmp:
         if args.profile is not None:

@@ -46,7 +46,8 @@ def load_planner(settings: Settings) -> Planner:
     """Planner.load (verifies every sha256, warms up); an untrained model's warning becomes one log line."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", UntrainedModelWarning)
-        planner = Planner.load(settings.model_dir, providers=settings.providers, threads=settings.threads)
+        planner = Planner.load(settings.model_dir, providers=settings.providers, threads=settings.threads,
+                               provider_options=settings.provider_options, sampler=settings.sampler)
     for w in caught:
         log.warning("%s", w.message)
     return planner

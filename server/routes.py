@@ -53,7 +53,9 @@ async def readyz(service: ServiceDep) -> Ready:
 @router.get("/v1/model", response_model=ModelSummary, responses=NOT_READY, tags=["model"],
             summary="Manifest summary of the loaded model")
 async def model_summary(service: ServiceDep) -> dict[str, Any]:
-    return {**service.planner.manifest.summary(), "providers": list(service.planner.providers)}
+    p = service.planner
+    return {**p.manifest.summary(), "providers": list(p.providers), "provider_options": p.provider_options,
+            "sampler": p.sampler_mode}
 
 
 @router.get("/metrics", tags=["ops"], summary="Prometheus metrics (text exposition format)",

@@ -105,7 +105,8 @@ class PlanResponse(BaseModel):
     num_tied: int = Field(ge=1, description="candidates tied at the best score; > 1: chosen by the tie-break "
                                             "(closest expected reach point, then safest, then lowest index)")
     timings_ms: dict[str, float] = Field(description="planner stages: canonicalize, encoder, sor_head, "
-                                                     "denoise_0..9, traversability, selection, total")
+                                                     "denoise_0..9 (or denoise_all: fused sampler graph), "
+                                                     "traversability, selection, total")
     server_timings_ms: dict[str, float] = Field(description="queue_wait, decode")
     candidates: list[list[list[float]]] | None = Field(None, description="(B, N, 2) all candidates; "
                                                                          "null with include_candidates=false")
@@ -148,4 +149,8 @@ class ModelSummary(BaseModel):
     num_candidates: int
     canonical_camera: dict[str, float]
     graphs: dict[str, dict[str, Any]]
+    precision: dict[str, str] = Field(description="per graph: fp32, fp16, int8-dynamic or int8-qdq")
+    accuracy_gate: dict[str, Any] = Field(description="the figures a faster mode passed against fp32 (empty: fp32)")
     providers: list[str]
+    provider_options: list[dict[str, str]] | None = None
+    sampler: str = Field(description="graph: the fused sampler graph; loop: the per-step denoiser loop")

@@ -25,6 +25,11 @@ class Settings(BaseSettings):
     # Model and inference.
     model_dir: Path | None = Field(None, description="model directory; unset: the embedded default model")
     providers: list[str] | None = Field(None, description="onnxruntime execution providers, in order")
+    provider_options: list[dict[str, str]] | None = Field(
+        None, description="onnxruntime provider options, one object per provider (JSON list), e.g. OpenVINO's "
+                          "device_type and load_config")
+    sampler: Literal["auto", "graph", "loop"] = Field(
+        "auto", description="the model's fused sampler graph (auto: when it has one) or the per-step loop")
     threads: int | None = Field(None, ge=1, description="onnxruntime intra-op threads per session")
 
     # Binding.

@@ -186,3 +186,38 @@ def test_bad_manifest_values_are_named(model_copy, edit, message):
     path.write_text(json.dumps(data))
     with pytest.raises(ModelError, match=re.escape(message)):
         load_manifest(model_copy)
+
+
+def test_one_condition_row_broadcasts_over_candidates(default_planner):
+    """The loop feeds one f_cond row and one step per call: the same epsilon as B identical rows."""
+    sess = default_planner.sessions["denoiser"]
+    rng = np.random.default_rng(0)
+    b, n = default_planner.num_candidates, default_planner.num_waypoints
+    x = rng.standard_normal((b, n, 2), dtype=np.float32)
+    f = rng.standard_normal((1, sess.get_inputs()[2].shape[1]), dtype=np.float32)
+    full = sess.run(None, {"sample": x, "step": np.full(b, 7, np.int64), "f_cond": np.repeat(f, b, 0)})[0]
+    one = sess.run(None, {"sample": x, "step": np.full(1, 7, np.int64), "f_cond": f})[0]
+    np.testing.assert_array_equal(full, one)
+
+
+def test_record_inputs_and_mode_errors(default_planner, example_image):
+    cam = Camera(500.0, 500.0, 320.0, 240.0, pitch_deg=10.0, height_m=0.6)
+    feeds = default_planner.record_inputs(example_image, cam, (4.0, 0.0), seed=0)
+    assert set(feeds) == {"encoder", "sor_head", "denoiser", "traversability"}
+    assert len(feeds["denoiser"]) == default_planner.sampler.num_steps
+    assert feeds["sor_head"][0]["f_cond"].shape[0] == 1
+    with pytest.raises(ValueError, match="sampler must be one of"):
+        Planner.load(warmup=False, sampler="fast")
+    with pytest.raises(ValueError, match="provider_options must be a list of 1"):
+        Planner.load(warmup=False, provider_options=[{}, {}])
+
+
+def test_unknown_graph_and_precision_are_refused(model_copy):
+    path = model_copy / "manifest.json"
+    data = json.loads(path.read_text())
+    path.write_text(json.dumps({**data, "precision": {"encoder": "int4"}}))
+    with pytest.raises(ModelError, match="precision"):
+        load_manifest(model_copy)
+    path.write_text(json.dumps({**data, "graphs": {**data["graphs"], "extra": data["graphs"]["encoder"]}}))
+    with pytest.raises(ModelError, match="unknown graph"):
+        load_manifest(model_copy)
