@@ -29,7 +29,7 @@ from .manifest import load_manifest
 from .planner import Planner
 from .viz import draw_plan, write_image
 
-__all__ = ["bench", "camera_from_args", "info", "plan", "read_image"]
+__all__ = ["at_least", "bench", "camera_from_args", "info", "plan", "read_camera_file", "read_image"]
 
 PROG = "canonnav"
 CAMERA_FIELDS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "pitch_deg": "--pitch-deg",
@@ -38,7 +38,7 @@ BENCH_CAMERA = {"width": 640, "height": 480, "hfov_deg": 80.0, "pitch_deg": 12.0
 BENCH_GOAL = (4.0, 0.0)
 
 
-def _count(minimum: int) -> Callable[[str], int]:
+def at_least(minimum: int) -> Callable[[str], int]:
     """argparse type: an int >= minimum."""
 
     def parse(text: str) -> int:
@@ -75,7 +75,7 @@ def _provider_options(text: str) -> list[dict[str, Any]]:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, default=None, help="model directory (default: the embedded model)")
-    p.add_argument("--threads", type=_count(1), default=None, help="onnxruntime intra-op threads")
+    p.add_argument("--threads", type=at_least(1), default=None, help="onnxruntime intra-op threads")
     p.add_argument("--providers", nargs="+", default=None, metavar="P",
                    help="onnxruntime execution providers in order (default CPUExecutionProvider)")
     p.add_argument("--provider-options", type=_provider_options, default=None, metavar="JSON",
@@ -121,8 +121,8 @@ def _info_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 def _bench_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     _common(p)
-    p.add_argument("--runs", type=_count(1), default=20, help="timed plans (default 20)")
-    p.add_argument("--warmup", type=_count(0), default=3, help="untimed plans first (default 3)")
+    p.add_argument("--runs", type=at_least(1), default=20, help="timed plans (default 20)")
+    p.add_argument("--warmup", type=at_least(0), default=3, help="untimed plans first (default 3)")
     p.add_argument("--profile", type=Path, default=None, metavar="OUT.json",
                    help="onnxruntime per-node profile, merged into one Chrome-trace JSON")
     p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the statistics as JSON")
@@ -142,7 +142,9 @@ def read_image(path: Path) -> np.ndarray:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
-def _camera_file(path: Path) -> dict[str, Any]:
+def read_camera_file(path: Path) -> dict[str, Any]:
+    """A camera JSON object (fx, fy, cx, cy, pitch_deg, height_m, optional dist, image_size, goal); CliError
+    naming ``--camera`` when it cannot be read or is not an object."""
     try:
         data = json.loads(path.read_text())
     except OSError as exc:
@@ -156,7 +158,7 @@ def _camera_file(path: Path) -> dict[str, Any]:
 
 def camera_from_args(args: argparse.Namespace) -> tuple[Camera, tuple[float, float] | None]:
     """Camera from ``--camera FILE.json`` overridden by explicit flags; plus the goal (flag, else file)."""
-    data = _camera_file(args.camera) if args.camera is not None else {}
+    data = read_camera_file(args.camera) if args.camera is not None else {}
     source = {key: f"{args.camera}" for key in data}
     for key, flag in CAMERA_FIELDS.items():
         if getattr(args, key) is not None:

@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import argparse
 import logging
-from collections.abc import Callable
 from pathlib import Path
 
 from canonnav.runtime import CliError
+from canonnav.runtime.cli import at_least
 
 __all__ = ["build_parser", "run"]
 
@@ -28,21 +28,6 @@ FLAG_SETTINGS = {"model": "model_dir", "host": "host", "port": "port", "threads"
 LOG_LEVELS = ("info", "debug")  # -v, -vv
 
 
-def _at_least(minimum: int) -> Callable[[str], int]:
-    """argparse type: an int >= minimum."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
-        return value
-
-    return parse
-
-
 def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add ``serve``'s flags to ``parser`` (every flag defaults to None: the setting's environment variable)."""
     if parser.description is None:
@@ -50,17 +35,17 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.formatter_class = argparse.RawDescriptionHelpFormatter
     parser.add_argument("--model", type=Path, default=None, metavar="DIR",
                         help="model directory (default: the embedded model; CANONNAV_MODEL_DIR)")
-    parser.add_argument("--threads", type=_at_least(1), default=None, metavar="N",
+    parser.add_argument("--threads", type=at_least(1), default=None, metavar="N",
                         help="onnxruntime intra-op threads per session (CANONNAV_THREADS)")
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="-v: log level info (the default; overrides a quieter CANONNAV_LOG_LEVEL), "
                              "-vv: debug")
     parser.add_argument("--host", default=None, help="bind address (default 127.0.0.1; CANONNAV_HOST)")
-    parser.add_argument("--port", type=_at_least(0), default=None,
+    parser.add_argument("--port", type=at_least(0), default=None,
                         help="TCP port (default 8000, 0: any free port; CANONNAV_PORT)")
-    parser.add_argument("--max-concurrency", dest="max_concurrency", type=_at_least(1), default=None, metavar="K",
+    parser.add_argument("--max-concurrency", dest="max_concurrency", type=at_least(1), default=None, metavar="K",
                         help="plans running at once (default 1; CANONNAV_MAX_CONCURRENCY)")
-    parser.add_argument("--max-queue", dest="max_queue", type=_at_least(0), default=None, metavar="Q",
+    parser.add_argument("--max-queue", dest="max_queue", type=at_least(0), default=None, metavar="Q",
                         help="requests waiting for a plan slot before 503 (default 8; CANONNAV_MAX_QUEUE)")
     return parser
 

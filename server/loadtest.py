@@ -42,6 +42,7 @@ import cv2
 import numpy as np
 
 from canonnav.runtime import Camera, CliError, Planner
+from canonnav.runtime.cli import read_camera_file
 
 try:
     import httpx
@@ -83,18 +84,6 @@ def default_image() -> Path:
                    "--image FILE --camera FILE")
 
 
-def _read_camera(path: Path) -> dict[str, Any]:
-    try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise CliError(f"--camera {path}: {exc.strerror or exc} (give the camera JSON of the image)") from None
-    except json.JSONDecodeError as exc:
-        raise CliError(f"--camera {path}: not valid JSON ({exc})") from None
-    if not isinstance(data, dict):
-        raise CliError(f"--camera {path}: expected a JSON object, got {type(data).__name__}")
-    return data
-
-
 def load_scene(image: Path | None, camera: Path | None, goal: list[float] | None) -> Scene:
     """``--image`` / ``--camera`` / ``--goal`` (defaults: the example, the image's .json, the camera's goal)."""
     path = default_image() if image is None else image
@@ -107,7 +96,7 @@ def load_scene(image: Path | None, camera: Path | None, goal: list[float] | None
     rgb = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if part else None
     if rgb is None:
         raise CliError(f"--image {path}: not a PNG or JPEG that OpenCV can decode")
-    c = _read_camera(camera_path)
+    c = read_camera_file(camera_path)
     missing = [k for k in CAMERA_KEYS if c.get(k) is None]
     goal = goal if goal is not None else c.get("goal")
     if missing or goal is None:
