@@ -28,6 +28,9 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from canonnav.runtime.canonicalize import prepare_input
+from canonnav.runtime.geometry import goal_to_canonical
+
 from .config import CONFIG_NAMES, ModelConfig, get_config
 from .gate import example_scenes, gate_scenes
 from .model_dir import build_network, export_model_dir
@@ -59,8 +62,8 @@ def _planner_mode(planner, scene, runs: int) -> dict[str, Any]:
 
 
 def _torch_mode(net, planner, scene, runs: int, bf16: bool) -> dict[str, Any]:
-    canon, _ = planner.canonicalize(scene.image, scene.camera)
-    goal = np.array([np.hypot(*scene.goal) / scene.camera.height_m, np.arctan2(scene.goal[1], scene.goal[0])])
+    canon, _, h = prepare_input(scene.image, scene.camera, planner.canonical, planner.canonicalizes)
+    goal = goal_to_canonical(np.asarray(scene.goal), h)
     noise = planner.sampler.draw_noise(np.random.default_rng(0), planner.num_candidates, planner.num_waypoints)
     ctx = torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else torch.autocast("cpu", enabled=False)
     rows: dict[str, list[float]] = {}
@@ -131,13 +134,14 @@ def bench(config: str, runs: int, threads: int, model: Path | None = None, modes
     from canonnav.runtime.manifest import load_manifest
 
     from .onnx_export import export_graph, sampler_spec
-    from .optimize import gate_figures
+    from .optimize import fp32_noise_floor, gate_figures
     from .recover import unet_from_onnx
 
     torch.set_num_threads(threads)
     tmp_ctx = tempfile.TemporaryDirectory()
     root = Path(keep) if keep else Path(tmp_ctx.name)
     root.mkdir(parents=True, exist_ok=True)
+    net = None
     if model is None:
         net = build_network(get_config(config), seed=0)
         model = root / "reference"
@@ -146,7 +150,7 @@ def bench(config: str, runs: int, threads: int, model: Path | None = None, modes
     src = load_manifest(model)
     cfg = ModelConfig.from_dict(src.network)
     unet = unet_from_onnx(src.graph_path("denoiser"), cfg)
-    twin = _eager_twin(src, cfg, unet)
+    twin = _eager_twin(cfg, unet, net)
     if not (root / "sampler.onnx").is_file() or keep is None:
         export_graph(sampler_spec(unet, src.diffusion, cfg.cond_dim, src.num_waypoints), root / "sampler.onnx")
     scene = example_scenes()[0]
@@ -155,6 +159,7 @@ def bench(config: str, runs: int, threads: int, model: Path | None = None, modes
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         reference = Planner(src, threads=threads, sampler="loop")
+        floor = fp32_noise_floor(src, reference, scenes, threads)  # the same for every mode: once
         flops = plan_flops(twin, cfg)
         result: dict[str, Any] = {
             "config": cfg.name, "model": src.name, "trained": src.trained, "threads": threads, "runs": runs,
@@ -167,7 +172,7 @@ def bench(config: str, runs: int, threads: int, model: Path | None = None, modes
         for mode in modes:
             fast = build_fast_dir(src, root / mode, mode, calib, threads=threads, sampler_onnx=root / "sampler.onnx")
             row = _planner_mode(Planner(fast, threads=threads, sampler="graph"), scene, runs)
-            row["gate"] = gate_figures(src, fast, scenes, threads)
+            row["gate"] = gate_figures(src, fast, scenes, threads, reference=reference, floor=floor)
             row["precision"] = fast.precision
             result["modes"][f"onnxruntime {mode} (fused sampler)"] = row
     _derive(result)
@@ -175,10 +180,10 @@ def bench(config: str, runs: int, threads: int, model: Path | None = None, modes
     return result
 
 
-def _eager_twin(src, cfg: ModelConfig, unet: ConditionalUnet1D):
-    """A torch network with the model's denoiser weights (Conv1d layout, torch eager's fastest) and an encoder
-    of the same config (random weights unless the config is the bench's own: timing only)."""
-    net = build_network(cfg, seed=0)
+def _eager_twin(cfg: ModelConfig, unet: ConditionalUnet1D, net=None):
+    """A torch network with the model's denoiser weights (Conv1d layout, torch eager's fastest) and the bench's
+    own network's encoder (``net``; for a ``--model`` directory a random one of the same config: timing only)."""
+    net = net if net is not None else build_network(cfg, seed=0)
     net.merge_lora()
     conv1d = ConditionalUnet1D(cfg, layout="conv1d").eval()
     conv1d.load_state_dict({k: v[:, :, 0, :] if v.ndim == 4 else v for k, v in unet.state_dict().items()})

@@ -15,17 +15,16 @@ model are reported beside the noise floor (two fp32 runs that differ only in thr
 
 from __future__ import annotations
 
-import json
 import logging
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from canonnav.dataset import Shard, camera_from_sample, open_dataset
 from canonnav.runtime import Camera, Planner
+from canonnav.runtime.cli import read_camera_file, read_image
 
 __all__ = ["GateThresholds", "Scene", "compare_planners", "gate_scenes", "passes"]
 
@@ -61,9 +60,9 @@ def example_scenes() -> list[Scene]:
         image_path = cam_path.with_suffix(".png")
         if not image_path.is_file():
             continue
-        c = json.loads(cam_path.read_text())
+        c = read_camera_file(cam_path)
         camera = Camera(c["fx"], c["fy"], c["cx"], c["cy"], c["pitch_deg"], c["height_m"], dist=c.get("dist"))
-        image = cv2.cvtColor(cv2.imread(str(image_path)), cv2.COLOR_BGR2RGB)
+        image = read_image(image_path)
         out.append(Scene(image_path.stem, image, camera, tuple(c["goal"])))
     return out
 
@@ -114,7 +113,3 @@ def passes(figures: dict[str, Any], thresholds: GateThresholds = GateThresholds(
         why.append(f"median candidate deviation {figures['candidate_dev_m']['median']:.3f} m > "
                    f"{thresholds.max_median_candidate_dev_m} m")
     return not why, why
-
-
-def thresholds_dict(thresholds: GateThresholds) -> dict[str, float]:
-    return asdict(thresholds)

@@ -33,13 +33,13 @@ from canonnav.runtime import CliError, Planner
 from canonnav.runtime.manifest import GRAPH_NAMES, Manifest, load_manifest
 
 from .config import ModelConfig
-from .gate import GateThresholds, Scene, compare_planners, gate_scenes, passes, thresholds_dict
+from .gate import GateThresholds, Scene, compare_planners, gate_scenes, passes
 from .manifest import graph_entry
 from .onnx_export import export_graph, sampler_spec
 from .quantize import quantize_graph, quantize_static_graph
 from .recover import unet_from_onnx
 
-__all__ = ["PRECISIONS", "build_fast_dir", "build_parser", "gate_figures", "optimize", "run"]
+__all__ = ["PRECISIONS", "build_fast_dir", "build_parser", "fp32_noise_floor", "gate_figures", "optimize", "run"]
 
 log = logging.getLogger(__name__)
 PRECISIONS = ("fp32", "int8-encoder", "int8")
@@ -69,9 +69,9 @@ def _calibration_feeds(reference: Planner, scenes: list[Scene], seed: int = 1000
     """Sampler inputs of real plans: f_cond from the encoder on each frame, with fresh sampler noise."""
     feeds = []
     for k, scene in enumerate(scenes):
-        recorded = reference.record_inputs(scene.image, scene.camera, scene.goal, seed=seed + k)
         noise = reference.sampler.draw_noise(np.random.default_rng(seed + k), reference.num_candidates,
                                              reference.num_waypoints)
+        recorded = reference.record_inputs(scene.image, scene.camera, scene.goal, noise=noise)
         feeds.append({"f_cond": recorded["sor_head"][0]["f_cond"], "noise": noise})
     return feeds
 
@@ -126,7 +126,7 @@ def optimize(model_dir: Path, out: Path, precision: str, calibration: list[Scene
     fast = build_fast_dir(src, out, precision, calibration, name, threads)
     figures = gate_figures(src, fast, gate, threads)
     ok, why = passes(figures["fast"], thresholds)
-    figures.update({"thresholds": thresholds_dict(thresholds), "passed": ok, "reasons": why,
+    figures.update({"thresholds": dataclasses.asdict(thresholds), "passed": ok, "reasons": why,
                     "gated": src.trained})
     if src.trained and not ok:
         shutil.rmtree(out)
@@ -138,10 +138,17 @@ def optimize(model_dir: Path, out: Path, precision: str, calibration: list[Scene
     return load_manifest(out)
 
 
-def gate_figures(src: Manifest, fast: Manifest, scenes: list[Scene], threads: int) -> dict[str, Any]:
-    """The fast mode against the source's fp32 loop, beside the fp32 thread-count noise floor."""
-    reference = Planner(src, threads=threads, sampler="loop")
-    floor = compare_planners(reference, Planner(src, threads=1 if threads != 1 else 2, sampler="loop"), scenes)
+def fp32_noise_floor(src: Manifest, reference: Planner, scenes: list[Scene], threads: int) -> dict[str, Any]:
+    """The fp32 loop against itself at another thread count: how far pure rounding moves the plans."""
+    return compare_planners(reference, Planner(src, threads=1 if threads != 1 else 2, sampler="loop"), scenes)
+
+
+def gate_figures(src: Manifest, fast: Manifest, scenes: list[Scene], threads: int,
+                 reference: Planner | None = None, floor: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The fast mode against the source's fp32 loop, beside the fp32 thread-count noise floor (``reference``
+    and ``floor`` when the caller already has them)."""
+    reference = reference or Planner(src, threads=threads, sampler="loop")
+    floor = floor or fp32_noise_floor(src, reference, scenes, threads)
     figures = compare_planners(reference, Planner(fast, threads=threads, sampler="graph"), scenes)
     log.info("gate on %d scenes: agreement %.1f%%, selected path max %.4f m, median candidate %.4f m "
              "(fp32 thread noise floor: %.2g m)", figures["scenes"], 100 * figures["agreement"],

@@ -16,13 +16,11 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from canonnav.runtime.sampler import DiffusionSchedule
+from canonnav.runtime.sampler import STEP_KEYS, DiffusionSchedule
 
 from .unet import ConditionalUnet1D
 
 __all__ = ["UnrolledSampler"]
-
-_KEYS = ("x0_from_xt", "x0_from_eps", "mean_x0", "mean_xt", "std")
 
 
 class UnrolledSampler(nn.Module):
@@ -34,7 +32,7 @@ class UnrolledSampler(nn.Module):
         steps = schedule.sampler
         self.register_buffer("timesteps", torch.tensor([s["timestep"] for s in steps], dtype=torch.int64),
                              persistent=False)
-        self.coefficients = [tuple(float(s[k]) for k in _KEYS) for s in steps]
+        self.coefficients = [tuple(float(s[k]) for k in STEP_KEYS) for s in steps]
         self.clip = float(schedule.clip_sample_range) if schedule.clip_sample else float("inf")
 
     def forward(self, f_cond: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:

@@ -197,9 +197,8 @@ class Manifest:
                 raise ValueError(f"{key} must be a {kind.__name__}, got {value!r}")
             return kind(value)
 
-        for key in ("trained",):
-            if not isinstance(d[key], bool):
-                raise ValueError(f"{key} must be true or false, got {d[key]!r}")
+        if not isinstance(d["trained"], bool):
+            raise ValueError(f"trained must be true or false, got {d['trained']!r}")
         return cls(
             name=str(d["name"]), config=str(d["config"]), trained=d["trained"], created=str(d.get("created", "")),
             canonical_camera=CanonicalCamera.from_manifest(d["canonical_camera"]),

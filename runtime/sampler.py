@@ -16,10 +16,11 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["DiffusionSampler", "DiffusionSchedule", "TrajectoryNormalization"]
+__all__ = ["STEP_KEYS", "DiffusionSampler", "DiffusionSchedule", "TrajectoryNormalization"]
 
 
-_STEP_KEYS = ("x0_from_xt", "x0_from_eps", "mean_x0", "mean_xt", "std")
+STEP_KEYS = ("x0_from_xt", "x0_from_eps", "mean_x0", "mean_xt", "std")
+"""The per-step coefficients of ``diffusion.sampler[j]``, in the order the update uses them."""
 
 
 @dataclass(frozen=True)
@@ -71,7 +72,7 @@ class DiffusionSchedule:
         prediction_type / variance_type: ``epsilon`` / ``fixed_small`` (the only ones the sampler implements).
         clip_sample, clip_sample_range: the x0 estimate is clipped to [-r, r] when set.
         betas, alphas_cumprod: (T,) each.
-        sampler: one dict per reverse step in execution order, keys ``timestep`` and ``_STEP_KEYS``.
+        sampler: one dict per reverse step in execution order, keys ``timestep`` and ``STEP_KEYS``.
     """
 
     num_train_timesteps: int
@@ -89,7 +90,7 @@ class DiffusionSchedule:
             raise ValueError(f"diffusion: the runtime samples epsilon / fixed_small models, got "
                              f"{self.prediction_type!r} / {self.variance_type!r}")
         for i, step in enumerate(self.sampler):
-            missing = [k for k in ("timestep", *_STEP_KEYS) if k not in step]
+            missing = [k for k in ("timestep", *STEP_KEYS) if k not in step]
             if missing:
                 raise ValueError(f"diffusion.sampler[{i}] lacks {missing}")
         if not self.sampler:
@@ -119,7 +120,7 @@ class DiffusionSampler:
     @classmethod
     def from_schedule(cls, schedule: DiffusionSchedule) -> DiffusionSampler:
         steps = schedule.sampler
-        coeffs = np.array([[s[k] for k in _STEP_KEYS] for s in steps], dtype=np.float32)
+        coeffs = np.array([[s[k] for k in STEP_KEYS] for s in steps], dtype=np.float32)
         timesteps = np.array([s["timestep"] for s in steps], dtype=np.int64)
         clip = float(schedule.clip_sample_range) if schedule.clip_sample else float("inf")
         return cls(timesteps=timesteps, coefficients=coeffs, clip=clip)

@@ -41,6 +41,38 @@ def tiny_export(tmp_path_factory):
     return reference, out
 
 
+BLOCK_TORCH = """
+import importlib.abc, sys
+
+class BlockTorch(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name == "torch" or name.startswith("torch."):
+            raise ImportError("torch is blocked in this test")
+        return None
+
+sys.meta_path.insert(0, BlockTorch())
+try:
+    import torch  # noqa: F401
+    raise SystemExit("torch import was not blocked")
+except ImportError:
+    pass
+"""
+
+
+@pytest.fixture(scope="session")
+def run_without_torch():
+    """``run(body, cwd=None)``: the dedented script ``body`` in a fresh Python where importing torch fails."""
+    import subprocess
+    import sys
+    import textwrap
+
+    def run(body: str, cwd=None) -> subprocess.CompletedProcess:
+        script = BLOCK_TORCH + textwrap.dedent(body)
+        return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=cwd)
+
+    return run
+
+
 @pytest.fixture(scope="session")
 def default_planner():
     from canonnav.runtime import Planner

@@ -2,28 +2,10 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-import textwrap
 
-
-def test_runtime_plans_without_torch():
-    script = textwrap.dedent(
-        """
-        import sys, importlib.abc, warnings
-
-        class BlockTorch(importlib.abc.MetaPathFinder):
-            def find_spec(self, name, path=None, target=None):
-                if name == "torch" or name.startswith("torch."):
-                    raise ImportError("torch is blocked in this test")
-                return None
-
-        sys.meta_path.insert(0, BlockTorch())
-        try:
-            import torch  # noqa: F401
-            raise SystemExit("torch import was not blocked")
-        except ImportError:
-            pass
+def test_runtime_plans_without_torch(run_without_torch):
+    result = run_without_torch("""
+        import warnings
         import numpy as np
         warnings.simplefilter("ignore")
         from canonnav.runtime import Camera, Planner
@@ -34,8 +16,6 @@ def test_runtime_plans_without_torch():
         heavy = [m for m in ("torch", "transformers", "peft", "onnx") if m in sys.modules]
         assert not heavy, heavy
         print("OK", plan.selected)
-        """
-    )
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+        """)
     assert result.returncode == 0, result.stderr
     assert result.stdout.startswith("OK")

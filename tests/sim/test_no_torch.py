@@ -3,38 +3,13 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-import textwrap
-
-BLOCK_TORCH = """
-import importlib.abc, sys
-
-class BlockTorch(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name == "torch" or name.startswith("torch."):
-            raise ImportError("torch is blocked in this test")
-        return None
-
-sys.meta_path.insert(0, BlockTorch())
-try:
-    import torch  # noqa: F401
-    raise SystemExit("torch import was not blocked")
-except ImportError:
-    pass
-"""
 
 SIM_MODULES = ("bench", "camera", "cli", "control", "expert", "generate", "layouts", "planners", "render", "report",
                "robot", "routes", "scene", "worlds")
 
 
-def _run(body: str, tmp_path) -> subprocess.CompletedProcess:
-    script = BLOCK_TORCH + textwrap.dedent(body)
-    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, cwd=tmp_path)
-
-
-def test_sim_and_dataset_modules_import_without_torch(tmp_path) -> None:
-    result = _run(f"""
+def test_sim_and_dataset_modules_import_without_torch(run_without_torch, tmp_path) -> None:
+    result = run_without_torch(f"""
         import importlib
         for name in {SIM_MODULES!r}:
             importlib.import_module("canonnav.sim." + name)
@@ -47,10 +22,10 @@ def test_sim_and_dataset_modules_import_without_torch(tmp_path) -> None:
     assert result.stdout.strip() == "OK"
 
 
-def test_sim_generate_writes_a_valid_dataset_without_torch(tmp_path) -> None:
+def test_sim_generate_writes_a_valid_dataset_without_torch(run_without_torch, tmp_path) -> None:
     """``canonnav sim generate`` through the front door, then the torch-free ``validate`` reads it back."""
     out = tmp_path / "data"
-    result = _run(f"""
+    result = run_without_torch(f"""
         from canonnav.cli import main
         rc = main(["sim", "generate", "--out", {str(out)!r}, "--worlds", "1", "--cameras-per-world", "1",
                    "--samples-per-camera", "2", "--resolution", "64x48", "--no-progress"])

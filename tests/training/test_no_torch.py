@@ -2,26 +2,10 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-import textwrap
 
-BLOCK_TORCH = """
-import importlib.abc, sys
-
-class BlockTorch(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name == "torch" or name.startswith("torch."):
-            raise ImportError("torch is blocked in this test")
-        return None
-
-sys.meta_path.insert(0, BlockTorch())
-"""
-
-
-def test_dataset_commands_run_without_torch(synthetic_dataset, tmp_path) -> None:
+def test_dataset_commands_run_without_torch(run_without_torch, synthetic_dataset, tmp_path) -> None:
     data = tmp_path / "data"
-    script = BLOCK_TORCH + textwrap.dedent(f"""
+    result = run_without_torch(f"""
         import shutil
         shutil.copytree({str(synthetic_dataset)!r}, {str(data)!r})
         from canonnav.training import evaluate, labels, labels_cli, picture, validate
@@ -37,7 +21,6 @@ def test_dataset_commands_run_without_torch(synthetic_dataset, tmp_path) -> None
         assert not heavy, heavy
         print("OK")
         """)
-    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     assert result.stdout.strip().endswith("OK")
     assert (tmp_path / "labels.png").is_file()
