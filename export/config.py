@@ -9,6 +9,7 @@ import math
 from dataclasses import asdict, dataclass, field, replace
 
 from canonnav.runtime.geometry import IN_FRONT_EPS
+from canonnav.runtime.sampler import REPRESENTATIONS, TrajectoryNormalization
 
 __all__ = ["BackboneConfig", "ModelConfig", "get_config", "CONFIG_NAMES"]
 
@@ -99,6 +100,17 @@ class ModelConfig:
     # refuses a dataset with lower cameras unless --allow-low-cameras (the shipped default was trained on
     # 0.3-1.0 m data: 3 % of its demonstrations had far waypoints clipped).
     min_camera_height_m: float = 0.4
+    # What the diffusion space holds (``runtime.sampler.REPRESENTATIONS``). "positions" (the waypoints; every
+    # model before 0.3) put the whole path's range, 13.2 height units, behind one unit of z: the denoiser's
+    # residual error at the last step (x0 error ~0.17 x eps error) moved single waypoints by ~1 m, and the
+    # candidates came out jagged (roughness 0.26 m vs the expert's 0.03 m). "increments" (waypoint minus the
+    # previous one, as NoMaD diffuses) puts one step's range behind a unit: the same error moves a waypoint
+    # ~20x less, and the path stays the cumulative sum of bounded steps.
+    trajectory_representation: str = "positions"
+    # Data-fitted diffusion normalization (``training.normalization.fit_normalization``, set by ``canonnav
+    # train``); None: the fixed defaults of ``normalization()``.
+    diffusion_center: tuple[float, float] | None = None
+    diffusion_scale: tuple[float, float] | None = None
     num_diffusion_steps: int = 10
     beta_schedule: str = "squaredcos_cap_v2"
     clip_sample_range: float = 1.0
@@ -121,6 +133,11 @@ class ModelConfig:
         for key, value in positive.items():
             if not value > 0:
                 raise ValueError(f"{key} must be positive, got {value!r}")
+        if self.trajectory_representation not in REPRESENTATIONS:
+            raise ValueError(f"trajectory_representation must be one of {REPRESENTATIONS}, "
+                             f"got {self.trajectory_representation!r}")
+        if (self.diffusion_center is None) != (self.diffusion_scale is None):
+            raise ValueError("diffusion_center and diffusion_scale are set together or not at all")
         stride = 2 ** (len(self.unet_channels) - 1)
         if self.num_waypoints % stride:
             raise ValueError(f"num_waypoints {self.num_waypoints} must be divisible by the U-Net stride {stride}")
@@ -135,6 +152,26 @@ class ModelConfig:
         """Height-normalized units (metres for a no-canonicalization model) per unit of diffusion space."""
         reach = self.num_waypoints * self.waypoint_spacing_m  # longest trajectory, metres
         return reach / self.min_camera_height_m if self.canonicalize else reach
+
+    def normalization(self) -> TrajectoryNormalization:
+        """The diffusion-space normalization the manifest records and training and the sampler use.
+
+        Without a data fit: positions, center 0, scale ``trajectory_scale`` per axis; increments, center 0,
+        scale one step's length (spacing / min height, or spacing metres without canonicalization). With a
+        fit, its center and scale; the lowest camera it covers is then the one whose straight-ahead step
+        fills the range (spacing / (center_x + clip * scale_x))."""
+        step = self.waypoint_spacing_m / (self.min_camera_height_m if self.canonicalize else 1.0)
+        if self.diffusion_scale is None:
+            scale = self.trajectory_scale if self.trajectory_representation == "positions" else step
+            return TrajectoryNormalization((0.0, 0.0), (scale, scale), self.min_camera_height_m,
+                                           self.trajectory_representation)
+        norm = TrajectoryNormalization(self.diffusion_center, self.diffusion_scale, 0.0,
+                                       self.trajectory_representation)
+        ahead = norm.forward_reach(self.clip_sample_range, self.num_waypoints) / self.num_waypoints
+        if self.trajectory_representation == "positions":
+            ahead = norm.forward_reach(self.clip_sample_range, 1) / self.num_waypoints
+        low = self.waypoint_spacing_m / ahead if self.canonicalize and ahead > 0 else 0.0
+        return replace(norm, min_camera_height_m=round(low, 4))
 
     @property
     def feature_grid(self) -> tuple[int, int]:

@@ -17,7 +17,6 @@ import onnx
 
 from canonnav.runtime.canonicalize import CanonicalCamera
 from canonnav.runtime.manifest import GraphEntry, ImageInput, Manifest, TensorSpec, sha256_file
-from canonnav.runtime.sampler import TrajectoryNormalization
 from canonnav.runtime.selection import SelectionParams
 
 from .config import ModelConfig
@@ -70,7 +69,6 @@ def _versions() -> dict[str, str]:
 def build_manifest(cfg: ModelConfig, specs: list[GraphSpec], out_dir: Path, *, name: str, trained: bool,
                    provenance: dict | None = None, quantization: dict | None = None) -> Manifest:
     """The typed manifest for graphs already written to ``out_dir``."""
-    scale = cfg.trajectory_scale
     return Manifest(
         name=name, config=cfg.name, trained=trained,
         created=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -81,7 +79,7 @@ def build_manifest(cfg: ModelConfig, specs: list[GraphSpec], out_dir: Path, *, n
         goal_components=("r / height_m", "atan2(y, x) rad"),
         num_waypoints=cfg.num_waypoints, num_candidates=cfg.num_candidates,
         waypoint_spacing_m=cfg.waypoint_spacing_m,
-        trajectory_normalization=TrajectoryNormalization((0.0, 0.0), (scale, scale), cfg.min_camera_height_m),
+        trajectory_normalization=cfg.normalization(),
         diffusion=diffusion_schedule(cfg.num_diffusion_steps, cfg.beta_schedule, cfg.clip_sample_range),
         traversability={"out_of_view_value": cfg.trav_out_of_view, "min_depth": cfg.trav_min_depth},
         selection=SelectionParams(cfg.rho_goal_m, cfg.rho_disp_m, cfg.phi_temp_rad, cfg.lambda_goal,

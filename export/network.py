@@ -22,7 +22,26 @@ from .backbone import Backbone
 from .config import ModelConfig
 from .unet import ConditionalUnet1D
 
-__all__ = ["CanonNav", "Encoder", "ScopeOfReachHead", "TraversabilityHead", "project_canonical"]
+__all__ = ["CanonNav", "Encoder", "ScopeOfReachHead", "TraversabilityHead", "from_diffusion", "project_canonical",
+           "to_diffusion"]
+
+
+def to_diffusion(tau: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
+    """Height-normalized waypoints (B, N, 2) -> diffusion space (B, N, 2), unclipped (the manifest's
+    ``trajectory_normalization``; numpy twin: ``runtime.sampler.TrajectoryNormalization``)."""
+    norm = cfg.normalization()
+    if norm.representation == "increments":
+        tau = torch.diff(tau, dim=-2, prepend=torch.zeros_like(tau[..., :1, :]))
+    center = torch.tensor(norm.center, dtype=tau.dtype, device=tau.device)
+    return (tau - center) / torch.tensor(norm.scale, dtype=tau.dtype, device=tau.device)
+
+
+def from_diffusion(z: torch.Tensor, cfg: ModelConfig) -> torch.Tensor:
+    """Diffusion space (B, N, 2) -> height-normalized waypoints (B, N, 2): the inverse of ``to_diffusion``."""
+    norm = cfg.normalization()
+    v = z * torch.tensor(norm.scale, dtype=z.dtype, device=z.device) + torch.tensor(norm.center, dtype=z.dtype,
+                                                                                    device=z.device)
+    return torch.cumsum(v, dim=-2) if norm.representation == "increments" else v
 
 
 class Encoder(nn.Module):

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from .network import CanonNav
+from .network import CanonNav, from_diffusion
 from .schedule import ddpm_schedule, sampler_coefficients
 
 __all__ = ["TorchPlan", "torch_plan"]
@@ -59,7 +59,7 @@ def torch_plan(net: CanonNav, canonical_image: np.ndarray, goal_tilde: np.ndarra
             x = x + s["std"] * z[j + 1]
     t3 = time.perf_counter()
     times["denoise_all"] = (t3 - t2) * 1e3
-    waypoints = x * cfg.trajectory_scale  # center 0, scale = trajectory_scale (see manifest)
+    waypoints = from_diffusion(x, cfg)  # the manifest's trajectory_normalization
     q = net.traversability(waypoints, f_image)
     times["traversability"] = (time.perf_counter() - t3) * 1e3
     times["total"] = (time.perf_counter() - t0) * 1e3

@@ -203,14 +203,14 @@ class Planner:
         """Why this camera is outside the model's range, or None.
 
         Height-normalized waypoints live in a fixed diffusion range (manifest ``trajectory_normalization``):
-        below ``min_camera_height_m`` the farthest representable waypoint, clip * scale * height, is nearer
+        below ``min_camera_height_m`` the farthest representable waypoint straight ahead is nearer
         than the model's N * spacing, so long trajectories come out shortened (never silently: plan() warns).
         """
-        reach = float(np.min(self.sampler.clip * np.asarray(self.normalization.scale))) * camera.height_m
+        reach = self.normalization.forward_reach(self.sampler.clip, self.num_waypoints) * camera.height_m
         if not self.canonicalizes or camera.height_m >= self.min_camera_height_m or not np.isfinite(reach):
             return None
         return (f"camera height_m {camera.height_m:g} is below the model's min_camera_height_m "
-                f"{self.min_camera_height_m:g}: waypoints beyond {reach:.2f} m per axis cannot be represented")
+                f"{self.min_camera_height_m:g}: waypoints beyond {reach:.2f} m ahead cannot be represented")
 
     def warmup(self) -> None:
         c = self.canonical

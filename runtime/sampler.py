@@ -16,28 +16,44 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["STEP_KEYS", "DiffusionSampler", "DiffusionSchedule", "TrajectoryNormalization"]
+__all__ = ["REPRESENTATIONS", "STEP_KEYS", "DiffusionSampler", "DiffusionSchedule", "TrajectoryNormalization"]
 
 
 STEP_KEYS = ("x0_from_xt", "x0_from_eps", "mean_x0", "mean_xt", "std")
 """The per-step coefficients of ``diffusion.sampler[j]``, in the order the update uses them."""
 
 
+REPRESENTATIONS = ("positions", "increments")
+"""What the diffusion space holds per waypoint: the height-normalized waypoint itself, or its step from the
+previous waypoint (the first from the robot), as NoMaD and the paper's "following prior work" diffuse."""
+
+
 @dataclass(frozen=True)
 class TrajectoryNormalization:
-    """z = (tau~ - center) / scale between height-normalized waypoints tau~ and diffusion space.
+    """z = (v - center) / scale between height-normalized waypoints tau~ and diffusion space.
+
+    ``positions``: v_i = tau~_i.  ``increments``: v_i = tau~_i - tau~_{i-1} (tau~_0 = the robot, 0), so
+    tau~ = cumsum(z * scale + center) over the waypoints. With increments the final step's error in z moves
+    each waypoint by about one step's scale (~0.4 height units) instead of the whole path's (~13), which is
+    what made position-space candidates jagged (see ``export.config.ModelConfig.trajectory_representation``).
 
     Args:
         center: (2,) offset in height-normalized units.
-        scale: (2,) per-axis scale; the diffusion range [-clip, clip] holds |tau~ - center| <= clip * scale.
+        scale: (2,) per-axis scale; the diffusion range [-clip, clip] holds |v - center| <= clip * scale.
         min_camera_height_m: cameras below this cannot reach N * spacing inside that range (0: no limit).
+        representation: one of ``REPRESENTATIONS``; manifests written before it was recorded are positions.
     """
 
     center: tuple[float, float]
     scale: tuple[float, float]
     min_camera_height_m: float = 0.0
+    representation: str = "positions"
 
-    DESCRIPTION = "z = (tau_tilde - center) / scale, tau_tilde = waypoints_m / height_m (height normalization)"
+    DESCRIPTION = {
+        "positions": "z = (tau_tilde - center) / scale, tau_tilde = waypoints_m / height_m (height normalization)",
+        "increments": "z_i = (tau_tilde_i - tau_tilde_{i-1} - center) / scale, tau_tilde_0 = 0, tau_tilde = "
+                      "waypoints_m / height_m (height normalization); tau_tilde = cumsum(z * scale + center)",
+    }
 
     def __post_init__(self) -> None:
         for name in ("center", "scale"):
@@ -47,19 +63,37 @@ class TrajectoryNormalization:
             object.__setattr__(self, name, value)
         if min(self.scale) <= 0.0:
             raise ValueError(f"trajectory_normalization.scale must be > 0, got {self.scale!r}")
+        if self.representation not in REPRESENTATIONS:
+            raise ValueError(f"trajectory_normalization.representation must be one of {REPRESENTATIONS}, "
+                             f"got {self.representation!r}")
         object.__setattr__(self, "min_camera_height_m", float(self.min_camera_height_m))
 
     @classmethod
     def from_manifest(cls, d: dict) -> TrajectoryNormalization:
-        return cls(tuple(d["center"]), tuple(d["scale"]), float(d.get("min_camera_height_m", 0.0)))
+        return cls(tuple(d["center"]), tuple(d["scale"]), float(d.get("min_camera_height_m", 0.0)),
+                   str(d.get("representation", "positions")))
 
     def to_manifest(self) -> dict:
-        return {"description": self.DESCRIPTION, "center": list(self.center), "scale": list(self.scale),
+        return {"description": self.DESCRIPTION[self.representation], "representation": self.representation,
+                "center": list(self.center), "scale": list(self.scale),
                 "min_camera_height_m": self.min_camera_height_m}
 
     def to_height_normalized(self, z: np.ndarray) -> np.ndarray:
-        """(..., 2) diffusion space -> (..., 2) tau~ (float32)."""
-        return z * np.asarray(self.scale, np.float32) + np.asarray(self.center, np.float32)
+        """(..., N, 2) diffusion space -> (..., N, 2) tau~ (float32)."""
+        v = np.asarray(z, np.float32) * np.asarray(self.scale, np.float32) + np.asarray(self.center, np.float32)
+        return np.cumsum(v, axis=-2, dtype=np.float32) if self.representation == "increments" else v
+
+    def from_height_normalized(self, tau: np.ndarray) -> np.ndarray:
+        """(..., N, 2) tau~ -> (..., N, 2) diffusion space (float32, unclipped): the inverse."""
+        tau = np.asarray(tau, np.float32)
+        if self.representation == "increments":
+            tau = np.diff(tau, axis=-2, prepend=np.zeros_like(tau[..., :1, :]))
+        return (tau - np.asarray(self.center, np.float32)) / np.asarray(self.scale, np.float32)
+
+    def forward_reach(self, clip: float, num_waypoints: int) -> float:
+        """Farthest straight-ahead waypoint the range [-clip, clip] represents, height-normalized."""
+        step = self.center[0] + clip * self.scale[0]
+        return num_waypoints * step if self.representation == "increments" else step
 
 
 @dataclass(frozen=True)

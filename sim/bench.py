@@ -30,7 +30,8 @@ from .routes import Subgoal, reference_paths, split_subgoals
 from .worlds import World, make_world
 
 __all__ = ["INTERVALS_M", "HEIGHTS_M", "BenchConfig", "SubgoalResult", "EpisodeFrame", "paper_cameras",
-           "quick_cameras", "preset_config", "setup", "run_benchmark", "run_route", "summarize", "sr_by"]
+           "quick_cameras", "wide_cameras", "preset_config", "setup", "run_benchmark", "run_route", "summarize",
+           "sr_by"]
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +44,17 @@ def paper_cameras(family: str) -> tuple[CameraConfig, ...]:
     """The paper's 18 configurations: hFoV 70 / 80 / 90 x pitch 0 / 10 / 20 x the family's two heights."""
     return tuple(CameraConfig(f, p, h) for f, p, h in itertools.product(PAPER_HFOV_DEG, PAPER_PITCH_DEG,
                                                                          HEIGHTS_M[family]))
+
+
+def wide_cameras(family: str) -> tuple[CameraConfig, ...]:
+    """The paper's 18 plus 8 cameras outside every training rig of the cross-platform split
+    (``sim.generate.TRAINING_RIGS``: hFoV 62-105 deg, pitch 4-22 deg, height 0.42-0.95 m): narrower (55) and
+    wider (110) lenses, level-up (-5) and steeper (30) pitch, lower (0.4 m) and taller (1.2 m) mounts, and
+    two corners that combine them."""
+    mid = round(sum(HEIGHTS_M[family]) / 2, 3)
+    extra = ((55.0, 10.0, mid), (110.0, 10.0, mid), (80.0, -5.0, mid), (80.0, 30.0, mid), (80.0, 10.0, 0.4),
+             (80.0, 10.0, 1.2), (55.0, 30.0, 0.4), (110.0, -5.0, 1.2))
+    return paper_cameras(family) + tuple(CameraConfig(*c) for c in extra)
 
 
 def quick_cameras(family: str) -> tuple[CameraConfig, ...]:
@@ -82,17 +94,18 @@ class BenchConfig:
 
 def preset_config(family: str, preset: str, cameras: tuple[CameraConfig, ...] | None = None,
                   seeds: int = 1, **overrides: Any) -> BenchConfig:
-    """``paper`` (18 cameras, 10 paths) or ``quick`` (2 cameras, one short path: seconds, a CI test)."""
+    """``paper`` (18 cameras, 10 paths), ``wide`` (those and 8 unseen cameras, ``wide_cameras``) or ``quick``
+    (2 cameras, one short path: seconds, a CI test)."""
     if family not in INTERVALS_M:
         raise ValueError(f"family must be one of {tuple(INTERVALS_M)}, got {family!r}")
-    if preset == "paper":
+    if preset in ("paper", "wide"):
         base = dict(routes=10, route_length_m=60.0 if family == "outdoor" else 48.0)
-        cams = paper_cameras(family)
+        cams = paper_cameras(family) if preset == "paper" else wide_cameras(family)
     elif preset == "quick":
         base = dict(routes=1, route_length_m=20.0 if family == "outdoor" else 12.0)
         cams = quick_cameras(family)
     else:
-        raise ValueError(f"configs must be 'paper' or 'quick', got {preset!r}")
+        raise ValueError(f"configs must be 'paper', 'wide' or 'quick', got {preset!r}")
     base.update(overrides)
     return BenchConfig(family=family, cameras=tuple(cameras) if cameras else cams, intervals_m=INTERVALS_M[family],
                        seeds=seeds, preset=preset, **base)

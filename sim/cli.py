@@ -21,6 +21,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from .presets import PRESETS
+
 __all__ = ["build_parser", "run", "main"]
 
 PROG = "canonnav sim"
@@ -57,7 +59,7 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     e.add_argument("--model", nargs="+", default=[None], help="model directories for --planner canonnav "
                    "(default: the embedded model); each becomes a row")
     e.add_argument("--family", nargs="+", choices=["outdoor", "indoor"], default=["outdoor"])
-    e.add_argument("--configs", choices=["paper", "quick"], default="quick",
+    e.add_argument("--configs", choices=["paper", "wide", "quick"], default="quick",
                    help="camera set and path count: paper (18 cameras, 10 paths) or quick (2 cameras, 1 path)")
     e.add_argument("--cameras", type=Path, default=None,
                    help="JSON list of {hfov_deg, pitch_deg, height_m} replacing the preset's cameras")
@@ -79,11 +81,14 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     r.add_argument("--json", type=Path, default=None, help="write the merged summary and results")
     g = sub.add_parser("generate", help="write a demonstration dataset (canonnav-dataset v1)")
     g.add_argument("--out", type=Path, required=True)
-    g.add_argument("--worlds", type=_positive, required=True, help="worlds per family")
-    g.add_argument("--cameras-per-world", type=_positive, required=True)
-    g.add_argument("--samples-per-camera", type=_positive, default=32)
-    g.add_argument("--family", nargs="+", choices=["outdoor", "indoor"], default=["outdoor"])
-    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                   help="a named recipe (cross-platform: 4 fixed training rigs x 12 worlds x 2 families); "
+                        "the flags below override its counts")
+    g.add_argument("--worlds", type=_positive, default=None, help="worlds per family (required without --preset)")
+    g.add_argument("--cameras-per-world", type=_positive, default=None, help="(required without --preset)")
+    g.add_argument("--samples-per-camera", type=_positive, default=None, help="default 32")
+    g.add_argument("--family", nargs="+", choices=["outdoor", "indoor"], default=None, help="default outdoor")
+    g.add_argument("--seed", type=int, default=None, help="default 0")
     g.add_argument("--resolution", type=_resolution, default=(320, 240))
     g.add_argument("--hfov-range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                    help="horizontal FoV range of the drawn cameras, degrees (default 60 110)")
@@ -219,16 +224,26 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from .generate import CameraRanges, GenerateConfig, generate_dataset
+    from .generate import CameraRanges, GenerateConfig, generate_dataset, preset
 
     flags = {"hfov_deg": args.hfov_range, "pitch_deg": args.pitch_range, "height_m": args.height_range}
     try:
         ranges = CameraRanges(**{k: tuple(v) for k, v in flags.items() if v is not None})
     except ValueError as exc:
         raise CliError(str(exc)) from None
-    cfg = GenerateConfig(families=tuple(args.family), worlds=args.worlds, cameras_per_world=args.cameras_per_world,
-                         samples_per_camera=args.samples_per_camera, seed=args.seed, resolution=args.resolution,
-                         ranges=ranges)
+    given = {"families": tuple(args.family) if args.family else None, "worlds": args.worlds,
+             "cameras_per_world": args.cameras_per_world, "samples_per_camera": args.samples_per_camera,
+             "seed": args.seed}
+    given = {k: v for k, v in given.items() if v is not None}
+    if args.preset is not None:
+        if any(v is not None for v in flags.values()):
+            raise CliError(f"--preset {args.preset} fixes its cameras; drop --hfov-range/--pitch-range/--height-range")
+        cfg = preset(args.preset, resolution=args.resolution, **given)
+    else:
+        missing = [f"--{k.replace('_', '-')}" for k in ("worlds", "cameras_per_world") if k not in given]
+        if missing:
+            raise CliError(f"{' and '.join(missing)} required (or --preset NAME)")
+        cfg = GenerateConfig(resolution=args.resolution, ranges=ranges, **given)
     try:
         info = generate_dataset(cfg, args.out, workers=args.workers, progress=not args.no_progress,
                                 overwrite=args.overwrite)

@@ -24,12 +24,13 @@ from canonnav.dataset import Footprint, Sample, write_index, write_shard
 
 from .camera import CameraConfig
 from .expert import Expert, ExpertConfig, GoalField, polyline_length, resample_polyline
+from .presets import PRESETS, TRAINING_RIGS
 from .robot import to_robot_frame
 from .routes import heading_at
 from .worlds import FAMILIES, make_world
 
-__all__ = ["MIN_CAMERA_HEIGHT_M", "CameraRanges", "GenerateConfig", "world_seed", "generate_world",
-           "generate_dataset"]
+__all__ = ["MIN_CAMERA_HEIGHT_M", "PRESETS", "TRAINING_RIGS", "CameraRanges", "GenerateConfig", "world_seed",
+           "generate_world", "generate_dataset", "preset"]
 
 log = logging.getLogger(__name__)
 
@@ -73,6 +74,9 @@ class GenerateConfig:
     seed: int = 0
     resolution: tuple[int, int] = (320, 240)
     ranges: CameraRanges = CameraRanges()
+    # Fixed platforms instead of drawn cameras: camera k of every world is rigs[k % len(rigs)].
+    rigs: tuple[CameraConfig, ...] = ()
+    preset: str | None = None  # the named recipe this config came from (``PRESETS``), for the record
     goal_range_m: tuple[float, float] = (2.0, 20.0)  # expert path length to the goal
     heading_noise_deg: float = 15.0
     goals_per_world: int = 8
@@ -85,6 +89,13 @@ class GenerateConfig:
         for name in ("worlds", "cameras_per_world", "samples_per_camera", "goals_per_world"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+
+
+def preset(name: str, **overrides: Any) -> GenerateConfig:
+    """The ``GenerateConfig`` of preset ``name`` with field overrides (e.g. ``worlds=2`` for a small copy)."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {tuple(PRESETS)}")
+    return GenerateConfig(**{**PRESETS[name], **overrides, "preset": name})
 
 
 def world_seed(seed: int, family: str, index: int) -> int:
@@ -126,7 +137,7 @@ def generate_world(cfg: GenerateConfig, family: str, index: int, out: Path, prog
     shards, count = [], 0
     with WorldRenderer(world, *cfg.resolution) as renderer:
         for k in range(cfg.cameras_per_world):
-            mount = cfg.ranges.draw(rng)
+            mount = cfg.rigs[k % len(cfg.rigs)] if cfg.rigs else cfg.ranges.draw(rng)
             cam = mount.camera(*cfg.resolution)
             samples = []
             for _ in range(cfg.samples_per_camera * 20):

@@ -63,6 +63,13 @@ class Extent:
         hx, wy = self.shape
         return i, j, (i >= 0) & (i < hx) & (j >= 0) & (j < wy)
 
+    def centre_of(self, xy: np.ndarray) -> np.ndarray:
+        """Centre (..., 2) metres of the cell holding each point (..., 2), on or off the grid."""
+        r = self.resolution_m
+        i = np.floor((xy[..., 0] - self.x_min) / r)
+        j = np.floor((xy[..., 1] - self.y_min) / r)
+        return np.stack([self.x_min + (i + 0.5) * r, self.y_min + (j + 0.5) * r], axis=-1)
+
     def union(self, other: Extent) -> Extent:
         return Extent(min(self.x_min, other.x_min), max(self.x_max, other.x_max),
                       min(self.y_min, other.y_min), max(self.y_max, other.y_max), self.resolution_m)

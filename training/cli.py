@@ -44,6 +44,11 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--allow-low-cameras", action="store_true",
                    help="train although some cameras sit below --min-camera-height (their far waypoints are clipped; "
                         "the counts are logged and kept in RUN/config.json)")
+    p.add_argument("--trajectory-representation", choices=("increments", "positions"), default="increments",
+                   help="what the diffusion space holds per waypoint: its step from the previous one (default; "
+                        "clean candidates) or the waypoint itself (models before 0.3)")
+    p.add_argument("--fixed-diffusion-scale", action="store_true",
+                   help="keep the config's fixed normalization instead of fitting center/scale to the data")
     p.add_argument("--diffusion-draws", type=int, default=1, metavar="R",
                    help="(k, noise) draws per image for the denoiser terms (default 1; 8 trains the denoiser "
                         "~8x faster per step on CPU, where the encoder dominates the step time)")
@@ -70,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
     overrides: dict = {"canonicalize": "canonicalization" not in ablate}
     if args.waypoint_spacing is not None:
         overrides["waypoint_spacing_m"] = args.waypoint_spacing
+    overrides["trajectory_representation"] = args.trajectory_representation
     if args.min_camera_height is not None:
         overrides["min_camera_height_m"] = args.min_camera_height
     cfg = get_config(args.config, **overrides)
@@ -81,6 +87,7 @@ def run(args: argparse.Namespace) -> int:
         backbone=args.backbone, backbone_weights=str(args.backbone_weights) if args.backbone_weights else None,
         num_workers=args.workers, seed=args.seed, max_steps=args.max_steps, max_minutes=args.max_minutes,
         log_every=args.log_every, allow_low_cameras=args.allow_low_cameras,
+        fit_normalization=not args.fixed_diffusion_scale,
         checkpoint_every=args.checkpoint_every, objective=objective, data=DataConfig(augment=not args.no_augment),
     )
     last = train(args.data, args.out, cfg, tc)

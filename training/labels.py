@@ -38,7 +38,7 @@ from canonnav.dataset import DatasetIndex, Footprint, Sample, Shard, camera_from
 from canonnav.runtime.manifest import sha256_file
 
 from .bev_labels import UNKNOWN, Extent, bev_collision_map, crop, signed_distance
-from .sor_labels import in_blind_region, resample_path, sor_target
+from .sor_labels import blind_poses, resample_path, sor_target
 
 __all__ = ["LABELS_VERSION", "LabelConfig", "Labels", "label_sample", "label_shard", "load_labels",
            "labels_are_current"]
@@ -105,7 +105,7 @@ def label_sample(sample: Sample, footprint: Footprint, config: LabelConfig) -> d
     sdf_work = signed_distance(coll_work, config.resolution_m, config.sdf_no_obstacle_m)
     poses, headings = resample_path(sample.trajectory, config.resample_m)
     sor = sor_target(poses, headings, coll_full, full, footprint, config.collision_fraction,
-                     in_blind_region(poses, camera))
+                     blind_poses(poses, camera, full))
     return {"coll": crop(coll_work, work, crop_ext, UNKNOWN),
             "sdf": crop(sdf_work, work, crop_ext, config.sdf_no_obstacle_m).astype(np.float16),
             "sor_target": sor.target.astype(np.float32), "sor_index": np.int32(sor.index),

@@ -3,11 +3,12 @@
     L = l_diff L_diff + (l_coll L_coll + l_trav L_trav) + (l_pred L_pred + l_neg L_neg + l_cons L_cons)
         + l_smooth L_smooth
 
-Spaces. The denoiser works in diffusion space z = tau~ / trajectory_scale (centre 0, see the manifest);
-``denoised_estimate`` returns z0_hat. L_smooth reads z0_hat itself (diffusion units, a choice the paper
-leaves open: on tau~, up to ~35 units, it outweighed L_diff 12:1 at initialization). The caller multiplies
-z0_hat by ``cfg.trajectory_scale`` to get the height-normalized tau0_hat that L_cons and the traversability
-head read, and that by the camera height h (and ``bev.inverse_augment``) to get the metric label-frame
+Spaces. The denoiser works in diffusion space z (the manifest's ``trajectory_normalization``: per-waypoint
+positions or increments, centred and scaled; ``export.network.to_diffusion`` / ``from_diffusion``);
+``denoised_estimate`` returns z0_hat and the caller maps it to the height-normalized tau0_hat that L_cons
+and the traversability head read. L_smooth reads tau0_hat / ``cfg.trajectory_scale`` (a choice the paper
+leaves open: on tau~, up to ~35 units, it outweighed L_diff 12:1 at initialization). tau0_hat times the
+camera height h (and ``bev.inverse_augment``) gives the metric label-frame
 points that L_coll samples the SDF at. The SoR head predicts height-normalized (mu~, sigma~); L_pred uses
 them directly, L_neg wants h mu~, h sigma~.
 
@@ -203,8 +204,8 @@ def sor_consistency_loss(
 def smoothness_loss(waypoints: torch.Tensor) -> torch.Tensor:
     """L_smooth: mean over batch and i of ||p_{i+1} - 2 p_i + p_{i-1}||^2, with p_0 = 0 (the robot).
 
-    waypoints (B, N, 2) in any units with the robot at 0; ``Objective`` passes the diffusion-space estimate
-    z0_hat = tau0_hat / trajectory_scale (see the module docstring). Zero for a straight constant-speed path
+    waypoints (B, N, 2) in any units with the robot at 0; ``Objective`` passes tau0_hat / trajectory_scale
+    (see the module docstring). Zero for a straight constant-speed path
     from the origin.
     """
     p = torch.cat([torch.zeros_like(waypoints[:, :1]), waypoints], dim=1)  # (B, N + 1, 2)

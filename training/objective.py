@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import nn
 
-from canonnav.export.network import CanonNav, project_canonical
+from canonnav.export.network import CanonNav, from_diffusion, project_canonical, to_diffusion
 from canonnav.export.schedule import ddpm_schedule
 
 from . import losses as L
@@ -78,8 +78,7 @@ class Objective(nn.Module):
         b = len(rep)
         abar = self.alphas_cumprod
         # --- diffusion (L_diff) and the denoised estimate (Eq. 6), R draws per image ---
-        x0 = (batch["waypoints"][rep] / mcfg.trajectory_scale).clamp(-mcfg.clip_sample_range,
-                                                                      mcfg.clip_sample_range)
+        x0 = to_diffusion(batch["waypoints"][rep], mcfg).clamp(-mcfg.clip_sample_range, mcfg.clip_sample_range)
         k = torch.randint(0, len(abar), (b,), generator=generator, device=x0.device)
         eps = torch.randn(x0.shape, generator=generator, device=x0.device)
         a = abar[k][:, None, None]
@@ -88,7 +87,7 @@ class Objective(nn.Module):
         # Eq. 6, clipped to the sample range as the sampler does at inference: at k = T-1 the squared-cosine
         # schedule has abar ~ 2e-5, so the raw estimate amplifies the noise-prediction error ~200x.
         x0_hat = L.denoised_estimate(x_k, eps_pred, abar, k).clamp(-mcfg.clip_sample_range, mcfg.clip_sample_range)
-        p_hat = x0_hat * mcfg.trajectory_scale  # (B, N, 2) height-normalized
+        p_hat = from_diffusion(x0_hat, mcfg)  # (B, N, 2) height-normalized
         terms = {"diff": L.diffusion_loss(eps_pred, eps)}
         # The estimate-based terms skip steps where the estimate is essentially noise (abar_k < min_abar: only
         # k = T-1 of the squared-cosine schedule, abar ~ 2e-5, whose estimate amplifies errors ~200x).
@@ -112,9 +111,10 @@ class Objective(nn.Module):
                 targets = L.traversability_targets(sdf_wp, unknown, in_view, emb.d_robot, mcfg.trav_out_of_view)
             q = net.traversability(p_use.detach(), f_image[img_use].detach())  # stop-gradient: trains the head only
             terms["trav"] = L.traversability_loss(q, targets)
-            # L_smooth on the diffusion-space estimate (tau~ / scale). The paper leaves its units open; taken on
-            # tau~ (up to ~35 units) at lambda 0.05 it outweighed L_diff 12:1 at init and drove L_diff up.
-            terms["smooth"] = L.smoothness_loss(x0_hat[use])
+            # L_smooth on tau~ / trajectory_scale, the positions' diffusion units whatever the representation
+            # (the paper leaves its units open; taken on tau~, up to ~35 units, at lambda 0.05 it outweighed
+            # L_diff 12:1 at init and drove L_diff up).
+            terms["smooth"] = L.smoothness_loss(p_use / mcfg.trajectory_scale)
         # --- local progress: Scope-of-Reach ---
         mu, sigma = net.sor_head(f_cond)
         terms["pred"] = L.sor_prediction_loss(mu, sigma, batch["sor_target"])

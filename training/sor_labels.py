@@ -15,7 +15,7 @@ from canonnav.runtime.canonicalize import BEHIND_EPS
 from .bev_labels import OCCUPIED, UNKNOWN, Extent, ground_in_camera
 
 __all__ = ["SOR_END", "SOR_COLLISION", "SOR_OUT_OF_VIEW", "SoR", "resample_path", "footprint_fraction",
-           "in_blind_region", "sor_target"]
+           "in_blind_region", "blind_poses", "sor_target"]
 
 SOR_END, SOR_COLLISION, SOR_OUT_OF_VIEW = 0, 1, 2
 
@@ -72,6 +72,15 @@ def in_blind_region(points: np.ndarray, camera: Camera) -> np.ndarray:
     return front & within & (yn > np.interp(xn, edge[:, 0], edge[:, 1]))
 
 
+def blind_poses(poses: np.ndarray, camera: Camera, extent: Extent) -> np.ndarray:
+    """``in_blind_region`` (K,) of poses (K, 2), tested where ``sor_target``'s view test looks: at the centre
+    of each pose's BEV cell (the collision map sees a cell through the nearest pixel of its centre).
+
+    Testing the exact point instead left a pose just inside the image's bottom edge whose cell centre falls
+    just below it neither blind nor seen: labelled out of view, its SoR target collapsed onto the robot."""
+    return in_blind_region(extent.centre_of(np.asarray(poses, np.float64).reshape(-1, 2)), camera)
+
+
 class SoR(NamedTuple):
     target: np.ndarray  # (2,) metres
     index: int  # index among the resampled poses, -1 = robot origin
@@ -86,7 +95,8 @@ def sor_target(poses: np.ndarray, headings: np.ndarray, coll: np.ndarray, extent
     first) or leaves the view (its own cell unknown or off the map). The target is the last pose before
     it, the robot origin (index -1) when the first pose fails, the final pose when none fails. Leading
     poses flagged in ``blind`` (K,) bool, the near-field blind region the robot drives through before the
-    ground becomes visible, are excluded from the view test (S1.2), not treated as leaving the view."""
+    ground becomes visible, are excluded from the view test (S1.2), not treated as leaving the view. Compute
+    ``blind`` with ``blind_poses`` so both tests judge the same point (the pose's cell centre)."""
     if not len(poses):
         return SoR(np.zeros(2), -1, SOR_END)
     collides = footprint_fraction(poses, headings, coll, extent, footprint) >= collision_fraction - 1e-9

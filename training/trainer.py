@@ -12,7 +12,7 @@ import json
 import logging
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -29,9 +29,10 @@ from .checkpoint import latest_checkpoint, load_weights, save_checkpoint
 from .data import DataConfig, TrainingDataset
 from .ema import EMA
 from .labels import load_labels
+from .normalization import fit_normalization
 from .objective import Objective, ObjectiveConfig
 
-__all__ = ["TrainConfig", "camera_height_report", "train"]
+__all__ = ["TrainConfig", "camera_height_report", "fit_to_dataset", "train"]
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +59,9 @@ class TrainConfig:
     checkpoint_every: int = 0  # steps; 0 = at the end of each epoch
     # Train although some cameras sit below the model's min_camera_height_m (see ``camera_height_report``).
     allow_low_cameras: bool = False
+    # Fit the diffusion normalization to the training set (``normalization.fit_normalization``) unless the
+    # model config already carries one; False keeps the config's fixed defaults.
+    fit_normalization: bool = True
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     data: DataConfig = field(default_factory=DataConfig)
 
@@ -95,30 +99,40 @@ def _optimizer(net: CanonNav, tc: TrainConfig) -> torch.optim.AdamW:
 
 
 def camera_height_report(dataset: TrainingDataset, cfg: ModelConfig, allow: bool = False) -> dict[str, Any]:
-    """Samples whose camera sits below ``cfg.min_camera_height_m``; refuses them unless ``allow``.
+    """Samples whose camera sits below the normalization's ``min_camera_height_m``; refuses them unless ``allow``.
 
-    Below that height the diffusion range (clip * trajectory_scale, height-normalized) holds less than
-    N * spacing metres: training clips those samples' far waypoints and the exported model raises a
+    Below that height the diffusion range (``cfg.normalization()``, height-normalized) cannot hold a straight
+    path of N * spacing metres: training clips those samples' far waypoints and the exported model raises a
     ``CameraRangeWarning`` on such cameras. Without ``allow`` a ValueError names the counts and the ways out;
     with it they are logged as a warning. The returned counts go into the run's config.json.
     """
     if not cfg.canonicalize:  # metric targets: the range does not depend on the camera height
         return {"min_camera_height_m": None, "below": 0, "clipped": 0}
-    low = np.flatnonzero(dataset.heights < cfg.min_camera_height_m)
-    reach = cfg.clip_sample_range * cfg.trajectory_scale  # height-normalized, per axis
-    clipped = sum(int(np.abs(dataset.expert_waypoints(i)).max() / dataset.heights[i] > reach) for i in low)
-    report = {"min_camera_height_m": cfg.min_camera_height_m, "below": len(low), "clipped": clipped,
+    norm = cfg.normalization()
+    h_min = norm.min_camera_height_m
+    low = np.flatnonzero(dataset.heights < h_min)
+    clipped = sum(int(np.abs(norm.from_height_normalized(dataset.expert_waypoints(i) / dataset.heights[i])).max()
+                      > cfg.clip_sample_range) for i in low)
+    report = {"min_camera_height_m": h_min, "below": len(low), "clipped": clipped,
               "lowest_m": float(dataset.heights.min()) if len(dataset) else None}
     if len(low):
         shards = len({dataset.items[i][0] for i in low})
-        why = (f"{len(low)} of {len(dataset)} samples ({shards} shard(s)) have cameras below --min-camera-height "
-               f"{cfg.min_camera_height_m:g} m (lowest {report['lowest_m']:g} m); {clipped} of them have waypoints "
+        why = (f"{len(low)} of {len(dataset)} samples ({shards} shard(s)) have cameras below the diffusion range's "
+               f"min_camera_height_m {h_min:g} m (lowest {report['lowest_m']:g} m); {clipped} of them have waypoints "
                f"beyond the diffusion range, which training clips, and the model will warn on such cameras")
         if not allow:
             raise ValueError(f"{why}. Pass --min-camera-height {report['lowest_m']:g} (or lower), drop those "
                              "shards, or pass --allow-low-cameras to train on them anyway")
         log.warning("%s (--allow-low-cameras)", why)
     return report
+
+
+def fit_to_dataset(dataset: TrainingDataset, cfg: ModelConfig, tc: TrainConfig) -> ModelConfig:
+    """``cfg`` with the diffusion normalization fitted to the dataset's expert waypoints (all samples)."""
+    waypoints = np.stack([dataset.expert_waypoints(i) for i in range(len(dataset))])
+    scales = dataset.heights if cfg.canonicalize else np.ones(len(dataset))
+    yaw = tc.data.max_yaw_deg if tc.data.augment and cfg.canonicalize else 0.0
+    return fit_normalization(waypoints, scales, cfg, max_yaw_deg=yaw)
 
 
 def _grid(dataset: TrainingDataset) -> BevGrid:
@@ -150,6 +164,13 @@ def train(data_root: str | Path, run: str | Path, cfg: ModelConfig, tc: TrainCon
     rank, world = _distributed()
     run = Path(run)
     dataset = TrainingDataset(data_root, cfg, tc.data, seed=tc.seed)
+    saved = run / "config.json"
+    if saved.is_file():  # resume with the normalization the run started with, whatever the data says now
+        before = ModelConfig.from_dict(json.loads(saved.read_text())["model"])
+        cfg = replace(cfg, diffusion_center=before.diffusion_center, diffusion_scale=before.diffusion_scale)
+    elif tc.fit_normalization and cfg.diffusion_scale is None:
+        cfg = fit_to_dataset(dataset, cfg, tc)
+    log.info("diffusion normalization: %s", cfg.normalization().to_manifest())
     heights = camera_height_report(dataset, cfg, tc.allow_low_cameras)
     grid = _grid(dataset)
     net = _build(cfg, tc)

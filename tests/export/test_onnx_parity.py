@@ -125,3 +125,31 @@ def test_manifest_describes_graphs(tiny_export):
     assert len(manifest["diffusion"]["sampler"]) == net.cfg.num_diffusion_steps
     scale = manifest["trajectory_normalization"]["scale"][0]
     assert scale == pytest.approx(net.cfg.trajectory_scale)
+
+
+def test_whole_plan_parity_of_an_increments_model(tmp_path, example_image):
+    """A data-fitted increments normalization goes through the manifest into the runtime's sampler output
+    exactly as the torch reference maps it (cumulative sum of scaled steps)."""
+    from canonnav.export.config import get_config
+    from canonnav.export.model_dir import build_network, export_model_dir
+
+    cfg = get_config("tiny", trajectory_representation="increments", diffusion_center=(0.55, 0.0),
+                     diffusion_scale=(0.3, 0.5))
+    net = build_network(cfg, seed=2)
+    export_model_dir(net, tmp_path, name="test-increments", trained=False)
+    manifest = json.loads((tmp_path / "manifest.json").read_text())["trajectory_normalization"]
+    assert manifest["representation"] == "increments" and manifest["scale"] == [0.3, 0.5]
+    assert manifest["min_camera_height_m"] == pytest.approx(0.33 / 0.85, abs=1e-4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        planner = Planner.load(tmp_path, threads=2, warmup=False)
+    camera = Camera(520.0, 515.0, 318.0, 245.0, pitch_deg=12.0, height_m=0.55)
+    goal = np.array([6.0, 1.5])
+    noise = np.random.default_rng(7).standard_normal(
+        (planner.sampler.num_steps, planner.num_candidates, planner.num_waypoints, 2)).astype(np.float32)
+    plan = planner.plan(example_image, camera, goal, noise=noise)
+    ref = torch_plan(net, plan.canonical_image, goal_to_canonical(goal, camera.height_m), noise)
+    assert _max_err(plan.candidates / camera.height_m, ref.waypoints) <= 10 * TOL
+    assert _max_err(plan.traversability, ref.q) <= TOL
+    steps = np.diff(plan.candidates / camera.height_m, axis=1, prepend=0.0)
+    assert np.all(np.abs(steps - [0.55, 0.0]) <= np.array([0.3, 0.5]) + 1e-5)  # every step within the clip

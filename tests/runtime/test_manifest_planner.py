@@ -161,7 +161,10 @@ def test_manifest_round_trips_through_the_typed_model():
     """The one reader and the one writer agree: from_dict -> to_dict reproduces the shipped JSON."""
     raw = json.loads((default_model_dir() / "manifest.json").read_text())
     m = Manifest.from_dict(raw)
-    assert _without_descriptions(m.to_dict()) == _without_descriptions(raw)
+    written = _without_descriptions(m.to_dict())
+    if "representation" not in raw["trajectory_normalization"]:  # written before 0.3: positions, now explicit
+        assert written["trajectory_normalization"].pop("representation") == "positions"
+    assert written == _without_descriptions(raw)
     assert Manifest.from_dict(m.to_dict()) == m
     assert m.selection.rho_goal_m == raw["selection"]["rho_goal_m"]
     assert m.trajectory_normalization.scale == tuple(raw["trajectory_normalization"]["scale"])

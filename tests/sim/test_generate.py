@@ -97,3 +97,43 @@ def test_cli_refuses_a_bad_camera_range(tmp_path, capsys, flags, field) -> None:
     out = tmp_path / "bad"
     assert main(["generate", "--out", str(out), "--worlds", "1", "--cameras-per-world", "1", *flags]) == 2
     assert field in capsys.readouterr().err and not out.exists()
+
+
+def test_cross_platform_preset_renders_its_fixed_rigs_and_records_the_recipe(tmp_path) -> None:
+    from canonnav.sim.presets import PRESETS, TRAINING_RIGS
+
+    out = tmp_path / "xp"
+    assert main(["generate", "--preset", "cross-platform", "--out", str(out), "--worlds", "1",
+                 "--samples-per-camera", "1", "--family", "indoor", "--resolution", "64x48", "--no-progress"]) == 0
+    index = open_dataset(out)
+    recorded = index.info["generator"]["config"]
+    assert recorded["preset"] == "cross-platform" and recorded["seed"] == PRESETS["cross-platform"]["seed"]
+    assert recorded["rigs"] == [r.to_json() for r in TRAINING_RIGS.values()]
+    mounts = [json.loads(json.dumps(Shard(p).meta.get("camera"))) for p in index.shards]
+    assert sorted(map(json.dumps, mounts)) == sorted(json.dumps(r.to_json()) for r in TRAINING_RIGS.values())
+
+
+def test_preset_refuses_camera_ranges_and_plain_generation_needs_counts(tmp_path, capsys) -> None:
+    assert main(["generate", "--preset", "cross-platform", "--out", str(tmp_path / "a"),
+                 "--pitch-range", "0", "5"]) == 2
+    assert "fixes its cameras" in capsys.readouterr().err
+    assert main(["generate", "--out", str(tmp_path / "b"), "--worlds", "1"]) == 2
+    assert "--cameras-per-world required" in capsys.readouterr().err
+
+
+def test_training_rigs_are_not_benchmark_cameras_and_the_wide_grid_leaves_their_range() -> None:
+    from canonnav.sim.bench import paper_cameras, preset_config, wide_cameras
+    from canonnav.sim.presets import TRAINING_RIGS
+
+    rigs = list(TRAINING_RIGS.values())
+    for family in ("outdoor", "indoor"):
+        paper = paper_cameras(family)
+        assert not set(rigs) & set(paper)
+        wide = wide_cameras(family)
+        assert wide[:18] == paper and len(wide) == 26
+        extra = wide[18:]
+        for name in ("hfov_deg", "pitch_deg", "height_m"):
+            lo, hi = min(getattr(r, name) for r in rigs), max(getattr(r, name) for r in rigs)
+            values = [getattr(c, name) for c in extra]
+            assert min(values) < lo and max(values) > hi, name  # below and above every rig on each axis
+        assert preset_config(family, "wide").cameras == wide

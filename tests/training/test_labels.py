@@ -26,6 +26,7 @@ from canonnav.training.sor_labels import (
     SOR_COLLISION,
     SOR_END,
     SOR_OUT_OF_VIEW,
+    blind_poses,
     footprint_fraction,
     in_blind_region,
     resample_path,
@@ -301,6 +302,32 @@ def test_sor_blind_region_poses_are_excluded_but_a_first_failure_gives_the_origi
     blocked[:10] = 1  # x < 1 m occupied: the first pose collides
     sor = sor_target(poses, headings, blocked, FULL, DISC)
     assert sor.reason == SOR_COLLISION and sor.index == -1 and np.all(sor.target == 0)
+
+
+def test_sor_blind_and_view_tests_judge_the_same_point(scene):
+    """Regression: a first pose just past the image's bottom edge whose BEV cell centre lies just before it.
+
+    Bottom edge on the ground (hand-worked): v = H - 0.5 is atan((H - 0.5 - cy) / f) below the optical axis,
+    so x_edge = h / tan(pitch + that angle) = 0.6 / tan(15 deg + 30.96 deg) = 0.580 m."""
+    camera, _, coll = scene
+    x_edge = HEIGHT / math.tan(math.radians(PITCH) + math.atan((H - 0.5 - camera.cy) / F))
+    assert x_edge == pytest.approx(0.5803, abs=1e-3)
+    x_pose = x_edge + 0.004
+    centre = FULL.centre_of(np.array([[x_pose, 0.0]]))[0]
+    assert centre[0] < x_edge < x_pose  # the point is seen, its cell (seen through its centre) is not
+    poses, headings = resample_path(polyline((x_pose - 0.33, 0.0), (3.0, 0.0)), 0.33)
+    assert poses[0, 0] == pytest.approx(x_pose) and cell(coll, FULL, *poses[0]) == -1
+    old = sor_target(poses, headings, coll, FULL, DISC, 0.3, in_blind_region(poses, camera))
+    assert old.reason == SOR_OUT_OF_VIEW and old.index == -1  # the bug: the target collapsed onto the robot
+    assert blind_poses(poses, camera, FULL)[0] and not blind_poses(poses[3:], camera, FULL).any()
+    sor = sor_target(poses, headings, coll, FULL, DISC, 0.3, blind_poses(poses, camera, FULL))
+    assert sor.reason == SOR_END and sor.index == len(poses) - 1
+
+
+def test_extent_centre_of_cells():
+    ext = Extent(0.0, 1.0, -0.5, 0.5, 0.1)
+    np.testing.assert_allclose(ext.centre_of(np.array([[0.0, -0.5], [0.199, 0.04], [-0.01, 0.71]])),
+                               [[0.05, -0.45], [0.15, 0.05], [-0.05, 0.75]], atol=1e-12)
 
 
 SQUARE100 = Footprint("polygon", points=((-0.05, -0.45), (0.95, -0.45), (0.95, 0.55), (-0.05, 0.55)))

@@ -156,11 +156,12 @@ def test_cameras_below_the_min_height_are_refused_unless_allowed(labelled, tmp_p
     assert len(low) == 6 and clipped > 0
     run = tmp_path / "run"
     args = ["--data", str(labelled), "--out", str(run), "--config", "tiny", "--epochs", "1", "--batch-size", "6",
-            "--max-steps", "1", "--min-camera-height", "0.5"]
+            "--max-steps", "1", "--min-camera-height", "0.5", "--trajectory-representation", "positions",
+            "--fixed-diffusion-scale"]
     assert train_main(args) == 2
     err = capsys.readouterr().err
-    assert f"6 of 12 samples (1 shard(s)) have cameras below --min-camera-height 0.5 m (lowest 0.4 m); {clipped} " \
-           "of them" in err and "--allow-low-cameras" in err
+    assert f"6 of 12 samples (1 shard(s)) have cameras below the diffusion range's min_camera_height_m 0.5 m " \
+           f"(lowest 0.4 m); {clipped} of them" in err and "--allow-low-cameras" in err
     assert not run.exists()  # refused before anything was written
     assert train_main([*args, "--allow-low-cameras"]) == 0
     report = json.loads((run / "config.json").read_text())["data_summary"]["camera_heights"]
@@ -226,3 +227,19 @@ def test_dataset_items_are_the_planners_input(labelled, canonicalize):
     assert float(item["scale"]) == pytest.approx(scale)
     np.testing.assert_allclose(item["goal"].numpy(), goal_to_canonical(sample.goal, scale), rtol=1e-6)
     np.testing.assert_allclose(item["waypoints"].numpy() * scale, dataset.expert_waypoints(k), rtol=1e-5, atol=1e-6)
+
+
+def test_the_fitted_normalization_covers_every_camera_of_the_data(labelled, tmp_path):
+    """The default: increments with center / scale fitted to the data; no camera is below its range."""
+    run = tmp_path / "run"
+    args = ["--data", str(labelled), "--out", str(run), "--config", "tiny", "--epochs", "1", "--batch-size", "6",
+            "--max-steps", "1"]
+    assert train_main(args) == 0
+    saved = json.loads((run / "config.json").read_text())
+    model = saved["model"]
+    assert model["trajectory_representation"] == "increments" and model["diffusion_scale"] is not None
+    assert saved["data_summary"]["camera_heights"]["below"] == 0
+    assert saved["data_summary"]["camera_heights"]["min_camera_height_m"] <= 0.4  # the lowest camera
+    (run / "config.json").write_text(json.dumps({**saved, "model": {**model, "diffusion_scale": [0.5, 0.5]}}))
+    assert train_main([*args[:-1], "2"]) == 0  # resuming keeps the run's normalization, not a new fit
+    assert json.loads((run / "config.json").read_text())["model"]["diffusion_scale"] == [0.5, 0.5]
