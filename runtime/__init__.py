@@ -6,7 +6,7 @@ from .camera import Camera
 from .canonicalize import canonicalize
 from .errors import CliError, InputError, ModelError
 from .geometry import path_to_current_frame
-from .planner import CameraRangeWarning, Plan, Planner, UntrainedModelWarning
+from .planner import CameraRangeWarning, Plan, Planner, ProviderFallbackWarning, UntrainedModelWarning
 
 try:
     __version__ = metadata.version("canonnav-edge")  # the one version string: pyproject.toml
@@ -14,4 +14,4 @@ except metadata.PackageNotFoundError:  # a source tree that was never installed
     __version__ = "0+unknown"
 
 __all__ = ["Camera", "CameraRangeWarning", "CliError", "InputError", "ModelError", "Plan", "Planner",
-           "UntrainedModelWarning", "__version__", "canonicalize", "path_to_current_frame"]
+           "ProviderFallbackWarning", "UntrainedModelWarning", "__version__", "canonicalize", "path_to_current_frame"]

@@ -28,9 +28,18 @@ from .errors import InputError
 logger = logging.getLogger(__name__)
 
 MAX_ABS_PITCH_DEG = 80.0
+"""Pitches at or beyond this magnitude (degrees) are rejected: the level view degenerates."""
 MIN_HEIGHT_M = 0.01  # below this, height-normalized coordinates overflow float32
 MAX_HEIGHT_M = 20.0
-"""Pitches at or beyond this magnitude (degrees) are rejected: the level view degenerates."""
+MIN_FOCAL_PX, MAX_FOCAL_PX = 1.0, 1e6
+"""fx, fy bounds in pixels, with or without a known image size (the API schemas use the same numbers)."""
+MIN_FOV_DEG, MAX_FOV_DEG = 1.0, 179.0
+"""With a known image size, the field of view each focal length gives across the image, 2 atan(size / 2f),
+must lie within these: outside them the numbers are not a pinhole camera (e.g. fx 1e-3 or 1e308)."""
+MAX_PRINCIPAL_OFFSET = 0.25
+"""With a known image size, |cx - (W - 1) / 2| <= this x W (and the same for cy): the principal point of a real
+camera sits near the image centre, and one at the edge means intrinsics of another resolution (e.g. a
+640x480 calibration, cx 319.5, used on 320x240 frames)."""
 
 DIST_LENGTHS = (4, 5, 8, 12, 14)
 """Distortion vector lengths OpenCV accepts."""
@@ -65,6 +74,19 @@ def _as_image_size(image_size: object) -> tuple[int, int] | None:
     return int(width), int(height)
 
 
+def _check_fits_image(values: dict[str, float], image_size: tuple[int, int]) -> None:
+    """The intrinsics describe an image of ``image_size``: field of view and principal point (InputError)."""
+    for f, c, size, axis in (("fx", "cx", image_size[0], "width"), ("fy", "cy", image_size[1], "height")):
+        fov = math.degrees(2.0 * math.atan(size / (2.0 * values[f])))
+        if not MIN_FOV_DEG <= fov <= MAX_FOV_DEG:
+            raise InputError(f, f"{f} {values[f]!r} gives a field of view of {fov:.4g} deg across the image "
+                                f"{axis} {size}; a pinhole camera has {MIN_FOV_DEG:g}-{MAX_FOV_DEG:g} deg")
+        centre, limit = (size - 1) / 2.0, MAX_PRINCIPAL_OFFSET * size
+        if not abs(values[c] - centre) <= limit:
+            raise InputError(c, f"{c} must lie within {limit:g} px of the image centre {centre:g} (image {axis} "
+                                f"{size}), got {values[c]!r}: intrinsics of another resolution?")
+
+
 @dataclass(frozen=True)
 class Camera:
     """A calibrated front-facing source camera; frozen and hashable (used as a cache key)."""
@@ -85,8 +107,9 @@ class Camera:
     def __post_init__(self) -> None:
         values = {name: finite_float(name, getattr(self, name)) for name in ("fx", "fy", "cx", "cy")}
         for name in ("fx", "fy"):
-            if values[name] <= 0.0:
-                raise InputError(name, f"{name} must be > 0, got {getattr(self, name)!r}")
+            if not MIN_FOCAL_PX <= values[name] <= MAX_FOCAL_PX:
+                raise InputError(name, f"{name} must be in [{MIN_FOCAL_PX:g}, {MAX_FOCAL_PX:g}] pixels, "
+                                       f"got {getattr(self, name)!r}")
         values["height_m"] = finite_float("height_m", self.height_m)
         if not MIN_HEIGHT_M <= values["height_m"] <= MAX_HEIGHT_M:
             raise InputError("height_m", f"height_m must be in [{MIN_HEIGHT_M}, {MAX_HEIGHT_M}] m "
@@ -98,11 +121,7 @@ class Camera:
         dist = _as_dist(self.dist)
         image_size = _as_image_size(self.image_size)
         if image_size is not None:
-            width, height = image_size
-            if not 0.0 <= values["cx"] <= width:
-                raise InputError("cx", f"cx must lie inside the image [0, {width}], got {self.cx!r}")
-            if not 0.0 <= values["cy"] <= height:
-                raise InputError("cy", f"cy must lie inside the image [0, {height}], got {self.cy!r}")
+            _check_fits_image(values, image_size)
         for name, value in values.items():
             object.__setattr__(self, name, value)
         object.__setattr__(self, "dist", dist)

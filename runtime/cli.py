@@ -19,12 +19,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
-import cv2
 import numpy as np
 
 from .bench import enable_profiling, format_report, run_bench, system_info, write_profile
 from .camera import Camera
 from .errors import CliError, InputError
+from .imagefile import read_frame
 from .manifest import load_manifest
 from .planner import Planner
 from .viz import draw_plan, write_image
@@ -77,7 +77,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, default=None, help="model directory (default: the embedded model)")
     p.add_argument("--threads", type=at_least(1), default=None, help="onnxruntime intra-op threads")
     p.add_argument("--providers", nargs="+", default=None, metavar="P",
-                   help="onnxruntime execution providers in order (default CPUExecutionProvider)")
+                   help="onnxruntime execution providers in order of preference (default CPUExecutionProvider); "
+                        "those not available here are dropped with a warning")
+    p.add_argument("--strict-providers", action="store_true",
+                   help="refuse (exit 2) instead when a listed provider is not available")
     p.add_argument("--provider-options", type=_provider_options, default=None, metavar="JSON",
                    help="a JSON list, one object of onnxruntime provider options per provider (e.g. OpenVINO's "
                         "device_type and load_config; README 'Speed')")
@@ -136,10 +139,10 @@ def read_image(path: Path) -> np.ndarray:
     """``--image`` file -> (H, W, 3) uint8 RGB."""
     if not path.is_file():
         raise CliError(f"--image {path}: no such file")
-    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise CliError(f"--image {path}: OpenCV cannot read it as an image")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    try:
+        return read_frame(path)  # the service's decoder: EXIF orientation ignored, truncated files refused
+    except InputError as exc:
+        raise CliError(f"--image {exc}") from None
 
 
 def read_camera_file(path: Path) -> dict[str, Any]:
@@ -181,7 +184,8 @@ def load_planner(args: argparse.Namespace) -> Planner:
     """Planner.load of the ``_common`` flags, without its warm-up (an untrained model warns; the front door
     logs warnings)."""
     return Planner.load(args.model, providers=args.providers, threads=args.threads, warmup=False,
-                        provider_options=args.provider_options, sampler=args.sampler)
+                        provider_options=args.provider_options, sampler=args.sampler,
+                        strict_providers=args.strict_providers)
 
 
 def model_block(planner: Planner) -> dict[str, Any]:

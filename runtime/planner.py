@@ -34,6 +34,10 @@ class UntrainedModelWarning(UserWarning):
     """The loaded model's manifest says ``trained: false``: its plans are not meaningful."""
 
 
+class ProviderFallbackWarning(UserWarning):
+    """Some requested execution providers are not available here; the planner runs on the rest (not strict)."""
+
+
 class CameraRangeWarning(UserWarning):
     """The camera is mounted lower than the model's ``min_camera_height_m``: its trajectories are shortened."""
 
@@ -109,25 +113,34 @@ def check_session_io(sessions: dict[str, ort.InferenceSession], manifest: Manife
             raise ModelError(f"{entry.file}: graph inputs/outputs {got} differ from the manifest {want}")
 
 
-def _check_providers(providers: list[str] | None) -> list[str]:
+def _check_providers(providers: list[str] | None, strict: bool = True) -> tuple[list[str], list[str]]:
+    """(providers to use, requested ones unavailable here). Strict: any unavailable one is an InputError.
+    Not strict: they are dropped (the caller warns), and the CPU provider is used when none remains."""
     if providers is None:
-        return ["CPUExecutionProvider"]
+        return ["CPUExecutionProvider"], []
     available = ort.get_available_providers()
+    if isinstance(providers, str) or not providers or not all(isinstance(p, str) for p in providers):
+        raise InputError("providers", f"providers must be a non-empty list of provider names, got {providers!r}")
     unknown = [p for p in providers if p not in available]
-    if unknown or not providers:
+    if unknown and strict:
         raise InputError("providers", f"providers {providers!r}: not available here {unknown} (available: {available})")
-    return list(providers)
+    usable = [p for p in providers if p in available]
+    return (usable or ["CPUExecutionProvider"]), unknown
 
 
-def _check_provider_options(options: object, providers: list[str]) -> list[dict[str, Any]] | None:
-    """One dict of onnxruntime provider options per provider (e.g. OpenVINO's ``load_config``), or None."""
+def _check_provider_options(options: object, requested: list[str] | None, providers: list[str]
+                            ) -> list[dict[str, Any]] | None:
+    """One dict of onnxruntime provider options per requested provider (e.g. OpenVINO's ``load_config``,
+    TensorRT's ``trt_engine_cache_path``), or None; returned for the providers in use, in their order."""
     if options is None:
         return None
-    if not isinstance(options, list | tuple) or len(options) != len(providers) or not all(
+    names = requested if requested is not None else providers
+    if not isinstance(options, list | tuple) or len(options) != len(names) or not all(
             isinstance(o, dict) for o in options):
-        raise InputError("provider_options", f"provider_options must be a list of {len(providers)} dict(s), one per "
-                                             f"provider {providers}, got {options!r}")
-    return [{str(k): str(v) for k, v in o.items()} for o in options]
+        raise InputError("provider_options", f"provider_options must be a list of {len(names)} dict(s), one per "
+                                             f"provider {names}, got {options!r}")
+    by_name = {name: {str(k): str(v) for k, v in o.items()} for name, o in zip(names, options, strict=True)}
+    return [by_name.get(p, {}) for p in providers]
 
 
 def _sampler_mode(mode: object, manifest: Manifest) -> str:
@@ -143,10 +156,15 @@ class Planner:
     """ONNX CanonNav planner. Build with :meth:`load`, then call :meth:`plan`."""
 
     def __init__(self, manifest: Manifest, providers: list[str] | None = None, threads: int | None = None,
-                 provider_options: list[dict[str, Any]] | None = None, sampler: str = "auto") -> None:
+                 provider_options: list[dict[str, Any]] | None = None, sampler: str = "auto",
+                 strict_providers: bool = False) -> None:
         self.manifest = manifest
-        self.providers = _check_providers(providers)
-        self.provider_options = _check_provider_options(provider_options, self.providers)
+        self.providers, unavailable = _check_providers(providers, strict_providers)
+        self.provider_options = _check_provider_options(provider_options, providers, self.providers)
+        if unavailable:
+            warnings.warn(f"execution providers {unavailable} are not available here (available: "
+                          f"{ort.get_available_providers()}); planning on {self.providers}",
+                          ProviderFallbackWarning, stacklevel=3)
         self.threads = threads
         self.sampler_mode = _sampler_mode(sampler, manifest)
         self._recording: dict[str, list[dict[str, np.ndarray]]] | None = None
@@ -163,6 +181,15 @@ class Planner:
         self._sessions = {name: _session(manifest.graph_path(name), self.providers, threads, self.provider_options)
                           for name in manifest.graphs if name != unused}
         check_session_io(self._sessions, manifest)
+        in_use = next(iter(self._sessions.values())).get_providers()
+        if in_use != self.providers:  # onnxruntime dropped a provider it lists but could not start (no GPU, libs)
+            if strict_providers:
+                raise ModelError(f"onnxruntime could not start providers {self.providers}: running on {in_use}")
+            warnings.warn(f"onnxruntime could not start {[p for p in self.providers if p not in in_use]}; planning "
+                          f"on {in_use}", ProviderFallbackWarning, stacklevel=3)
+            keep = dict(zip(self.providers, self.provider_options or [], strict=False))
+            self.providers = list(in_use)
+            self.provider_options = [keep.get(p, {}) for p in in_use] if self.provider_options else None
         if not manifest.trained:
             warnings.warn(f"model {manifest.name!r} is untrained (manifest trained: false): its plans are not "
                           "meaningful", UntrainedModelWarning, stacklevel=3)
@@ -170,14 +197,20 @@ class Planner:
     @classmethod
     def load(cls, model_dir: str | Path | None = None, providers: list[str] | None = None,
              threads: int | None = None, warmup: bool = True, provider_options: list[dict[str, Any]] | None = None,
-             sampler: str = "auto") -> Planner:
-        """Load and verify a model directory (``None``: the embedded default), then run one warm-up plan."""
+             sampler: str = "auto", strict_providers: bool = False) -> Planner:
+        """Load and verify a model directory (``None``: the embedded default), then run one warm-up plan.
+
+        ``providers`` in order of preference; those not available here are dropped with a
+        ``ProviderFallbackWarning`` naming them (one configuration for a fleet of GPU and CPU machines;
+        ``planner.providers`` says what runs), or refused (InputError) with ``strict_providers``.
+        ``provider_options``: one dict per requested provider (e.g. TensorRT's ``trt_engine_cache_path``,
+        ``trt_fp16_enable``)."""
         if model_dir is None:
             from canonnav.models import default_model_dir
 
             model_dir = default_model_dir()
         planner = cls(load_manifest(model_dir), providers=providers, threads=threads,
-                      provider_options=provider_options, sampler=sampler)
+                      provider_options=provider_options, sampler=sampler, strict_providers=strict_providers)
         if warmup:
             planner.warmup()
         return planner

@@ -11,6 +11,7 @@ unavailable execution provider is one ``canonnav: error: ...`` line and status 2
 
 from __future__ import annotations
 
+import ipaddress
 import logging
 import signal
 import socket
@@ -23,14 +24,15 @@ from typing import TYPE_CHECKING
 
 from fastapi import FastAPI
 
-from canonnav.runtime import ModelError, Planner, UntrainedModelWarning, __version__
+from canonnav.runtime import ModelError, Planner, ProviderFallbackWarning, UntrainedModelWarning, __version__
 
 from . import navdp, routes
 from .apidocs import install_api_docs
 from .concurrency import PlanLimiter
 from .errors import install_error_handlers
 from .metrics import Metrics, MetricsMiddleware
-from .middleware import AuthMiddleware, BodyLimitMiddleware
+from .middleware import AuthMiddleware, BodyLimitMiddleware, TrustedHostMiddleware
+from .protocol import header_deadline_protocol
 from .service import Service
 from .settings import Settings
 
@@ -43,13 +45,20 @@ log = logging.getLogger(__name__)
 
 
 def load_planner(settings: Settings) -> Planner:
-    """Planner.load (verifies every sha256, warms up); an untrained model's warning becomes one log line."""
+    """Planner.load (verifies every sha256, warms up); an untrained model's or a provider fallback's warning
+    becomes one log line."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", UntrainedModelWarning)
+        warnings.simplefilter("always", ProviderFallbackWarning)
         planner = Planner.load(settings.model_dir, providers=settings.providers, threads=settings.threads,
-                               provider_options=settings.provider_options, sampler=settings.sampler)
+                               provider_options=settings.provider_options, sampler=settings.sampler,
+                               strict_providers=settings.strict_providers)
     for w in caught:
         log.warning("%s", w.message)
+    pinned = settings.expected_manifest_sha256
+    if pinned is not None and planner.manifest.sha256 != pinned:
+        raise ModelError(f"model {planner.manifest.name!r}: manifest sha256 {planner.manifest.sha256} is not the "
+                         f"pinned {pinned} (CANONNAV_EXPECTED_MANIFEST_SHA256)")
     return planner
 
 
@@ -93,12 +102,30 @@ def create_app(settings: Settings | None = None, planner: Planner | None = None)
     app.include_router(routes.router)
     app.include_router(navdp.router)
     install_api_docs(app)
-    # Added innermost first: metrics sees every response (401 and 413 included), auth runs before the body.
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes)
-    if settings.api_token is not None and settings.api_token.get_secret_value():
+    # Added innermost first: metrics sees every response (400, 401, 408 and 413 included); the host check and
+    # auth run before the body is read.
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes, timeout_s=settings.body_timeout_s)
+    if settings.api_token is not None:
         app.add_middleware(AuthMiddleware, token=settings.api_token.get_secret_value())
+    app.add_middleware(TrustedHostMiddleware, allowed=trusted_hosts(settings))
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
     return app
+
+
+def trusted_hosts(settings: Settings) -> list[str]:
+    """The allow-list of the trusted-host check: the setting plus the bind address when it names one host."""
+    hosts = list(settings.trusted_hosts)
+    if settings.host not in ("0.0.0.0", "::", "") and settings.host.lower() not in hosts:
+        hosts.append(settings.host.lower())
+    return hosts
+
+
+def is_loopback(host: str) -> bool:
+    """Whether a bind address only accepts connections from this machine."""
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return host.lower() == "localhost"
 
 
 def _uvicorn_server(config: uvicorn.Config) -> uvicorn.Server:
@@ -146,6 +173,9 @@ def serve(settings: Settings) -> int:
     returns the exit status. 2, after one ``canonnav: error: ...`` line: the address cannot be bound or the
     model cannot be loaded (the cheap check first, so a port in use does not wait for the warm-up)."""
     logging.getLogger("canonnav").setLevel(settings.log_level.upper())
+    if settings.api_token is None and not is_loopback(settings.host):
+        log.warning("serving %s without a token (CANONNAV_API_TOKEN unset): anyone who can reach this address "
+                    "can plan and change NavDP state", settings.host)
     try:
         sock = bind_socket(settings.host, settings.port)
     except OSError as exc:
@@ -166,8 +196,11 @@ def _run_uvicorn(app: FastAPI, sock: socket.socket) -> int:
     host, port = sock.getsockname()[:2]  # port 0: the one the system chose
     app.state.url = f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
     config = uvicorn.Config(app, host=settings.host, port=port, log_level=settings.log_level,
-                            access_log=settings.access_log, lifespan="on", timeout_graceful_shutdown=10)
+                            access_log=settings.access_log, lifespan="on", timeout_graceful_shutdown=10,
+                            http=header_deadline_protocol(settings.header_timeout_s),
+                            limit_concurrency=settings.max_connections, timeout_keep_alive=settings.keep_alive_s)
     server = _uvicorn_server(config)
+    app.state.uvicorn_server = server  # set should_exit to stop it from another thread (tests, embedding)
     try:
         server.run(sockets=[sock])
     except KeyboardInterrupt:  # a Ctrl-C before uvicorn took the signals over

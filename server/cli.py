@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     except ValidationError as exc:
         err = exc.errors()[0]
         name = ".".join(str(p) for p in err.get("loc", ())) or "settings"
-        raise CliError(f"setting {name} (CANONNAV_{name.upper()}): {err.get('msg')} "
-                       f"(got {err.get('input')!r})") from None
+        got = "" if name == "api_token" else f" (got {err.get('input')!r})"  # never echo a secret
+        raise CliError(f"setting {name} (CANONNAV_{name.upper()}): {err.get('msg')}{got}") from None
     logging.basicConfig(format="%(levelname)s %(name)s: %(message)s")  # a no-op under the canonnav front door
     return serve(settings)

@@ -24,7 +24,7 @@ __all__ = ["ERROR_RESPONSES", "ApiError", "ErrorResponse", "MediaTypeRoute", "er
 log = logging.getLogger(__name__)
 
 STATUS_CODES = {400: "bad_request", 401: "unauthorized", 404: "not_found", 405: "method_not_allowed",
-                409: "conflict", 413: "payload_too_large", 415: "unsupported_media_type",
+                408: "request_timeout", 409: "conflict", 413: "payload_too_large", 415: "unsupported_media_type",
                 422: "invalid_field", 503: "unavailable"}
 """Default ``error`` code per HTTP status (routes raise more specific ones)."""
 

@@ -8,9 +8,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 from fastapi import UploadFile
+
+from canonnav.runtime import InputError
+from canonnav.runtime.imagefile import decode_frame
 
 from .errors import ApiError
 
@@ -103,13 +105,15 @@ def decode_image(data: bytes, header: ImageHeader, max_pixels: int, field: str =
                  to_rgb: bool = True) -> np.ndarray:
     """Decode to (H, W, 3) uint8 after the pixel check; ``to_rgb``: OpenCV's BGR order swapped to RGB."""
     check_pixels(header, max_pixels, field)
-    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-    if bgr is None or bgr.ndim != 3 or bgr.shape[2] != 3:
-        raise _undecodable(field, f"OpenCV cannot decode this {header.format.upper()} file")
-    if bgr.shape[:2] != (header.height, header.width):
-        raise _undecodable(field, f"decoded size {bgr.shape[1]}x{bgr.shape[0]} differs from the header's "
+    try:
+        image = decode_frame(data, field, to_rgb=to_rgb)  # the CLI's decoder (EXIF orientation ignored)
+    except InputError:
+        raise _undecodable(field, f"OpenCV cannot decode this {header.format.upper()} file completely "
+                                  "(truncated or corrupt)") from None
+    if image.shape[:2] != (header.height, header.width):
+        raise _undecodable(field, f"decoded size {image.shape[1]}x{image.shape[0]} differs from the header's "
                            f"{header.width}x{header.height}")
-    return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) if to_rgb else bgr
+    return image
 
 
 def check_upload_type(upload: UploadFile, field: str) -> None:

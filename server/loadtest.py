@@ -38,11 +38,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
-from canonnav.runtime import Camera, CliError, Planner
+from canonnav.runtime import Camera, CliError, InputError, Planner
 from canonnav.runtime.cli import read_camera_file
+from canonnav.runtime.imagefile import decode_frame
 
 try:
     import httpx
@@ -93,7 +93,10 @@ def load_scene(image: Path | None, camera: Path | None, goal: list[float] | None
     except OSError as exc:
         raise CliError(f"--image {path}: {exc.strerror or exc}") from None
     part = MIME.get(data[:4]) or MIME.get(data[:2])
-    rgb = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if part else None
+    try:
+        rgb = decode_frame(data) if part else None
+    except InputError:
+        rgb = None
     if rgb is None:
         raise CliError(f"--image {path}: not a PNG or JPEG that OpenCV can decode")
     c = read_camera_file(camera_path)
@@ -169,7 +172,7 @@ def overhead_phase(url: str, scene: Scene, threads: int | None, blocks: int, per
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         planner = Planner.load(threads=threads)
-    rgb = cv2.cvtColor(cv2.imdecode(np.frombuffer(scene.image, np.uint8), cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+    rgb = decode_frame(scene.image)
     lean = {**scene.form, "include_candidates": "false"}
     rows: dict[str, list[float]] = {k: [] for k in ("http", "http_lean", "direct", "server_plan", "decode")}
     with httpx.Client(base_url=url, timeout=60) as client:

@@ -43,6 +43,10 @@ class Metrics:
                                 ["stage"], buckets=STAGE_BUCKETS, registry=r)
         self.plans_running = Gauge("canonnav_plans_running", "plans executing now", registry=r)
         self.plans_queued = Gauge("canonnav_plans_queued", "plan requests waiting for a slot", registry=r)
+        self.plans_abandoned = Gauge("canonnav_plans_abandoned", "queued requests dropped because their client "
+                                     "went away (total since start)", registry=r)
+        self.plans_rejected = Gauge("canonnav_plans_rejected", "requests refused with 503: no room in K + queue "
+                                    "(total since start)", registry=r)
         self.model = Gauge("canonnav_model_info", "the loaded model", ["name", "manifest_sha256", "trained"],
                            registry=r)
 
@@ -50,6 +54,8 @@ class Metrics:
         """Read the load gauges from ``limiter`` and publish the model's identity."""
         self.plans_running.set_function(lambda: limiter.running)
         self.plans_queued.set_function(lambda: limiter.queued)
+        self.plans_abandoned.set_function(lambda: limiter.abandoned)
+        self.plans_rejected.set_function(lambda: limiter.rejected)
         self.model.labels(name, manifest_sha256, str(trained).lower()).set(1)
 
     def observe_plan(self, timings_ms: Mapping[str, float], queue_wait_s: float, decode_s: float) -> None:

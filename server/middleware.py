@@ -1,16 +1,19 @@
-"""Pure ASGI middleware: bearer-token auth and the request body size limit (both answer before the body)."""
+"""Pure ASGI middleware: trusted hosts, bearer-token auth and the request body limits (size, time); the first
+two answer before the body is read."""
 
 from __future__ import annotations
 
 import hmac
+from urllib.parse import urlsplit
 
+import anyio
 from starlette.datastructures import Headers
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .errors import error_response
 
-__all__ = ["AuthMiddleware", "BodyLimitMiddleware"]
+__all__ = ["AuthMiddleware", "BodyLimitMiddleware", "TrustedHostMiddleware", "host_allowed"]
 
 OPEN_PATHS = frozenset({"/healthz"})
 
@@ -41,11 +44,19 @@ class BodyTooLarge(HTTPException):
         super().__init__(413, f"request body over {limit} bytes (CANONNAV_MAX_UPLOAD_BYTES)")
 
 
-class BodyLimitMiddleware:
-    """Refuse bodies over ``max_bytes``: from Content-Length before reading anything, else while streaming."""
+class BodyTimeout(HTTPException):
+    """Raised from ``receive`` when the body has not arrived ``seconds`` after its first read (a trickle)."""
 
-    def __init__(self, app: ASGIApp, max_bytes: int) -> None:
-        self.app, self.max_bytes = app, max_bytes
+    def __init__(self, seconds: float) -> None:
+        super().__init__(408, f"request body not complete within {seconds:g} s (CANONNAV_BODY_TIMEOUT_S)")
+
+
+class BodyLimitMiddleware:
+    """Refuse bodies over ``max_bytes``: from Content-Length before reading anything, else while streaming;
+    and bodies that have not arrived in full ``timeout_s`` after the app first reads (408)."""
+
+    def __init__(self, app: ASGIApp, max_bytes: int, timeout_s: float | None = None) -> None:
+        self.app, self.max_bytes, self.timeout_s = app, max_bytes, timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -59,15 +70,77 @@ class BodyLimitMiddleware:
                                       if status == 413 else f"invalid Content-Length {declared[:20]!r}")
             await response(scope, receive, send)
             return
-        received = 0
+        received, deadline, complete = 0, None, False
 
         async def limited_receive() -> Message:
-            nonlocal received
-            message = await receive()
+            nonlocal received, deadline, complete
+            if complete or self.timeout_s is None:
+                message = await receive()
+            else:
+                deadline = deadline if deadline is not None else anyio.current_time() + self.timeout_s
+                try:
+                    with anyio.fail_after(max(deadline - anyio.current_time(), 0.0)):
+                        message = await receive()
+                except TimeoutError:
+                    raise BodyTimeout(self.timeout_s) from None
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
+                complete = not message.get("more_body", False)
                 if received > self.max_bytes:
                     raise BodyTooLarge(self.max_bytes)
             return message
 
         await self.app(scope, limited_receive, send)
+
+
+def host_allowed(host: str, allowed: list[str]) -> bool:
+    """Whether a host name (no port; IPv6 without brackets) matches the allow-list ('*', '*.suffix', exact)."""
+    host = host.lower().rstrip(".")
+    for pattern in allowed:
+        if pattern == "*" or host == pattern or (pattern.startswith("*.") and host.endswith(pattern[1:])):
+            return True
+    return False
+
+
+def _hostname(authority: str) -> str:
+    """'example.com:8000' -> 'example.com', '[::1]:8000' -> '::1' (empty when it does not parse)."""
+    try:
+        return urlsplit(f"//{authority}").hostname or ""
+    except ValueError:
+        return ""
+
+
+def _origin_host(origin: str) -> str:
+    """'https://example.com:8443' -> 'example.com'; '' for 'null' or what does not parse."""
+    try:
+        return _hostname(urlsplit(origin).netloc) if origin != "null" else ""
+    except ValueError:
+        return ""
+
+
+class TrustedHostMiddleware:
+    """DNS rebinding and cross-site requests: the ``Host`` header must name an allowed host (400), and so must
+    a browser's ``Origin`` when it sends one (403; ``Origin: null`` too). Starlette's TrustedHostMiddleware
+    checks the Host only and answers in plain text; this one checks both, in the service's JSON error format."""
+
+    def __init__(self, app: ASGIApp, allowed: list[str]) -> None:
+        self.app, self.allowed = app, [a.lower() for a in allowed]
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or "*" in self.allowed:
+            await self.app(scope, receive, send)
+            return
+        headers = Headers(scope=scope)
+        host = _hostname(headers.get("host", ""))
+        if not host_allowed(host, self.allowed):
+            response = error_response(400, "untrusted_host", f"Host {headers.get('host', '')[:100]!r} is not one "
+                                      "of the trusted hosts (CANONNAV_TRUSTED_HOSTS)")
+            await response(scope, receive, send)
+            return
+        origin = headers.get("origin")
+        if origin is not None and not host_allowed(_origin_host(origin), self.allowed):
+            response = error_response(403, "untrusted_origin", f"Origin {origin[:100]!r}: cross-site requests are "
+                                      "refused (add the page's host to CANONNAV_TRUSTED_HOSTS)")
+            await response(scope, receive, send)
+            return
+        await self.app(scope, receive, send)

@@ -181,6 +181,12 @@ async def navigator_reset(body: NavdpReset, service: ServiceDep, state: NavdpDep
     s = service.settings
     pitch = s.navdp_pitch_deg if body.pitch_deg is None else body.pitch_deg
     height = s.navdp_height_m if body.height_m is None else body.height_m
+    limit = min(s.navdp_max_batch, service.limiter.capacity)
+    if body.batch_size > limit:  # a step plans every frame: k frames cost k plan slots
+        why = ("CANONNAV_NAVDP_MAX_BATCH" if limit == s.navdp_max_batch else
+               "the plan slots + queue, CANONNAV_MAX_CONCURRENCY + CANONNAV_MAX_QUEUE")
+        raise ApiError(422, "invalid_field", f"batch_size {body.batch_size}: a step plans every frame, and this "
+                       f"service takes at most {limit} per step ({why})", "batch_size")
     camera = camera_from_intrinsic(body, pitch, height)
     rng = None if body.seed is None else np.random.default_rng(body.seed)
     state.session = NavdpSession(camera, body.batch_size, body.stop_threshold, rng)
@@ -251,7 +257,7 @@ def plan_batch(planner: Planner, data: bytes, header: ImageHeader, max_pixels: i
 @router.post("/pointgoal_step", response_model=NavdpStepResponse,
              summary="NavDP: plan every environment of the batch toward its point goal")
 async def pointgoal_step(form: Annotated[NavdpStepForm, Form(media_type="multipart/form-data")],
-                         service: ServiceDep, state: NavdpDep) -> dict[str, Any]:
+                         service: ServiceDep, state: NavdpDep, request: Request) -> dict[str, Any]:
     session = current_session(state)
     s = service.settings
     check_upload_type(form.image, "image")
@@ -263,7 +269,8 @@ async def pointgoal_step(form: Annotated[NavdpStepForm, Form(media_type="multipa
     epochs = list(session.epochs)
     seeds = [None if session.rng is None else int(session.rng.integers(2**63)) for _ in range(len(goals))]
     (plans, decode_s), waited_s = await service.limiter.run(
-        plan_batch, service.planner, data, header, s.max_pixels, camera, goals, previous, seeds)
+        plan_batch, service.planner, data, header, s.max_pixels, camera, goals, previous, seeds,
+        cost=len(goals), abandoned=request.is_disconnected)
     service.request_warning("POST /pointgoal_step", camera)  # NavDP's response has no field for it: log only
     for i, plan in enumerate(plans):
         service.metrics.observe_plan(plan.timings_ms, waited_s, decode_s / len(plans))

@@ -54,7 +54,10 @@ async def readyz(service: ServiceDep) -> Ready:
             summary="Manifest summary of the loaded model")
 async def model_summary(service: ServiceDep) -> dict[str, Any]:
     p = service.planner
-    return {**p.manifest.summary(), "providers": list(p.providers), "provider_options": p.provider_options,
+    summary = p.manifest.summary()
+    if not service.settings.expose_model_path:  # where the service's files live is nobody's business by default
+        summary.pop("directory", None)
+    return {**summary, "providers": list(p.providers), "provider_options": p.provider_options,
             "sampler": p.sampler_mode}
 
 
@@ -89,7 +92,7 @@ def decode_and_plan(planner: Planner, data: bytes, header: ImageHeader, max_pixe
 @router.post("/v1/plan", response_model=PlanResponse, responses=ERROR_RESPONSES, tags=["plan"],
              summary="Plan a trajectory toward a goal from one RGB image")
 async def plan(form: Annotated[PlanForm, Form(media_type="multipart/form-data")],
-               service: ServiceDep) -> dict[str, Any]:
+               service: ServiceDep, request: Request) -> dict[str, Any]:
     settings = service.settings
     check_upload_type(form.image, "image")
     data = await read_upload(form.image, "image", settings.max_upload_bytes)
@@ -101,7 +104,7 @@ async def plan(form: Annotated[PlanForm, Form(media_type="multipart/form-data")]
     camera = camera_from_form(form, dist, header)
     (result, decode_s), waited_s = await service.limiter.run(
         decode_and_plan, service.planner, data, header, settings.max_pixels, camera,
-        (form.goal_x, form.goal_y), previous, form.seed)
+        (form.goal_x, form.goal_y), previous, form.seed, abandoned=request.is_disconnected)
     service.metrics.observe_plan(result.timings_ms, waited_s, decode_s)
     out = result.to_dict(include_candidates=form.include_candidates)
     out.update(model=service.model_block(), warning=service.request_warning("POST /v1/plan", camera),

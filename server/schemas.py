@@ -11,14 +11,21 @@ from typing import Annotated, Any
 from fastapi import UploadFile
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, MAX_HEIGHT_M, MIN_HEIGHT_M
+from canonnav.runtime.camera import (
+    MAX_ABS_PITCH_DEG,
+    MAX_FOCAL_PX,
+    MAX_HEIGHT_M,
+    MAX_PRINCIPAL_OFFSET,
+    MIN_FOCAL_PX,
+    MIN_HEIGHT_M,
+)
 
 from .errors import ApiError
 
 __all__ = ["DIST_ADAPTER", "PATH_ADAPTER", "Health", "ModelBlock", "ModelSummary", "PlanForm", "PlanResponse",
            "Ready", "parse_json_field"]
 
-MAX_PIXELS_COORD = 1e6  # |fx|, |fy|, |cx|, |cy| bound (pixels): beyond it no real camera, only overflow
+MAX_PIXELS_COORD = MAX_FOCAL_PX  # cx, cy bound (pixels) before the image size is known
 MAX_GOAL_M = 1000.0  # |goal_x|, |goal_y| bound (metres)
 MAX_DIST_COEFF = 1e3
 MAX_PATH_M = 1e4
@@ -46,12 +53,14 @@ class PlanForm(BaseModel):
     model_config = ConfigDict(extra="ignore")
 
     image: UploadFile = Field(description="the RGB image, PNG or JPEG (size and pixel limits apply)")
-    fx: Finite = Field(gt=0, le=MAX_PIXELS_COORD, description="focal length x, pixels")
-    fy: Finite = Field(gt=0, le=MAX_PIXELS_COORD, description="focal length y, pixels")
-    cx: Finite = Field(ge=-MAX_PIXELS_COORD, le=MAX_PIXELS_COORD,
-                       description="principal point x, pixels (must lie inside the image)")
-    cy: Finite = Field(ge=-MAX_PIXELS_COORD, le=MAX_PIXELS_COORD,
-                       description="principal point y, pixels (must lie inside the image)")
+    fx: Finite = Field(ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, description="focal length x, pixels; with the image "
+                       "width it must give a 1-179 deg field of view")
+    fy: Finite = Field(ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX, description="focal length y, pixels; with the image "
+                       "height it must give a 1-179 deg field of view")
+    cx: Finite = Field(ge=0, le=MAX_PIXELS_COORD, description="principal point x, pixels: within "
+                       f"{MAX_PRINCIPAL_OFFSET:g} x width of the image centre")
+    cy: Finite = Field(ge=0, le=MAX_PIXELS_COORD, description="principal point y, pixels: within "
+                       f"{MAX_PRINCIPAL_OFFSET:g} x height of the image centre")
     pitch_deg: Finite = Field(gt=-MAX_ABS_PITCH_DEG, lt=MAX_ABS_PITCH_DEG,
                               description="camera pitch, degrees, positive = tilted down")
     height_m: Finite = Field(ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M, description="camera height above flat ground, m")

@@ -9,12 +9,15 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, MAX_HEIGHT_M, MIN_HEIGHT_M
 
-__all__ = ["Settings"]
+__all__ = ["LOOPBACK_HOSTS", "Settings"]
+
+LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "::1")
+"""Host names a request may carry by default (the trusted-host check)."""
 
 
 class Settings(BaseSettings):
@@ -24,7 +27,9 @@ class Settings(BaseSettings):
 
     # Model and inference.
     model_dir: Path | None = Field(None, description="model directory; unset: the embedded default model")
-    providers: list[str] | None = Field(None, description="onnxruntime execution providers, in order")
+    providers: list[str] | None = Field(None, description="onnxruntime execution providers, in order of preference; "
+                                        "those not available here are dropped with a warning (unless strict)")
+    strict_providers: bool = Field(False, description="refuse to start when a listed provider is not available")
     provider_options: list[dict[str, str]] | None = Field(
         None, description="onnxruntime provider options, one object per provider (JSON list), e.g. OpenVINO's "
                           "device_type and load_config")
@@ -46,13 +51,51 @@ class Settings(BaseSettings):
 
     # Request limits.
     max_upload_bytes: int = Field(10_000_000, ge=1024, description="largest request body, bytes")
-    max_pixels: int = Field(25_000_000, ge=1, description="largest image (width x height), from its header")
+    max_pixels: int = Field(4_194_304, ge=1, description="largest image (width x height), from its header; "
+                            "2048 x 2048 by default: 1080p, 2K stereo halves, 2048x1536 fit, 4K frames do not")
+
+    # Connections (uvicorn): bounded, so that half-open or slow clients cannot hold the service.
+    max_connections: int = Field(64, ge=1, le=100_000, description="open connections and tasks; beyond: 503")
+    header_timeout_s: float = Field(10.0, gt=0, le=3600, description="request line and headers must arrive "
+                                    "within this many seconds of connecting (or of the previous response)")
+    body_timeout_s: float = Field(30.0, gt=0, le=3600, description="a request body must arrive within this "
+                                  "many seconds of its first read (408 otherwise)")
+    keep_alive_s: int = Field(5, ge=1, le=3600, description="idle keep-alive connections close after this")
 
     # Auth: when set, every endpoint but /healthz needs `Authorization: Bearer <token>`.
-    api_token: SecretStr | None = Field(None, description="bearer token; unset: no auth")
+    api_token: SecretStr | None = Field(None, description="bearer token; unset: no auth (a warning is logged when "
+                                        "serving a non-loopback address); empty or padded with spaces: refused")
+    trusted_hosts: list[str] = Field(list(LOOPBACK_HOSTS), description="Host header names accepted (also the "
+                                     "Origin of browser requests): loopback by default, plus the bind address "
+                                     "when it is a specific one; '*.example.com' matches subdomains, '*' any")
+    expose_model_path: bool = Field(False, description="GET /v1/model includes the model's absolute directory")
+    expected_manifest_sha256: str | None = Field(None, pattern="^[0-9a-f]{64}$", description="refuse to start "
+                                                 "unless the model's manifest has this sha256 (pinning)")
 
     # NavDP adapter: camera pose when /navigator_reset does not give one.
     navdp_pitch_deg: float = Field(0.0, gt=-MAX_ABS_PITCH_DEG, lt=MAX_ABS_PITCH_DEG,
                                    description="NavDP camera pitch, degrees down")
     navdp_height_m: float = Field(0.5, ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M,
                                   description="NavDP camera height above ground, m")
+    navdp_max_batch: int = Field(8, ge=1, le=64, description="NavDP frames per step (batch_size); each frame "
+                                 "costs one plan slot in admission")
+
+    @field_validator("api_token")
+    @classmethod
+    def _token_is_usable(cls, value: SecretStr | None) -> SecretStr | None:
+        if value is not None:
+            token = value.get_secret_value()
+            if not token.strip():
+                raise ValueError("is empty or blank: unset it to serve without auth, or set a real token")
+            if token != token.strip() or any(c.isspace() for c in token):
+                raise ValueError("contains whitespace, which an Authorization header cannot carry: nobody could "
+                                 "authenticate")
+        return value
+
+    @field_validator("trusted_hosts")
+    @classmethod
+    def _hosts_are_names(cls, value: list[str]) -> list[str]:
+        bad = [h for h in value if not h or any(c.isspace() or c in "/@" for c in h)]
+        if bad or not value:
+            raise ValueError(f"must be a non-empty list of host names (or '*'), got {value!r}")
+        return [h.lower() for h in value]

@@ -189,7 +189,7 @@ def test_camera_file_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     cam = json.loads(CAMERA.read_text())
     bad.write_text(json.dumps({**cam, "image_size": [320, 240]}))  # calibrated for another size
     code, _, err = run(["plan", "--image", str(IMAGE), "--camera", str(bad)], capsys)
-    assert code == 2 and "image_size" in err
+    assert code == 2 and "cx must lie within 80 px of the image centre" in err and "another resolution" in err
     bad.write_text(json.dumps({k: v for k, v in cam.items() if k not in ("goal", "fy")}))
     code, _, err = run(["plan", "--image", str(IMAGE), "--camera", str(bad)], capsys)
     assert code == 2 and "--fy" in err

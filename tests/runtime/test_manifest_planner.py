@@ -11,7 +11,14 @@ import numpy as np
 import pytest
 
 from canonnav.models import default_model_dir
-from canonnav.runtime import Camera, CameraRangeWarning, ModelError, Planner, UntrainedModelWarning
+from canonnav.runtime import (
+    Camera,
+    CameraRangeWarning,
+    ModelError,
+    Planner,
+    ProviderFallbackWarning,
+    UntrainedModelWarning,
+)
 from canonnav.runtime.manifest import Manifest, load_manifest
 
 
@@ -91,11 +98,18 @@ def test_camera_below_the_model_range_warns(default_planner, example_image):
         default_planner.plan(example_image, ok, (4.0, -1.0), seed=0)
 
 
-def test_unknown_provider_is_refused():
+def test_unknown_provider_is_refused_when_strict_and_dropped_with_a_warning_otherwise():
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.simplefilter("ignore", UntrainedModelWarning)
         with pytest.raises(ValueError, match="providers"):
-            Planner.load(providers=["NoSuchExecutionProvider"], warmup=False)
+            Planner.load(providers=["NoSuchExecutionProvider"], warmup=False, strict_providers=True)
+        with pytest.warns(ProviderFallbackWarning, match=r"\['CUDAExecutionProvider'\] are not available here"):
+            planner = Planner.load(providers=["CUDAExecutionProvider", "CPUExecutionProvider"], warmup=False,
+                                   provider_options=[{"device_id": "0"}, {"arena_extend_strategy": "kSameAsRequested"}])
+    assert planner.providers == ["CPUExecutionProvider"]
+    assert planner.provider_options == [{"arena_extend_strategy": "kSameAsRequested"}]  # CUDA's options went with it
+    with pytest.raises(ValueError, match="non-empty list"):
+        Planner.load(providers="CPUExecutionProvider", warmup=False)
 
 
 def test_plan_shapes_and_timings(default_planner, example_image):

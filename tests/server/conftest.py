@@ -18,6 +18,12 @@ EXAMPLE_IMAGE = ROOT / "examples" / "outdoor_path.png"
 EXAMPLE_CAMERA = json.loads((ROOT / "examples" / "outdoor_path.json").read_text())
 
 
+TEST_HOSTS = '["127.0.0.1", "localhost", "::1", "testserver"]'
+"""The trusted hosts of the tests' apps: loopback (the default) plus the Host that Starlette's TestClient sends.
+Set at import as well, for the apps test modules build at import time (schemathesis)."""
+os.environ["CANONNAV_TRUSTED_HOSTS"] = TEST_HOSTS
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _no_canonnav_env() -> Iterator[None]:
     """A developer's CANONNAV_* variables (a token, a model) must not leak into the tests."""
@@ -25,6 +31,7 @@ def _no_canonnav_env() -> Iterator[None]:
         for key in list(os.environ):
             if key.startswith("CANONNAV_"):
                 mp.delenv(key)
+        mp.setenv("CANONNAV_TRUSTED_HOSTS", TEST_HOSTS)
         yield
 
 

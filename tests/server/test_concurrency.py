@@ -67,7 +67,7 @@ def test_overload_gives_only_200_and_503(default_planner, example_png: bytes, ex
     async def main() -> tuple[list[httpx.Response], float]:
         async with app.router.lifespan_context(app):
             transport = httpx.ASGITransport(app=app)
-            async with httpx.AsyncClient(transport=transport, base_url="http://test", timeout=60) as client:
+            async with httpx.AsyncClient(transport=transport, base_url="http://localhost", timeout=60) as client:
                 files = {"image": ("a.png", example_png, "image/png")}
                 start = time.perf_counter()
                 plans = [asyncio.ensure_future(client.post("/v1/plan", files=files, data=example_form))

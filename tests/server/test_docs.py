@@ -56,7 +56,7 @@ def test_doc_pages_need_the_token_when_set(default_planner) -> None:
 
 def settings_table(text: str) -> dict[str, tuple[str, str]]:
     """A settings table in markdown: variable -> (default, meaning)."""
-    rows = re.findall(r"^\| `(CANONNAV_[A-Z_]+)` \| ([^|]+) \| (.+) \|$", text, re.M)
+    rows = re.findall(r"^\| `(CANONNAV_[A-Z0-9_]+)` \| ([^|]+) \| (.+) \|$", text, re.M)
     return {name: (default.strip(), meaning.strip()) for name, default, meaning in rows}
 
 

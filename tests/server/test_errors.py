@@ -135,9 +135,9 @@ def test_wrong_content_types(client: TestClient, example_png: bytes, example_for
 def test_pixel_bomb_refused_before_decode(client: TestClient, example_form: dict[str, str], header: bytes,
                                           monkeypatch: pytest.MonkeyPatch) -> None:
     def no_decode(*args: object, **kwargs: object) -> None:
-        raise AssertionError("cv2.imdecode called on an image over the pixel limit")
+        raise AssertionError("the decoder was called on an image over the pixel limit")
 
-    monkeypatch.setattr(imaging.cv2, "imdecode", no_decode)
+    monkeypatch.setattr(imaging, "decode_frame", no_decode)
     r = client.post("/v1/plan", files={"image": ("bomb.png", header, "image/png")}, data=example_form)
     body = assert_error(r, 413, "image_too_large", "image")
     assert "pixels" in body["detail"]

@@ -216,7 +216,7 @@ def test_server_never_imports_torch(example_png: bytes, example_form: dict[str, 
         warnings.simplefilter("ignore")
         from fastapi.testclient import TestClient
         from canonnav.server.app import create_app
-        with TestClient(create_app()) as client:
+        with TestClient(create_app(), base_url="http://localhost") as client:
             r = client.post("/v1/plan", files={{"image": ("a.png", open({str(ROOT / 'examples/outdoor_path.png')!r},
                             "rb").read(), "image/png")}}, data={json.dumps(example_form)})
             assert r.status_code == 200, r.text
@@ -235,7 +235,8 @@ def test_serve_help_and_unavailable_provider(capsys: pytest.CaptureFixture[str])
     assert all(flag in out for flag in ("--model", "--host", "--port", "--threads", "--max-concurrency",
                                         "--max-queue", "--verbose", "docs/server.md"))
     proc = subprocess.run([*SERVE, "--port", str(free_port())], capture_output=True, text=True, timeout=90,
-                          env=clean_env(CANONNAV_PROVIDERS='["NoSuchExecutionProvider"]'))
+                          env=clean_env(CANONNAV_PROVIDERS='["NoSuchExecutionProvider"]',
+                                        CANONNAV_STRICT_PROVIDERS="1"))
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("canonnav: error: providers"), proc.stderr

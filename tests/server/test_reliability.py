@@ -1,0 +1,353 @@
+"""Hardening (issue 12): bounded cost per request, honest cameras, safe defaults, the contract. Every loop
+here is bounded in count and time and only loopback addresses are used."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import logging
+import socket
+import time
+
+import httpx
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from canonnav.runtime import Camera, InputError
+from canonnav.server.app import create_app
+from canonnav.server.settings import Settings
+
+from .test_navdp import INTRINSIC, frames, step_request
+
+
+@pytest.fixture
+def nav(default_planner):
+    with TestClient(create_app(Settings(), planner=default_planner)) as c:
+        yield c
+
+
+# --- 7. one set of camera bounds ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fx", [5e-324, 1e-300, 0.5, 1e308, 2e6])
+def test_runtime_refuses_nonsense_focal_lengths(fx):
+    with pytest.raises(InputError, match=r"fx must be in \[1, 1e\+06\] pixels") as info:
+        Camera(fx, 500.0, 320.0, 240.0, 5.0, 0.5)
+    assert info.value.field == "fx"
+
+
+@pytest.mark.parametrize(("kwargs", "field", "match"), [
+    ({"fx": 2.0}, "fx", "field of view of 179.3 deg"),  # 2 atan(640 / 4) = 179.3 deg
+    ({"fy": 1e5}, "fy", "field of view of 0.275"),
+    ({"cx": 319.5, "size": (320, 240)}, "cx", "within 80 px of the image centre 159.5"),  # a 640x480 calibration
+    ({"cy": 10.0}, "cy", "within 120 px of the image centre 239.5"),
+])
+def test_intrinsics_must_fit_the_image(kwargs, field, match):
+    size = kwargs.pop("size", (640, 480))
+    values = {"fx": 500.0, "fy": 500.0, "cx": 319.5, "cy": 239.5, **kwargs}
+    with pytest.raises(InputError, match=match) as info:
+        Camera(**values, pitch_deg=5.0, height_m=0.5, image_size=size)
+    assert info.value.field == field
+    Camera(500.0, 500.0, 319.5, 239.5, 5.0, 0.5, image_size=(640, 480))  # a real camera passes
+
+
+@pytest.mark.parametrize("fx", ["5e-324", "1e-300", "0.5"])
+def test_native_endpoint_refuses_a_tiny_focal_length(client, example_form, example_png, fx):
+    r = client.post("/v1/plan", data={**example_form, "fx": fx}, files={"image": ("f.png", example_png, "image/png")})
+    assert r.status_code == 422 and r.json()["field"] == "fx", r.text
+
+
+def test_openapi_schema_carries_the_runtime_bounds(client):
+    from canonnav.runtime.camera import MAX_FOCAL_PX, MAX_HEIGHT_M, MIN_FOCAL_PX
+
+    schema = client.get("/openapi.json").json()["components"]["schemas"]
+    form = next(v for k, v in schema.items() if k.startswith("Body_plan") or k == "PlanForm")["properties"]
+    assert form["fx"]["minimum"] == MIN_FOCAL_PX and form["fx"]["maximum"] == MAX_FOCAL_PX
+    assert form["height_m"]["maximum"] == MAX_HEIGHT_M and form["cx"]["minimum"] == 0
+
+
+@pytest.mark.parametrize("fx", [1e308, 1e-3])
+def test_navdp_reset_refuses_nonsense_intrinsics(nav, fx):
+    k = INTRINSIC.copy()
+    k[0, 0] = fx
+    r = nav.post("/navigator_reset", json={"intrinsic": k.tolist(), "stop_threshold": -0.5, "batch_size": 1})
+    assert r.status_code == 422 and r.json()["field"] == "intrinsic", r.text
+
+
+def test_navdp_step_refuses_a_frame_of_another_resolution(nav):
+    k = INTRINSIC.copy()
+    k[0, 2], k[1, 2] = 319.5, 239.5  # a 640x480 calibration; the frames are 320x240
+    r = nav.post("/navigator_reset", json={"intrinsic": k.tolist(), "stop_threshold": -0.5, "batch_size": 1})
+    assert r.status_code == 200
+    r = nav.post("/pointgoal_step", **step_request(frames(1), np.array([[3.0, 0.0]])))
+    assert r.status_code == 422 and r.json()["field"] == "intrinsic" and "another resolution" in r.json()["detail"]
+
+
+
+
+# --- 1. bounded work per request: NavDP batches cost one plan slot per frame ---------------------------------
+
+
+def test_navdp_reset_refuses_a_batch_over_the_limit(default_planner):
+    with TestClient(create_app(Settings(navdp_max_batch=4), planner=default_planner)) as c:
+        body = {"intrinsic": INTRINSIC.tolist(), "stop_threshold": -0.5}
+        r = c.post("/navigator_reset", json={**body, "batch_size": 64})
+        assert r.status_code == 422 and r.json()["field"] == "batch_size"
+        assert "at most 4 per step (CANONNAV_NAVDP_MAX_BATCH)" in r.json()["detail"]
+        assert c.post("/navigator_reset", json={**body, "batch_size": 4}).status_code == 200
+    with TestClient(create_app(Settings(max_concurrency=1, max_queue=2), planner=default_planner)) as c:
+        r = c.post("/navigator_reset", json={**body, "batch_size": 4})  # 4 plans > 1 slot + 2 queued
+        assert r.status_code == 422 and "CANONNAV_MAX_CONCURRENCY + CANONNAV_MAX_QUEUE" in r.json()["detail"]
+
+
+def test_a_batch_takes_as_many_admission_places_as_it_has_frames():
+    from canonnav.server.concurrency import PlanLimiter
+    from canonnav.server.errors import ApiError
+
+    async def main() -> None:
+        limiter = PlanLimiter(1, 4, 1)
+        release = asyncio.Event()
+
+        def work(x):
+            return x
+
+        async def blocked():
+            await release.wait()
+            return False
+
+        first = asyncio.ensure_future(limiter.run(work, "batch", cost=4, abandoned=blocked))
+        await asyncio.sleep(0.01)
+        with pytest.raises(ApiError) as info:  # 4 of the 5 places are taken: a batch of 2 does not fit
+            await limiter.run(work, "b2", cost=2)
+        assert info.value.status == 503 and "a batch of 2 plans" in info.value.detail
+        single = asyncio.ensure_future(limiter.run(work, "one"))  # ...a single plan does
+        await asyncio.sleep(0.01)
+        release.set()
+        assert (await first)[0] == "batch" and (await single)[0] == "one"
+        assert (limiter.running, limiter.queued, limiter.rejected) == (0, 0, 1)
+        with pytest.raises(ValueError, match="cost"):
+            await limiter.run(work, "x", cost=6)
+
+    asyncio.run(main())
+
+
+# --- 4. abandoned requests are dropped before they take a plan slot --------------------------------------
+
+
+def test_an_abandoned_request_is_not_planned():
+    from canonnav.server.concurrency import Abandoned, PlanLimiter
+
+    calls = []
+
+    async def main() -> None:
+        limiter = PlanLimiter(1, 2, 1)
+
+        async def gone():
+            return True
+
+        with pytest.raises(Abandoned) as info:
+            await limiter.run(calls.append, "x", abandoned=gone)
+        assert info.value.status == 499 and limiter.abandoned == 1 and limiter.queued == 0
+
+    asyncio.run(main())
+    assert calls == []
+
+
+# --- 2. the default pixel limit --------------------------------------------------------------------------
+
+
+def test_default_pixel_limit_fits_robot_cameras_and_refuses_a_5000_square(client, example_form):
+    from .test_errors import png_header
+
+    assert Settings().max_pixels == 2048 * 2048
+    r = client.post("/v1/plan", data=example_form, files={"image": ("big.png", png_header(5000, 5000), "image/png")})
+    assert r.status_code == 413 and "over the limit of 4194304" in r.json()["detail"]
+    for w, h in ((1920, 1080), (2208, 1242), (2048, 1536)):
+        assert w * h <= Settings().max_pixels
+
+
+# --- 8. safe auth defaults -------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("token", "why"), [("", "empty or blank"), ("   ", "empty or blank"),
+                                            (" s3cret", "whitespace"), ("s3 cret", "whitespace")])
+def test_unusable_tokens_are_refused(token, why):
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match=why):
+        Settings(api_token=token)
+
+
+def test_serve_refuses_an_empty_token_in_one_line_without_echoing_it(capsys, monkeypatch):
+    from canonnav.cli import main
+
+    monkeypatch.setenv("CANONNAV_API_TOKEN", " hunter2 ")
+    assert main(["serve", "--port", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("canonnav: error: setting api_token (CANONNAV_API_TOKEN): ") and len(err.splitlines()) == 1
+    assert "hunter2" not in err
+
+
+def test_serving_a_public_address_without_a_token_warns(monkeypatch, caplog):
+    from canonnav.server import app as app_module
+
+    monkeypatch.setattr(app_module, "bind_socket", lambda host, port: (_ for _ in ()).throw(OSError("stop here")))
+    with caplog.at_level(logging.WARNING, logger="canonnav.server.app"):
+        assert app_module.serve(Settings(host="0.0.0.0", port=0)) == 2
+    assert "serving 0.0.0.0 without a token" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="canonnav.server.app"):
+        app_module.serve(Settings(host="127.0.0.1", port=0))
+        app_module.serve(Settings(host="0.0.0.0", port=0, api_token="s3cret"))
+    assert "without a token" not in caplog.text
+
+
+# --- 9. trusted hosts and cross-site requests ------------------------------------------------------------
+
+
+def test_dns_rebinding_and_cross_site_posts_are_refused(default_planner, example_form, example_png):
+    with TestClient(create_app(Settings(trusted_hosts=["127.0.0.1", "localhost", "::1"]), planner=default_planner),
+                    base_url="http://127.0.0.1:8000") as c:
+        assert c.get("/healthz").status_code == 200
+        r = c.get("/readyz", headers={"Host": "evil.example"})
+        assert r.status_code == 400 and r.json()["error"] == "untrusted_host"
+        assert c.get("/readyz", headers={"Host": "[::1]:8000"}).status_code == 200
+        files = {"image": ("a.png", example_png, "image/png")}
+        r = c.post("/v1/plan", data=example_form, files=files, headers={"Origin": "https://evil.example"})
+        assert r.status_code == 403 and r.json()["error"] == "untrusted_origin"
+        r = c.post("/navigator_reset", json={"intrinsic": INTRINSIC.tolist(), "batch_size": 1},
+                   headers={"Origin": "null"})
+        assert r.status_code == 403
+        r = c.post("/v1/plan", data=example_form, files=files, headers={"Origin": "http://localhost:8000"})
+        assert r.status_code == 200
+    with TestClient(create_app(Settings(host="192.168.1.20", trusted_hosts=["*.robot.lan"]), planner=default_planner),
+                    base_url="http://192.168.1.20:8000") as c:  # the bind address is trusted, and the pattern
+        assert c.get("/readyz").status_code == 200
+        assert c.get("/readyz", headers={"Host": "base.robot.lan"}).status_code == 200
+        assert c.get("/readyz", headers={"Host": "robot.lan.evil.example"}).status_code == 400
+
+
+# --- 10. the model path stays private; 12. manifest pinning ------------------------------------------------
+
+
+def test_model_summary_hides_the_directory_unless_asked(default_planner):
+    with TestClient(create_app(Settings(), planner=default_planner)) as c:
+        assert "directory" not in c.get("/v1/model").json()
+    with TestClient(create_app(Settings(expose_model_path=True), planner=default_planner)) as c:
+        assert c.get("/v1/model").json()["directory"] == str(default_planner.manifest.directory)
+
+
+def test_pinned_manifest_sha256(default_planner):
+    from canonnav.runtime import ModelError
+    from canonnav.server.app import load_planner
+
+    sha = default_planner.manifest.sha256
+    assert load_planner(Settings(expected_manifest_sha256=sha)).manifest.sha256 == sha
+    with pytest.raises(ModelError, match="is not the pinned"):
+        load_planner(Settings(expected_manifest_sha256="0" * 64))
+
+
+# --- 14. providers for a mixed fleet ---------------------------------------------------------------------
+
+
+def test_unavailable_providers_fall_back_with_a_logged_warning(caplog):
+    from canonnav.server.app import load_planner
+
+    with caplog.at_level(logging.WARNING, logger="canonnav.server.app"):
+        planner = load_planner(Settings(providers=["CUDAExecutionProvider", "CPUExecutionProvider"]))
+    assert planner.providers == ["CPUExecutionProvider"]
+    assert "['CUDAExecutionProvider'] are not available here" in caplog.text
+    with TestClient(create_app(Settings(), planner=planner)) as c:
+        assert c.get("/v1/model").json()["providers"] == ["CPUExecutionProvider"]
+    with pytest.raises(InputError, match="not available here"):
+        load_planner(Settings(providers=["CUDAExecutionProvider"], strict_providers=True))
+
+
+# --- 3. header and body deadlines, bounded connections (a real uvicorn on loopback) ------------------------
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_half_open_and_trickling_clients_are_cut_off(default_planner):
+    """uvicorn in a thread with short deadlines: a connection that sends no head is closed after the header
+    timeout, a body trickled slower than the body timeout gets 408, and a healthy request still answers."""
+    import threading
+
+    from canonnav.server import app as app_module
+
+    port = _free_port()
+    settings = Settings(port=port, header_timeout_s=0.5, body_timeout_s=0.6, access_log=False, log_level="warning")
+    app = create_app(settings, planner=default_planner)
+    sock = app_module.bind_socket("127.0.0.1", port)
+    runner = threading.Thread(target=app_module._run_uvicorn, args=(app, sock), daemon=True)
+    runner.start()
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
+                break
+        except httpx.HTTPError:
+            time.sleep(0.05)
+    try:
+        silent = socket.create_connection(("127.0.0.1", port), timeout=5)
+        silent.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\n")  # never ends its headers
+        start = time.monotonic()
+        assert silent.recv(1024) == b""  # closed by the server...
+        assert 0.4 <= time.monotonic() - start < 3.0  # ...at the header deadline
+        silent.close()
+        trickle = socket.create_connection(("127.0.0.1", port), timeout=5)
+        trickle.sendall(b"POST /navigator_reset HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                        b"Content-Length: 100\r\n\r\n{")
+        start, reply = time.monotonic(), b""
+        for _ in range(20):  # one byte every 0.1 s: never 100 bytes inside the 0.6 s body deadline
+            try:
+                trickle.sendall(b" ")
+            except OSError:
+                break
+            trickle.settimeout(0.1)
+            try:
+                reply += trickle.recv(4096)
+                if reply:
+                    break
+            except TimeoutError:
+                continue
+        assert reply.startswith(b"HTTP/1.1 408"), reply[:200]
+        assert time.monotonic() - start < 3.0 and b"CANONNAV_BODY_TIMEOUT_S" in reply
+        trickle.close()
+        assert httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=5).status_code == 200
+    finally:
+        server = getattr(app.state, "uvicorn_server", None)
+        if server is not None:
+            server.should_exit = True
+        runner.join(timeout=15)
+
+
+def test_uvicorn_gets_the_connection_limits(default_planner, monkeypatch):
+    import uvicorn
+
+    from canonnav.server import app as app_module
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake_server(config):
+        seen.update(limit=config.limit_concurrency, keep_alive=config.timeout_keep_alive,
+                    http=config.http, header=getattr(config.http, "header_timeout_s", None))
+        raise Stop
+
+    monkeypatch.setattr(app_module, "_uvicorn_server", fake_server)
+    app = create_app(Settings(max_connections=7, keep_alive_s=3, header_timeout_s=2.5), planner=default_planner)
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        with pytest.raises(Stop):
+            app_module._run_uvicorn(app, sock)
+    assert seen["limit"] == 7 and seen["keep_alive"] == 3 and seen["header"] == 2.5
+    assert issubclass(seen["http"], uvicorn.protocols.http.h11_impl.H11Protocol)
+    json.dumps(seen, default=str)
