@@ -29,9 +29,9 @@ from canonnav.runtime import ModelError, Planner, ProviderFallbackWarning, Untra
 from . import navdp, routes
 from .apidocs import install_api_docs
 from .concurrency import PlanLimiter
-from .errors import install_error_handlers
+from .errors import ErrorResponse, install_error_handlers
 from .metrics import Metrics, MetricsMiddleware
-from .middleware import AuthMiddleware, BodyLimitMiddleware, TrustedHostMiddleware
+from .middleware import OPEN_PATHS, AuthMiddleware, BodyLimitMiddleware, TrustedHostMiddleware
 from .protocol import header_deadline_protocol
 from .service import Service
 from .settings import Settings
@@ -107,9 +107,45 @@ def create_app(settings: Settings | None = None, planner: Planner | None = None)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes, timeout_s=settings.body_timeout_s)
     if settings.api_token is not None:
         app.add_middleware(AuthMiddleware, token=settings.api_token.get_secret_value())
+    document_deployment(app, settings)
     app.add_middleware(TrustedHostMiddleware, allowed=trusted_hosts(settings))
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
     return app
+
+
+def document_deployment(app: FastAPI, settings: Settings) -> None:
+    """The OpenAPI schema of this deployment, not only of the code: the NavDP ``batch_size`` bound these settings
+    allow, and with a token an HTTP bearer security scheme on every operation but the open ones (``/healthz``),
+    each of which then documents its 401."""
+    plain = app.openapi
+
+    def openapi() -> dict:
+        if app.openapi_schema is not None:
+            return app.openapi_schema
+        schema = plain()
+        batch = schema.get("components", {}).get("schemas", {}).get("NavdpReset", {}).get("properties", {})
+        if "batch_size" in batch:
+            batch["batch_size"]["maximum"] = min(settings.navdp_max_batch,
+                                                 settings.max_concurrency + settings.max_queue)
+        if settings.api_token is None:
+            app.openapi_schema = schema
+            return schema
+        schema.setdefault("components", {}).setdefault("securitySchemes", {})["bearer"] = {
+            "type": "http", "scheme": "bearer", "description": "CANONNAV_API_TOKEN"}
+        unauthorized = {"description": "missing or wrong bearer token",
+                        "content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorResponse"}}}}
+        for path, operations in schema.get("paths", {}).items():
+            if path in OPEN_PATHS:
+                continue
+            for operation in operations.values():
+                operation["security"] = [{"bearer": []}]
+                operation.setdefault("responses", {}).setdefault("401", unauthorized)
+        schema["components"].setdefault("schemas", {}).setdefault(
+            "ErrorResponse", ErrorResponse.model_json_schema(ref_template="#/components/schemas/{model}"))
+        app.openapi_schema = schema
+        return schema
+
+    app.openapi = openapi  # type: ignore[method-assign]
 
 
 def trusted_hosts(settings: Settings) -> list[str]:

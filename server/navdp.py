@@ -26,13 +26,14 @@ from typing import Annotated, Any
 import numpy as np
 from fastapi import APIRouter, Depends, Form, Request, UploadFile
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+from pydantic.json_schema import SkipJsonSchema
 
 from canonnav.runtime import Camera, Plan, Planner, path_to_current_frame
-from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, MAX_HEIGHT_M, MIN_HEIGHT_M
+from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, MAX_FOCAL_PX, MAX_HEIGHT_M, MIN_FOCAL_PX, MIN_HEIGHT_M
 
 from .errors import ERROR_RESPONSES, ApiError, ErrorResponse, MediaTypeRoute
 from .imaging import ImageHeader, check_pixels, check_upload_type, decode_image, read_header, read_upload
-from .schemas import MAX_GOAL_M, Finite, StrictFinite, parse_json_field
+from .schemas import MAX_GOAL_M, MAX_SEED, StrictFinite, json_float, json_int, parse_json_field
 from .service import Service, get_service, input_error, plan_or_422
 
 __all__ = ["RESET_FIELDS", "STEP_FIELDS", "NavdpSession", "NavdpState", "get_navdp", "router", "with_yaw"]
@@ -50,25 +51,33 @@ STEP_FIELDS = {"image": "image", "image_size": "image", "goal_xy": "goal_data"}
 
 router = APIRouter(route_class=MediaTypeRoute, tags=["navdp"], responses=NAVDP_RESPONSES)
 ServiceDep = Annotated[Service, Depends(get_service)]
-Row = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+Focal = json_float(ge=MIN_FOCAL_PX, le=MAX_FOCAL_PX)
+Principal = json_float(ge=0, le=MAX_FOCAL_PX)
+Zero = json_float(ge=0, le=0)
+One = json_float(ge=1, le=1)
+Pitch = json_float(gt=-MAX_ABS_PITCH_DEG, lt=MAX_ABS_PITCH_DEG)
+Height = json_float(ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M)
+Seed = json_int(ge=0, le=MAX_SEED)
 Bounded = Annotated[StrictFinite, Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M)]
 Batch = Annotated[list[Bounded], Field(max_length=MAX_BATCH)]
 
 
 class NavdpReset(BaseModel):
-    """``/navigator_reset`` body; unknown keys are ignored, as NavDP's servers do."""
+    """``/navigator_reset`` body; unknown keys are ignored, as NavDP's servers do. JSON types are strict (a
+    seed is a number, not a string of one; 28.0 is the integer 28, as in JSON Schema)."""
 
     model_config = ConfigDict(extra="ignore")
 
-    intrinsic: Annotated[list[Row], Field(min_length=3, max_length=3)] = Field(
-        description="3x3 pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] of ONE stacked frame, pixels")
-    stop_threshold: Finite = Field(-0.5, description="accepted and stored; CanonNav does not use it")
-    batch_size: int = Field(1, ge=1, le=MAX_BATCH, description="frames stacked vertically per step")
-    pitch_deg: Finite | None = Field(None, gt=-MAX_ABS_PITCH_DEG, lt=MAX_ABS_PITCH_DEG,
+    intrinsic: tuple[tuple[Focal, Zero, Principal], tuple[Zero, Focal, Principal], tuple[Zero, Zero, One]] = Field(
+        description="3x3 pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] of ONE stacked frame, pixels "
+                    f"(fx, fy in [{MIN_FOCAL_PX:g}, {MAX_FOCAL_PX:g}]; the frames must fit it: see /v1/plan's cx)")
+    stop_threshold: json_float() = Field(-0.5, description="accepted and stored; CanonNav does not use it")
+    batch_size: json_int(ge=1, le=MAX_BATCH) = Field(1, description="frames stacked vertically per step")
+    pitch_deg: Pitch | None = Field(None,
                                      description="camera pitch, degrees down (default CANONNAV_NAVDP_PITCH_DEG)")
-    height_m: Finite | None = Field(None, ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M,
+    height_m: Height | None = Field(None,
                                     description="camera height, m (default CANONNAV_NAVDP_HEIGHT_M)")
-    seed: int | None = Field(None, ge=0, le=2**63 - 1, description="seeds the sampler noise of the episode")
+    seed: Seed | None = Field(None, description="seeds the sampler noise of the episode")
 
 
 class NavdpResetEnv(BaseModel):
@@ -76,7 +85,7 @@ class NavdpResetEnv(BaseModel):
 
     model_config = ConfigDict(extra="ignore")
 
-    env_id: int = Field(ge=0, lt=MAX_BATCH, description="environment (batch entry) to reset")
+    env_id: json_int(ge=0, lt=MAX_BATCH) = Field(description="environment (batch entry) to reset")
 
 
 class NavdpStepForm(BaseModel):
@@ -85,10 +94,11 @@ class NavdpStepForm(BaseModel):
     model_config = ConfigDict(extra="ignore")
 
     image: UploadFile = Field(description="JPEG (or PNG): batch_size frames stacked vertically")
-    depth: UploadFile | None = Field(None, description="16-bit PNG depth; accepted and ignored (RGB only)")
-    goal_data: str = Field(max_length=65536, description='JSON {"goal_x": [...], "goal_y": [...]}, m, robot '
-                                                         "frame, one entry per frame")
-    odometry: str | None = Field(None, max_length=65536,
+    depth: UploadFile | str | SkipJsonSchema[None] = Field(
+        None, description="16-bit PNG depth (a file or a plain part); accepted and ignored (RGB only)")
+    goal_data: str = Field(min_length=2, max_length=65536, description='JSON {"goal_x": [...], "goal_y": [...]}, m, '
+                                                                       "robot frame, one entry per frame")
+    odometry: str | SkipJsonSchema[None] = Field(None, max_length=65536,
                                  description='extension: JSON {"dx": [...], "dy": [...], "dyaw": [...]}, each '
                                              "robot's pose in its previous step's frame (m, rad)")
 
@@ -204,8 +214,8 @@ def current_session(state: NavdpState) -> NavdpSession:
 async def navigator_reset_env(body: NavdpResetEnv, service: ServiceDep, state: NavdpDep) -> NavdpAlgo:
     session = current_session(state)
     if body.env_id >= session.batch_size:
-        raise ApiError(422, "invalid_field", f"env_id {body.env_id} is outside the batch of "
-                       f"{session.batch_size}", "env_id")
+        raise ApiError(409, "conflict", f"env_id {body.env_id} is outside the current episode's batch of "
+                       f"{session.batch_size} (reset with a larger batch_size)", "env_id")
     session.previous[body.env_id] = None
     session.epochs[body.env_id] += 1
     return NavdpAlgo()

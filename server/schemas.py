@@ -9,7 +9,8 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 from fastapi import UploadFile
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, ValidationError
+from pydantic.json_schema import SkipJsonSchema
 
 from canonnav.runtime.camera import (
     MAX_ABS_PITCH_DEG,
@@ -23,14 +24,43 @@ from canonnav.runtime.camera import (
 from .errors import ApiError
 
 __all__ = ["DIST_ADAPTER", "PATH_ADAPTER", "Health", "ModelBlock", "ModelSummary", "PlanForm", "PlanResponse",
-           "Ready", "parse_json_field"]
+           "Ready", "json_float", "json_int", "parse_json_field"]
 
 MAX_PIXELS_COORD = MAX_FOCAL_PX  # cx, cy bound (pixels) before the image size is known
+MAX_SEED = 2**53 - 1  # JSON's largest exact integer: a bigger bound reads as a float and admits larger seeds
 MAX_GOAL_M = 1000.0  # |goal_x|, |goal_y| bound (metres)
 MAX_DIST_COEFF = 1e3
 MAX_PATH_M = 1e4
 
+def _true_or_false(value: Any) -> Any:
+    """A form field's boolean as the schema documents it: ``true`` or ``false`` (not 0/1/yes/on)."""
+    if isinstance(value, str):
+        if value not in ("true", "false"):
+            raise ValueError(f"must be true or false, got {value[:20]!r}")
+        return value == "true"
+    return value
+
+
+def _json_number(value: Any) -> Any:
+    """A JSON body's number as JSON Schema means it: not a string of digits, not a boolean (28.0 is an integer)."""
+    if isinstance(value, str | bytes | bool):
+        raise ValueError(f"must be a JSON number, got {type(value).__name__} {str(value)[:20]!r}")
+    return value
+
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+def json_float(**bounds: float) -> Any:
+    """A finite JSON number with ``bounds`` (ge, le, gt, lt), as ``Annotated`` (bounds before the type check, so
+    that the schema shows them as minimum / maximum)."""
+    return Annotated[float, Field(allow_inf_nan=False, **bounds), BeforeValidator(_json_number)]
+
+
+def json_int(**bounds: int) -> Any:
+    """A JSON integer (28.0 included, "28" and true not) with ``bounds``, as ``Annotated``."""
+    return Annotated[int, Field(**bounds), BeforeValidator(_json_number)]
+StrictFormBool = Annotated[bool, BeforeValidator(_true_or_false), Field(strict=False)]
 StrictFinite = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 DIST_ADAPTER = TypeAdapter(list[Annotated[StrictFinite, Field(ge=-MAX_DIST_COEFF, le=MAX_DIST_COEFF)]])
 PATH_ADAPTER = TypeAdapter(list[tuple[Annotated[StrictFinite, Field(ge=-MAX_PATH_M, le=MAX_PATH_M)],
@@ -48,7 +78,8 @@ def parse_json_field(adapter: TypeAdapter[Any], name: str, text: str) -> Any:
 
 
 class PlanForm(BaseModel):
-    """``POST /v1/plan`` multipart form: one image, its camera, and a goal."""
+    """``POST /v1/plan`` multipart form: one image, its camera, and a goal. A form has no null: an optional
+    field is left out (its schema is not nullable)."""
 
     model_config = ConfigDict(extra="ignore")
 
@@ -66,14 +97,14 @@ class PlanForm(BaseModel):
     height_m: Finite = Field(ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M, description="camera height above flat ground, m")
     goal_x: Finite = Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M, description="goal, m forward (robot frame)")
     goal_y: Finite = Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M, description="goal, m to the left (robot frame)")
-    dist: str | None = Field(None, max_length=1024,
+    dist: str | SkipJsonSchema[None] = Field(None, max_length=1024,
                              description="JSON list of OpenCV distortion coefficients (4, 5, 8, 12 or 14)")
-    previous_path: str | None = Field(None, max_length=16384,
+    previous_path: str | SkipJsonSchema[None] = Field(None, max_length=16384,
                                       description="JSON list of [x, y]: last selected path in the current "
                                                   "robot frame, for the temporal-consistency score")
-    seed: int | None = Field(None, ge=0, le=2**63 - 1, description="sampler seed; unset: fresh noise")
-    include_candidates: bool = Field(True, description="false: candidates, traversability, reach_points and "
-                                                       "scores come back null (the keys stay)")
+    seed: int | SkipJsonSchema[None] = Field(None, ge=0, le=MAX_SEED, description="sampler seed; unset: fresh noise")
+    include_candidates: StrictFormBool = Field(True, description="true or false; false: candidates, traversability, "
+                                               "reach_points and scores come back null (the keys stay)")
 
 
 class ScoreComponents(BaseModel):

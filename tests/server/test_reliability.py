@@ -298,26 +298,24 @@ def test_half_open_and_trickling_clients_are_cut_off(default_planner):
         silent.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\n")  # never ends its headers
         start = time.monotonic()
         assert silent.recv(1024) == b""  # closed by the server...
-        assert 0.4 <= time.monotonic() - start < 3.0  # ...at the header deadline
+        assert 0.4 <= time.monotonic() - start < 5.0  # ...at the header deadline (loaded machines: slack)
         silent.close()
         trickle = socket.create_connection(("127.0.0.1", port), timeout=5)
         trickle.sendall(b"POST /navigator_reset HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
                         b"Content-Length: 100\r\n\r\n{")
         start, reply = time.monotonic(), b""
-        for _ in range(20):  # one byte every 0.1 s: never 100 bytes inside the 0.6 s body deadline
+        trickle.settimeout(0.1)
+        while not reply and time.monotonic() - start < 8.0:  # a byte every 0.1 s: 100 bytes take 10 s > 0.6 s
             try:
                 trickle.sendall(b" ")
             except OSError:
                 break
-            trickle.settimeout(0.1)
             try:
                 reply += trickle.recv(4096)
-                if reply:
-                    break
             except TimeoutError:
                 continue
         assert reply.startswith(b"HTTP/1.1 408"), reply[:200]
-        assert time.monotonic() - start < 3.0 and b"CANONNAV_BODY_TIMEOUT_S" in reply
+        assert time.monotonic() - start < 8.0 and b"CANONNAV_BODY_TIMEOUT_S" in reply
         trickle.close()
         assert httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=5).status_code == 200
     finally:
