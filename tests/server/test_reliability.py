@@ -349,3 +349,18 @@ def test_uvicorn_gets_the_connection_limits(default_planner, monkeypatch):
     assert seen["limit"] == 7 and seen["keep_alive"] == 3 and seen["header"] == 2.5
     assert issubclass(seen["http"], uvicorn.protocols.http.h11_impl.H11Protocol)
     json.dumps(seen, default=str)
+
+
+# --- 13. the published contract and the server agree: a strict schemathesis run, bounded -----------------
+
+
+@pytest.mark.parametrize("token", [None, "ci-token"])
+def test_strict_schemathesis_run_finds_nothing(token):
+    """``st run --checks all`` (every check, tests/server/schemathesis.toml) against a real server, with and
+    without a token; the soak (tests/server/soak.py) runs the same with >= 1,000 cases."""
+    from .soak import Server, fuzz
+
+    with Server(**({"CANONNAV_API_TOKEN": token} if token else {})) as server:
+        result = fuzz(server, examples=8, seed=11)
+    assert result["exit_status"] == 0 and result["unique_failures"] == 0, result["tail"]
+    assert result["cases"] >= 50, result
