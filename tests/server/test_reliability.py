@@ -325,6 +325,82 @@ def test_half_open_and_trickling_clients_are_cut_off(default_planner):
         runner.join(timeout=15)
 
 
+class _Uvicorn:
+    """The app under a real uvicorn in a thread on a free loopback port (bounded start and stop)."""
+
+    def __init__(self, app) -> None:
+        import threading
+
+        from canonnav.server import app as app_module
+
+        self.app, self.port = app, _free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        sock = app_module.bind_socket("127.0.0.1", self.port)
+        self.thread = threading.Thread(target=app_module._run_uvicorn, args=(app, sock), daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"{self.url}/readyz", timeout=1).status_code == 200:
+                    return self
+            except httpx.HTTPError:
+                time.sleep(0.05)
+        raise RuntimeError("uvicorn did not start")
+
+    def __exit__(self, *exc) -> None:
+        self.app.state.uvicorn_server.should_exit = True
+        self.thread.join(timeout=15)
+
+
+def test_a_queued_request_whose_client_left_is_dropped_before_planning(default_planner, example_form, example_png):
+    """One slow plan holds the only slot; a second client sends a whole plan request and hangs up while it is
+    queued: when the slot frees, that request is dropped (abandoned), not planned."""
+    import threading
+
+    from .test_concurrency import SlowPlanner
+
+    slow = SlowPlanner(default_planner, delay_s=1.5)
+    app = create_app(Settings(port=0, access_log=False, log_level="warning"), planner=slow)
+    with _Uvicorn(app) as server:
+        first = threading.Thread(target=lambda: httpx.post(f"{server.url}/v1/plan", data=example_form, timeout=30,
+                                                             files={"image": ("a.png", example_png, "image/png")}))
+        first.start()
+        time.sleep(0.3)
+        request = httpx.Client().build_request("POST", f"{server.url}/v1/plan", data=example_form,
+                                               files={"image": ("a.png", example_png, "image/png")})
+        body = request.read()
+        head = f"POST /v1/plan HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n" + "".join(
+            f"{k}: {v}\r\n" for k, v in request.headers.items() if k.lower() != "host") + "\r\n"
+        gone = socket.create_connection(("127.0.0.1", server.port), timeout=5)
+        gone.sendall(head.encode() + body)
+        time.sleep(0.3)  # parsed and queued behind the slow plan
+        gone.close()
+        first.join(timeout=30)
+        time.sleep(0.5)
+        metrics = httpx.get(f"{server.url}/metrics", timeout=5).text
+    assert "canonnav_plans_abandoned 1.0" in metrics, [ln for ln in metrics.splitlines() if "abandoned" in ln]
+    assert slow.peak == 1
+
+
+def test_settings_errors_name_the_variable_in_one_line(capsys, monkeypatch):
+    from canonnav.cli import main
+    from canonnav.server import app as app_module
+
+    def must_not_serve(settings):
+        raise AssertionError(f"served with {settings!r}")
+
+    monkeypatch.setattr(app_module, "serve", must_not_serve)  # a setting that passed would serve forever
+    for name, value in (("CANONNAV_PORT", "abc"), ("CANONNAV_PROVIDERS", "CUDAExecutionProvider"),
+                        ("CANONNAV_TRUSTED_HOSTS", '["bad host"]'), ("CANONNAV_HEADER_TIMEOUT_S", "0")):
+        with monkeypatch.context() as mp:
+            mp.setenv(name, value)
+            assert main(["serve"]) == 2
+        err = capsys.readouterr().err
+        assert len(err.splitlines()) == 1 and f"({name})" in err and err.startswith("canonnav: error: setting"), err
+
+
 def test_uvicorn_gets_the_connection_limits(default_planner, monkeypatch):
     import uvicorn
 
