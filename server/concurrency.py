@@ -17,9 +17,13 @@ import anyio.to_thread
 
 from .errors import ApiError
 
-__all__ = ["Abandoned", "PlanLimiter"]
+__all__ = ["ABANDON_CHECK_AFTER_S", "Abandoned", "PlanLimiter"]
 
 T = TypeVar("T")
+
+ABANDON_CHECK_AFTER_S = 0.05
+"""A request that waited at least this long for its slot is checked for a gone client before it runs (one that
+got its slot at once is not: its client was there a moment ago, and the check costs ~10 ms)."""
 
 
 class Abandoned(ApiError):
@@ -96,7 +100,7 @@ class PlanLimiter:
                 self._waiting -= 1
                 waiting = False
                 waited = time.perf_counter() - queued_at
-                if abandoned is not None and await abandoned():
+                if abandoned is not None and waited >= ABANDON_CHECK_AFTER_S and await abandoned():
                     self.abandoned += 1
                     raise Abandoned(waited)
                 self._running += 1

@@ -34,7 +34,7 @@ from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, MAX_FOCAL_PX, MAX_HEIGHT_
 from .errors import ERROR_RESPONSES, ApiError, ErrorResponse, MediaTypeRoute
 from .imaging import ImageHeader, check_pixels, check_upload_type, decode_image, read_header, read_upload
 from .schemas import MAX_GOAL_M, MAX_SEED, StrictFinite, json_float, json_int, parse_json_field
-from .service import Service, get_service, input_error, plan_or_422
+from .service import Service, client_gone, get_service, input_error, plan_or_422
 
 __all__ = ["RESET_FIELDS", "STEP_FIELDS", "NavdpSession", "NavdpState", "get_navdp", "router", "with_yaw"]
 
@@ -280,7 +280,7 @@ async def pointgoal_step(form: Annotated[NavdpStepForm, Form(media_type="multipa
     seeds = [None if session.rng is None else int(session.rng.integers(2**63)) for _ in range(len(goals))]
     (plans, decode_s), waited_s = await service.limiter.run(
         plan_batch, service.planner, data, header, s.max_pixels, camera, goals, previous, seeds,
-        cost=len(goals), abandoned=request.is_disconnected)
+        cost=len(goals), abandoned=client_gone(request))
     service.request_warning("POST /pointgoal_step", camera)  # NavDP's response has no field for it: log only
     for i, plan in enumerate(plans):
         service.metrics.observe_plan(plan.timings_ms, waited_s, decode_s / len(plans))

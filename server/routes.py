@@ -27,7 +27,7 @@ from .schemas import (
     Ready,
     parse_json_field,
 )
-from .service import Service, get_service, input_error, plan_or_422
+from .service import Service, client_gone, get_service, input_error, plan_or_422
 
 __all__ = ["PLAN_FIELDS", "router"]
 
@@ -104,7 +104,7 @@ async def plan(form: Annotated[PlanForm, Form(media_type="multipart/form-data")]
     camera = camera_from_form(form, dist, header)
     (result, decode_s), waited_s = await service.limiter.run(
         decode_and_plan, service.planner, data, header, settings.max_pixels, camera,
-        (form.goal_x, form.goal_y), previous, form.seed, abandoned=request.is_disconnected)
+        (form.goal_x, form.goal_y), previous, form.seed, abandoned=client_gone(request))
     service.metrics.observe_plan(result.timings_ms, waited_s, decode_s)
     out = result.to_dict(include_candidates=form.include_candidates)
     out.update(model=service.model_block(), warning=service.request_warning("POST /v1/plan", camera),

@@ -4,10 +4,11 @@ one place a request's plan runs (``plan_or_422``), its runtime errors become 422
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+import anyio
 import cv2
 import numpy as np
 from fastapi import Request
@@ -19,7 +20,7 @@ from .errors import ApiError
 from .metrics import Metrics
 from .settings import Settings
 
-__all__ = ["Service", "get_service", "input_error", "plan_or_422"]
+__all__ = ["Service", "client_gone", "get_service", "input_error", "plan_or_422"]
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +57,22 @@ class Service:
         if text is not None:
             log.warning("%s: %s", route, text)
         return text
+
+
+def client_gone(request: Request) -> Callable[[], Awaitable[bool]]:
+    """The ``abandoned`` check of ``PlanLimiter.run`` for this request: has its client disconnected?
+
+    uvicorn pauses reading a connection whose request body is complete, so a client's FIN is only seen once
+    reading resumes: the first ``is_disconnected`` resumes it, a short yield lets the loop read the EOF, and
+    the second sees it."""
+
+    async def gone() -> bool:
+        if await request.is_disconnected():
+            return True
+        await anyio.sleep(0.01)
+        return await request.is_disconnected()
+
+    return gone
 
 
 def get_service(request: Request) -> Service:

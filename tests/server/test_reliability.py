@@ -6,6 +6,7 @@ from __future__ import annotations
 import asyncio
 import json
 import logging
+import re
 import socket
 import time
 
@@ -102,22 +103,22 @@ def test_navdp_reset_refuses_a_batch_over_the_limit(default_planner):
 
 
 def test_a_batch_takes_as_many_admission_places_as_it_has_frames():
+    import threading
+
     from canonnav.server.concurrency import PlanLimiter
     from canonnav.server.errors import ApiError
 
+    release = threading.Event()
+
+    def work(x):
+        if x == "batch":
+            release.wait(10)  # the batch holds its slot and its 4 places while it runs
+        return x
+
     async def main() -> None:
         limiter = PlanLimiter(1, 4, 1)
-        release = asyncio.Event()
-
-        def work(x):
-            return x
-
-        async def blocked():
-            await release.wait()
-            return False
-
-        first = asyncio.ensure_future(limiter.run(work, "batch", cost=4, abandoned=blocked))
-        await asyncio.sleep(0.01)
+        first = asyncio.ensure_future(limiter.run(work, "batch", cost=4))
+        await asyncio.sleep(0.05)
         with pytest.raises(ApiError) as info:  # 4 of the 5 places are taken: a batch of 2 does not fit
             await limiter.run(work, "b2", cost=2)
         assert info.value.status == 503 and "a batch of 2 plans" in info.value.detail
@@ -135,8 +136,11 @@ def test_a_batch_takes_as_many_admission_places_as_it_has_frames():
 # --- 4. abandoned requests are dropped before they take a plan slot --------------------------------------
 
 
-def test_an_abandoned_request_is_not_planned():
+def test_an_abandoned_request_is_not_planned(monkeypatch):
+    from canonnav.server import concurrency
     from canonnav.server.concurrency import Abandoned, PlanLimiter
+
+    monkeypatch.setattr(concurrency, "ABANDON_CHECK_AFTER_S", 0.0)  # checked even without a wait
 
     calls = []
 
@@ -315,7 +319,14 @@ def test_half_open_and_trickling_clients_are_cut_off(default_planner):
             except TimeoutError:
                 continue
         assert reply.startswith(b"HTTP/1.1 408"), reply[:200]
-        assert time.monotonic() - start < 8.0 and b"CANONNAV_BODY_TIMEOUT_S" in reply
+        assert time.monotonic() - start < 8.0
+        trickle.settimeout(2.0)
+        while b"CANONNAV_BODY_TIMEOUT_S" not in reply:  # the JSON body may come in a second segment
+            chunk = trickle.recv(4096)
+            if not chunk:
+                break
+            reply += chunk
+        assert b"CANONNAV_BODY_TIMEOUT_S" in reply, reply
         trickle.close()
         assert httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=5).status_code == 200
     finally:
@@ -361,7 +372,7 @@ def test_a_queued_request_whose_client_left_is_dropped_before_planning(default_p
 
     from .test_concurrency import SlowPlanner
 
-    slow = SlowPlanner(default_planner, delay_s=1.5)
+    slow = SlowPlanner(default_planner, delay_s=3.0)
     app = create_app(Settings(port=0, access_log=False, log_level="warning"), planner=slow)
     with _Uvicorn(app) as server:
         first = threading.Thread(target=lambda: httpx.post(f"{server.url}/v1/plan", data=example_form, timeout=30,
@@ -375,10 +386,19 @@ def test_a_queued_request_whose_client_left_is_dropped_before_planning(default_p
             f"{k}: {v}\r\n" for k, v in request.headers.items() if k.lower() != "host") + "\r\n"
         gone = socket.create_connection(("127.0.0.1", server.port), timeout=5)
         gone.sendall(head.encode() + body)
-        time.sleep(0.3)  # parsed and queued behind the slow plan
+
+        def gauge(name: str) -> float:
+            text = httpx.get(f"{server.url}/metrics", timeout=5).text
+            return float(re.search(rf"^{name} (\S+)$", text, re.M).group(1))
+
+        deadline = time.monotonic() + 10
+        while gauge("canonnav_plans_queued") < 1 and time.monotonic() < deadline:  # parsed, waiting for the slot
+            time.sleep(0.05)
+        assert gauge("canonnav_plans_queued") == 1
         gone.close()
         first.join(timeout=30)
-        time.sleep(0.5)
+        while gauge("canonnav_plans_abandoned") < 1 and time.monotonic() < deadline + 10:
+            time.sleep(0.05)
         metrics = httpx.get(f"{server.url}/metrics", timeout=5).text
     assert "canonnav_plans_abandoned 1.0" in metrics, [ln for ln in metrics.splitlines() if "abandoned" in ln]
     assert slow.peak == 1
