@@ -167,9 +167,7 @@ class ModelConfig:
                                            self.trajectory_representation)
         norm = TrajectoryNormalization(self.diffusion_center, self.diffusion_scale, 0.0,
                                        self.trajectory_representation)
-        ahead = norm.forward_reach(self.clip_sample_range, self.num_waypoints) / self.num_waypoints
-        if self.trajectory_representation == "positions":
-            ahead = norm.forward_reach(self.clip_sample_range, 1) / self.num_waypoints
+        ahead = norm.forward_reach(self.clip_sample_range, self.num_waypoints) / self.num_waypoints  # per step
         low = self.waypoint_spacing_m / ahead if self.canonicalize and ahead > 0 else 0.0
         return replace(norm, min_camera_height_m=round(low, 4))
 

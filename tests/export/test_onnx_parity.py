@@ -93,14 +93,20 @@ def test_traversability_parity(tiny_export, batch):
     assert np.any(q == cfg.trav_out_of_view) and np.any(q != cfg.trav_out_of_view)
 
 
-def test_whole_plan_parity_with_injected_noise(tiny_export, planner, example_image):
-    net, _ = tiny_export
+def _plan_with_reference(planner, net, image):
+    """The runtime's plan and the torch reference's under the same injected noise, and the camera."""
     camera = Camera(520.0, 515.0, 318.0, 245.0, pitch_deg=12.0, height_m=0.55)
     goal = np.array([6.0, 1.5])
     noise = np.random.default_rng(7).standard_normal(
         (planner.sampler.num_steps, planner.num_candidates, planner.num_waypoints, 2)).astype(np.float32)
-    plan = planner.plan(example_image, camera, goal, noise=noise)
-    ref = torch_plan(net, plan.canonical_image, goal_to_canonical(goal, camera.height_m), noise)
+    plan = planner.plan(image, camera, goal, noise=noise)
+    return plan, torch_plan(net, plan.canonical_image, goal_to_canonical(goal, camera.height_m), noise), camera, noise
+
+
+def test_whole_plan_parity_with_injected_noise(tiny_export, planner, example_image):
+    net, _ = tiny_export
+    plan, ref, camera, noise = _plan_with_reference(planner, net, example_image)
+    goal = plan.goal
     assert _max_err(plan.candidates / camera.height_m, ref.waypoints) <= 10 * TOL  # 10 chained steps
     assert _max_err(plan.traversability, ref.q) <= TOL
     assert _max_err(plan.sor_mean / camera.height_m, ref.sor_mean[0]) <= TOL
@@ -143,12 +149,7 @@ def test_whole_plan_parity_of_an_increments_model(tmp_path, example_image):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         planner = Planner.load(tmp_path, threads=2, warmup=False)
-    camera = Camera(520.0, 515.0, 318.0, 245.0, pitch_deg=12.0, height_m=0.55)
-    goal = np.array([6.0, 1.5])
-    noise = np.random.default_rng(7).standard_normal(
-        (planner.sampler.num_steps, planner.num_candidates, planner.num_waypoints, 2)).astype(np.float32)
-    plan = planner.plan(example_image, camera, goal, noise=noise)
-    ref = torch_plan(net, plan.canonical_image, goal_to_canonical(goal, camera.height_m), noise)
+    plan, ref, camera, _ = _plan_with_reference(planner, net, example_image)
     assert _max_err(plan.candidates / camera.height_m, ref.waypoints) <= 10 * TOL
     assert _max_err(plan.traversability, ref.q) <= TOL
     steps = np.diff(plan.candidates / camera.height_m, axis=1, prepend=0.0)
