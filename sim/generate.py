@@ -4,13 +4,16 @@ Each (world, camera) pair is one platform and one shard: a camera drawn from ``C
 pitch, height: cross-platform demonstrations) renders ``samples_per_camera`` views from poses along expert
 paths; each sample stores the RGB image, the traversability mask (segmentation render), K, pitch,
 height, the expert path to the goal in the robot frame (points every ``spacing_m`` from the robot) and
-the goal. Poses start on the expert's path with heading noise, so the data shows recoveries too.
+the goal. Poses start on the expert's path with heading noise, so the data shows recoveries too; with
+``recovery_fraction`` > 0 that share of the samples starts close to an obstacle and facing it (a robot that
+drifted into clutter), with the expert's way out as the trajectory.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import multiprocessing as mp
 import time
 from dataclasses import asdict, dataclass, field
@@ -23,7 +26,7 @@ from tqdm import tqdm
 from canonnav.dataset import Footprint, Sample, write_index, write_shard
 
 from .camera import CameraConfig
-from .expert import Expert, ExpertConfig, GoalField, polyline_length, resample_polyline
+from .expert import SDF_CAP_M, Expert, ExpertConfig, GoalField, polyline_length, resample_polyline
 from .presets import PRESETS, TRAINING_RIGS
 from .robot import to_robot_frame
 from .routes import heading_at
@@ -80,6 +83,11 @@ class GenerateConfig:
     goal_range_m: tuple[float, float] = (2.0, 20.0)  # expert path length to the goal
     heading_noise_deg: float = 15.0
     goals_per_world: int = 8
+    # Recovery starts: share of samples that start ``recovery_clearance_m`` (lo, hi) beyond the robot
+    # radius from the nearest obstacle, heading toward it within +-``recovery_heading_deg``.
+    recovery_fraction: float = 0.0
+    recovery_clearance_m: tuple[float, float] = (0.03, 0.5)
+    recovery_heading_deg: float = 60.0
     expert: ExpertConfig = field(default_factory=ExpertConfig)
 
     def __post_init__(self) -> None:
@@ -89,6 +97,15 @@ class GenerateConfig:
         for name in ("worlds", "cameras_per_world", "samples_per_camera", "goals_per_world"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        if not 0.0 <= self.recovery_fraction <= 1.0:
+            raise ValueError(f"recovery_fraction must be in [0, 1], got {self.recovery_fraction!r}")
+        lo, hi = (float(v) for v in self.recovery_clearance_m)
+        if not 0.0 <= lo < hi:
+            raise ValueError(f"recovery_clearance_m must be (lo, hi) with 0 <= lo < hi, "
+                             f"got {self.recovery_clearance_m!r}")
+        object.__setattr__(self, "recovery_clearance_m", (lo, hi))
+        if not 0.0 <= self.recovery_heading_deg <= 180.0:
+            raise ValueError(f"recovery_heading_deg must be in [0, 180], got {self.recovery_heading_deg!r}")
 
 
 def preset(name: str, **overrides: Any) -> GenerateConfig:
@@ -123,6 +140,35 @@ def _draw_pose(expert: Expert, fields: list[GoalField], rng: np.random.Generator
     return (float(start[0]), float(start[1]), float(yaw)), path, f.goal
 
 
+def _draw_recovery_pose(expert: Expert, fields: list[GoalField], rng: np.random.Generator, cfg: GenerateConfig):
+    """(pose, path (M, 2) world, goal (2,)) of a recovery sample: a start close to an obstacle, facing it
+    within +-``recovery_heading_deg``; None when no draw fits."""
+    lo, hi = cfg.goal_range_m
+    f = fields[int(rng.integers(len(fields)))]
+    clear = expert.sdf.ravel() - expert.config.robot_radius_m
+    near = np.flatnonzero((clear >= cfg.recovery_clearance_m[0]) & (clear <= cfg.recovery_clearance_m[1]))
+    if len(near) == 0:
+        return None
+    res = expert.config.resolution_m
+    start = expert.centre(int(rng.choice(near))) + rng.uniform(-0.5, 0.5, 2) * res
+    if expert.world.distance(start[None], cap_m=1.0)[0] <= expert.config.robot_radius_m:
+        return None  # the jitter moved the disc into the obstacle
+    raw = expert.raw_path(start, f)
+    if raw is None:
+        return None
+    path = resample_polyline(expert.smooth(raw), expert.config.spacing_m)
+    if not lo <= polyline_length(path) <= hi:
+        return None
+    # toward the nearest obstacle: down the distance field's gradient (central differences, one cell)
+    d = np.array([[res, 0.0], [-res, 0.0], [0.0, res], [0.0, -res]]) + start
+    g = expert.world.distance(d, cap_m=SDF_CAP_M)
+    toward = -np.array([g[0] - g[1], g[2] - g[3]])
+    if not np.hypot(*toward) > 1e-9:
+        return None
+    yaw = math.atan2(toward[1], toward[0]) + math.radians(rng.uniform(-1.0, 1.0) * cfg.recovery_heading_deg)
+    return (float(start[0]), float(start[1]), float(yaw)), path, f.goal
+
+
 def generate_world(cfg: GenerateConfig, family: str, index: int, out: Path, progress=None) -> dict[str, Any]:
     """Every shard of one world; returns its record (seed, shards, samples, seconds)."""
     from .render import WorldRenderer
@@ -143,7 +189,8 @@ def generate_world(cfg: GenerateConfig, family: str, index: int, out: Path, prog
             for _ in range(cfg.samples_per_camera * 20):
                 if len(samples) == cfg.samples_per_camera:
                     break
-                drawn = _draw_pose(expert, fields, rng, cfg)
+                recovery = cfg.recovery_fraction > 0 and rng.random() < cfg.recovery_fraction
+                drawn = (_draw_recovery_pose if recovery else _draw_pose)(expert, fields, rng, cfg)
                 if drawn is None:
                     continue
                 pose, path, goal = drawn

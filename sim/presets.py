@@ -23,5 +23,10 @@ to a benchmark camera (paper: 70/80/90 deg x 0/10/20 deg x 0.45-0.75 m), and the
 PRESETS = {
     "cross-platform": dict(families=("outdoor", "indoor"), worlds=12, cameras_per_world=len(TRAINING_RIGS),
                            samples_per_camera=64, seed=400, rigs=tuple(TRAINING_RIGS.values())),
+    # The same robots and world counts, a quarter of the samples starting close to an obstacle and facing it
+    # (the closed-loop stalls: the robot ends up against a box the plain split never showed it that close).
+    "cross-platform-recovery": dict(families=("outdoor", "indoor"), worlds=12, cameras_per_world=len(TRAINING_RIGS),
+                                    samples_per_camera=64, seed=401, rigs=tuple(TRAINING_RIGS.values()),
+                                    recovery_fraction=0.25),
 }
 """Named, reproducible recipes: ``canonnav sim generate --preset NAME --out DATA`` (flags override counts)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -137,3 +138,37 @@ def test_training_rigs_are_not_benchmark_cameras_and_the_wide_grid_leaves_their_
             values = [getattr(c, name) for c in extra]
             assert min(values) < lo and max(values) > hi, name  # below and above every rig on each axis
         assert preset_config(family, "wide").cameras == wide
+
+
+def test_recovery_starts_face_a_near_obstacle(tmp_path) -> None:
+    """Every recovery sample starts within the clearance band of an obstacle that lies ahead of it."""
+    from canonnav.sim.expert import Expert
+    from canonnav.sim.generate import _draw_recovery_pose, world_seed
+    from canonnav.sim.worlds import make_world
+
+    cfg = GenerateConfig(worlds=1, cameras_per_world=1, samples_per_camera=4, seed=5, resolution=(160, 120),
+                         recovery_fraction=1.0)
+    world = make_world("outdoor", world_seed(cfg.seed, "outdoor", 0))
+    expert = Expert(world, cfg.expert)
+    rng = np.random.default_rng(0)
+    fields = [f for g in expert.free_points(rng, 4, 0.2) if (f := expert.field(g)) is not None]
+    drawn = [d for _ in range(200) if (d := _draw_recovery_pose(expert, fields, rng, cfg)) is not None][:20]
+    assert len(drawn) >= 10
+    bearings = np.radians(np.arange(-180, 180, 2.0))
+    for (x, y, yaw), path, goal in drawn:
+        clear = world.distance(np.array([[x, y]]), cap_m=3.0)[0] - cfg.expert.robot_radius_m
+        assert cfg.recovery_clearance_m[0] - 0.08 <= clear <= cfg.recovery_clearance_m[1] + 0.08
+        # the nearest obstacle along rays from the start lies within +-heading of the robot's yaw
+        rays = np.stack([x + (clear + 0.3) * np.cos(yaw + bearings), y + (clear + 0.3) * np.sin(yaw + bearings)], -1)
+        nearest = bearings[np.argmin(world.distance(rays, cap_m=3.0))]
+        assert abs(math.degrees(nearest)) <= cfg.recovery_heading_deg + 30
+        np.testing.assert_allclose(path[0], (x, y), atol=1e-9)
+        np.testing.assert_allclose(path[-1], goal, atol=1e-6)
+
+
+def test_recovery_fraction_is_validated_and_off_by_default() -> None:
+    assert GenerateConfig().recovery_fraction == 0.0
+    with pytest.raises(ValueError, match="recovery_fraction"):
+        GenerateConfig(recovery_fraction=1.5)
+    with pytest.raises(ValueError, match="recovery_clearance_m"):
+        GenerateConfig(recovery_clearance_m=(0.5, 0.1))
