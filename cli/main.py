@@ -75,6 +75,8 @@ COMMANDS: dict[str, Command] = {
     "export": Command("canonnav.export.cli", "export a model directory (torch)", "export", _EXPORT),
     "optimize": Command("canonnav.export.optimize", "add the fused sampler graph / INT8 to a model directory, "
                         "gated against fp32", "export", _EXPORT),
+    "fuse": Command("canonnav.export.fused", "add planner.onnx, the whole plan in one ONNX graph (for other "
+                    "languages), to a model directory", "export", _EXPORT),
     "export-bench": Command("canonnav.export.bench", "onnxruntime vs torch eager plan latency, side by side",
                             "export", _EXPORT),
     "train": Command("canonnav.training.cli", "train a network on a canonnav dataset", "train", _TRAIN),

@@ -28,6 +28,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="JSON file merged into the manifest's provenance (e.g. evaluation results)")
     p.add_argument("--quantize-encoder", action="store_true",
                    help="dynamic INT8 quantization of the encoder's MatMuls (about 2x faster backbone on CPU)")
+    p.add_argument("--fused", action="store_true",
+                   help="also write planner.onnx, the whole plan in one graph (canonnav fuse; docs/onnx-contract.md)")
     p.add_argument("--waypoint-spacing", type=float, default=None, help="metres between waypoints (default 0.33)")
     return p
 
@@ -48,6 +50,10 @@ def run(args: argparse.Namespace) -> int:
         provenance.update(json.loads(args.provenance.read_text()))
     path = export_model_dir(net, args.out, name=args.name or f"canonnav-{cfg.name}", trained=trained,
                             provenance=provenance, quantize=("encoder",) if args.quantize_encoder else ())
+    if args.fused:
+        from .fused import fuse_model_dir
+
+        fuse_model_dir(args.out)
     print(path)
     return 0
 

@@ -5,6 +5,7 @@ from importlib import metadata
 from .camera import Camera
 from .canonicalize import canonicalize
 from .errors import CliError, InputError, ModelError
+from .fused import FusedPlanner
 from .geometry import path_to_current_frame
 from .planner import CameraRangeWarning, Plan, Planner, ProviderFallbackWarning, UntrainedModelWarning
 
@@ -13,5 +14,5 @@ try:
 except metadata.PackageNotFoundError:  # a source tree that was never installed
     __version__ = "0+unknown"
 
-__all__ = ["Camera", "CameraRangeWarning", "CliError", "InputError", "ModelError", "Plan", "Planner",
+__all__ = ["Camera", "CameraRangeWarning", "CliError", "FusedPlanner", "InputError", "ModelError", "Plan", "Planner",
            "ProviderFallbackWarning", "UntrainedModelWarning", "__version__", "canonicalize", "path_to_current_frame"]

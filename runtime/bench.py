@@ -20,8 +20,8 @@ import onnxruntime as ort
 from .camera import Camera
 from .planner import Planner
 
-__all__ = ["SPEED_FLAGS", "cpu_info", "enable_profiling", "format_report", "run_bench", "system_info",
-           "write_profile"]
+__all__ = ["SPEED_FLAGS", "compare_fused", "cpu_info", "enable_profiling", "format_fused", "format_report",
+           "run_bench", "system_info", "write_profile"]
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +101,49 @@ def run_bench(planner: Planner, image: np.ndarray, camera: Camera, goal: Any, ru
         stats = {f"p{p}": float(np.percentile(values, p)) for p in PERCENTILES}
         stages[key] = {**stats, "mean": float(values.mean())}
     return {"runs": runs, "warmup": warmup, "stages": stages, "samples_ms": {k: samples[k] for k in order}}
+
+
+def compare_fused(planner: Planner, fused: Any, image: np.ndarray, camera: Camera, goal: Any, runs: int = 20,
+                  warmup: int = 3, seed: int = 0) -> dict[str, Any]:
+    """Whole-plan latency of the four-graph ``planner`` and the fused ``planner.onnx`` (a ``FusedPlanner``),
+    measured alternately on the same inputs and noise, so both see the same machine state.
+
+    Returns ``{"four_graph": {p50, p90, p99, mean}, "fused": {...}, "ratio_p50": four_graph / fused,
+    "same_selection": fraction of the plans where both chose the same candidate}``.
+    """
+    if runs < 1 or warmup < 0:
+        raise ValueError(f"runs must be >= 1 and warmup >= 0, got runs={runs!r} warmup={warmup!r}")
+    times: dict[str, list[float]] = {"four_graph": [], "fused": []}
+    same = 0
+    for i in range(warmup + runs):
+        noise = planner.sampler.draw_noise(np.random.default_rng(seed + i), planner.num_candidates,
+                                           planner.num_waypoints)
+        order = (("four_graph", planner), ("fused", fused)) if i % 2 == 0 else (("fused", fused),
+                                                                                 ("four_graph", planner))
+        plans = {}
+        for name, runner in order:
+            plans[name] = runner.plan(image, camera, goal, noise=noise)
+            if i >= warmup:
+                times[name].append(float(plans[name].timings_ms["total"]))
+        same += i >= warmup and plans["fused"].selected == plans["four_graph"].selected
+    out: dict[str, Any] = {}
+    for name, values in times.items():
+        v = np.asarray(values)
+        out[name] = {**{f"p{p}": float(np.percentile(v, p)) for p in PERCENTILES}, "mean": float(v.mean())}
+    out["ratio_p50"] = out["four_graph"]["p50"] / out["fused"]["p50"]
+    out["same_selection"] = same / runs
+    return out
+
+
+def format_fused(result: dict[str, Any]) -> str:
+    """The ``canonnav bench --fused`` table: whole-plan percentiles of both paths and their ratio."""
+    lines = ["", f"{'whole plan':<16}{'p50 ms':>10}{'p90 ms':>10}{'p99 ms':>10}{'mean ms':>10}"]
+    for name in ("four_graph", "fused"):
+        s = result[name]
+        lines.append(f"{name:<16}{s['p50']:>10.2f}{s['p90']:>10.2f}{s['p99']:>10.2f}{s['mean']:>10.2f}")
+    lines.append(f"four-graph / fused p50: {result['ratio_p50']:.3f} (> 1: the fused graph is faster); same "
+                 f"candidate selected in {100 * result['same_selection']:.0f} % of the plans")
+    return "\n".join(lines)
 
 
 def format_report(info: dict[str, Any], result: dict[str, Any], profiling: bool = False) -> str:

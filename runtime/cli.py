@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .bench import enable_profiling, format_report, run_bench, system_info, write_profile
+from .bench import compare_fused, enable_profiling, format_fused, format_report, run_bench, system_info, write_profile
 from .camera import Camera
 from .errors import CliError, InputError
 from .imagefile import read_frame
@@ -129,6 +129,8 @@ def _bench_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--profile", type=Path, default=None, metavar="OUT.json",
                    help="onnxruntime per-node profile, merged into one Chrome-trace JSON")
     p.add_argument("--json", type=Path, default=None, metavar="OUT", help="write the statistics as JSON")
+    p.add_argument("--fused", action="store_true",
+                   help="also time the model's fused planner.onnx (canonnav fuse) beside the four graphs, alternately")
     p.add_argument("--image", type=Path, default=None,
                    help="benchmark image (needs a camera); default: a synthetic 640x480 one")
     _camera_args(p)
@@ -250,12 +252,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
         result = run_bench(planner, image, camera, goal, runs=args.runs, warmup=args.warmup)
         profile = write_profile(planner, args.profile, args.runs, args.warmup) if args.profile else None
     print(format_report(info, result, profiling=profile is not None))
+    fused = None
+    if args.fused:
+        from .fused import FusedPlanner
+
+        runner = FusedPlanner(planner.manifest, providers=planner.providers, threads=planner.threads)
+        fused = compare_fused(planner, runner, image, camera, goal, runs=args.runs, warmup=args.warmup)
+        print(format_fused(fused))
     if profile is not None:
         print(f"\nonnxruntime profile: {args.profile}; top nodes by kernel time per plan:")
         for n in profile["nodes"][:8]:
             print(f"  {n['ms_per_plan']:8.2f} ms  {n['graph']}/{n['node']} ({n['op']}, {n['calls']} calls)")
     if args.json is not None:
-        args.json.write_text(json.dumps({"system": info, **result}, indent=2) + "\n")
+        extra = {"fused": fused} if fused is not None else {}
+        args.json.write_text(json.dumps({"system": info, **result, **extra}, indent=2) + "\n")
     return 0
 
 

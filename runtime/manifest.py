@@ -32,8 +32,9 @@ SUPPORTED_SCHEMA_VERSIONS = (1,)
 """The versions this code reads."""
 GRAPH_NAMES = ("encoder", "sor_head", "denoiser", "traversability")
 """Graphs every model directory has."""
-OPTIONAL_GRAPHS = ("sampler",)
-"""Graphs a model directory may add: ``sampler``, the ten denoiser steps unrolled in one graph."""
+OPTIONAL_GRAPHS = ("sampler", "planner")
+"""Graphs a model directory may add: ``sampler``, the ten denoiser steps unrolled in one graph; ``planner``,
+the whole plan in one graph for other languages (``canonnav fuse``; the Python planner does not load it)."""
 PRECISIONS = ("fp32", "fp16", "int8-dynamic", "int8-qdq")
 INPUT_DESCRIPTION = "true: Eq. 3 warp and height normalization; false: resize, metric"
 
@@ -129,6 +130,8 @@ class Manifest:
         export: commit and package versions of the export.
         network: the full network configuration (to rebuild the torch model).
         provenance: data, training and evaluation records.
+        fused: how ``planner.onnx`` was composed (the graphs it holds with their sha256 and precision, the length
+            of its distortion input, its undistortion iterations and lens-view bins); empty without one.
         schema_version: the manifest format version.
         directory, sha256: where the manifest was loaded from and the sha256 of its bytes (not serialized).
     """
@@ -156,6 +159,7 @@ class Manifest:
     precision: dict[str, str] = field(default_factory=dict)
     accuracy_gate: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
+    fused: dict[str, Any] = field(default_factory=dict)
     schema_version: int = SCHEMA_VERSION
     directory: Path | None = field(default=None, compare=False)
     sha256: str = field(default="", compare=False)
@@ -213,7 +217,8 @@ class Manifest:
             graphs={k: GraphEntry.from_dict(v) for k, v in d["graphs"].items()}, export=dict(d["export"]),
             network=dict(d.get("network", {})), quantization=dict(d.get("quantization", {})),
             precision=dict(d.get("precision", {})), accuracy_gate=dict(d.get("accuracy_gate", {})),
-            provenance=dict(d.get("provenance", {})), schema_version=d["schema_version"],
+            provenance=dict(d.get("provenance", {})), fused=dict(d.get("fused", {})),
+            schema_version=d["schema_version"],
             directory=directory, sha256=sha256,
         )
 
@@ -234,6 +239,7 @@ class Manifest:
             "network": self.network, "provenance": self.provenance,
             **({"precision": self.precision} if self.precision else {}),
             **({"accuracy_gate": self.accuracy_gate} if self.accuracy_gate else {}),
+            **({"fused": self.fused} if self.fused else {}),
         }
 
     def write(self, out_dir: str | Path) -> Path:

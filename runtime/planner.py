@@ -177,9 +177,9 @@ class Planner:
         self.normalization = manifest.trajectory_normalization
         self.min_camera_height_m = manifest.trajectory_normalization.min_camera_height_m
         self.selection = manifest.selection
-        unused = "denoiser" if self.sampler_mode == "graph" else "sampler"
+        unused = ("denoiser" if self.sampler_mode == "graph" else "sampler", "planner")  # planner: FusedPlanner's
         self._sessions = {name: _session(manifest.graph_path(name), self.providers, threads, self.provider_options)
-                          for name in manifest.graphs if name != unused}
+                          for name in manifest.graphs if name not in unused}
         check_session_io(self._sessions, manifest)
         in_use = next(iter(self._sessions.values())).get_providers()
         if in_use != self.providers:  # onnxruntime dropped a provider it lists but could not start (no GPU, libs)

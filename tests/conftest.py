@@ -82,6 +82,18 @@ def default_planner():
         return Planner.load(threads=2)
 
 
+@pytest.fixture(scope="session")
+def fused_default_dir(tmp_path_factory):
+    """A copy of the embedded default with planner.onnx added by ``canonnav fuse`` (needs the export extra)."""
+    pytest.importorskip("torch")
+    from canonnav.export.fused import fuse_model_dir
+    from canonnav.models import default_model_dir
+
+    out = tmp_path_factory.mktemp("fused") / "model"
+    fuse_model_dir(default_model_dir(), out)
+    return out
+
+
 @pytest.fixture
 def example_image() -> np.ndarray:
     rng = np.random.default_rng(0)

@@ -1,0 +1,258 @@
+"""Torch twins of the runtime's numpy stages, traced into ``planner.onnx`` around the network's own graphs.
+
+``Preprocess``: raw image + camera -> the canonical image (Eq. 3), its validity mask, g~ and the scale h.
+``Postprocess``: height-normalized candidates + q -> metric candidates and the S1 selection.
+Every constant comes from the model's typed manifest (canonical camera, normalization, selection); the
+code mirrors ``runtime.canonicalize``, ``runtime.geometry`` and ``runtime.selection`` in float32 and
+uses only ops that TensorRT's ONNX parser and onnxruntime's CUDA provider take (no Loop, no double).
+
+Canonical warp, per canonical pixel: the unit ray K~^{-1} (u~, v~, 1) is rotated into the source camera
+(R^T, R = ``rotation_level_from_camera``), divided by its depth, pushed through OpenCV's full distortion
+model (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 tauX tauY, the 14-vector ``cv2.initUndistortRectifyMap``
+uses; shorter vectors are zero-padded, as OpenCV does) and K, then sampled bilinearly with zero padding
+(GridSample, align_corners: pixel centres at integers, as cv2.remap). Validity is the runtime's: the ray is
+in front of the camera, inside the lens's view and lands in [0, W-1] x [0, H-1]. The lens view (the image
+border traced in undistorted coordinates, ``canonicalize.within_lens_view``) is the border's 4 x 64 points
+undistorted with OpenCV's fixed-point iteration (``UNDISTORT_ITERATIONS`` unrolled) and tested in polar form
+about the principal ray: inside when a ray's radius is below the border's at its bearing (``LENS_BINS``
+bearings, linear between them). That equals the runtime's even-odd test for every border that is
+star-shaped about the principal point, i.e. every lens whose distortion does not fold (the camera check keeps
+the principal point inside the image).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from canonnav.runtime.canonicalize import BEHIND_EPS, BORDER_SAMPLES_PER_SIDE, CanonicalCamera
+from canonnav.runtime.sampler import TrajectoryNormalization
+from canonnav.runtime.selection import TIE_TOL, SelectionParams
+
+__all__ = ["DIST_COEFFS", "LENS_BINS", "UNDISTORT_ITERATIONS", "Postprocess", "Preprocess", "SamplerToWaypoints",
+           "distort", "undistort"]
+
+DIST_COEFFS = 14
+"""Length of the fused graph's distortion input: OpenCV's full model (zeros = none)."""
+UNDISTORT_ITERATIONS = 30
+"""Fixed-point iterations of the border's undistortion (OpenCV stops at 1e-10 px or 100; the ordinary lenses
+converge in under 20)."""
+LENS_BINS = 1024
+"""Bearings at which the undistorted border's radius is tabulated for the lens-view test."""
+
+
+def _tilt(tau_x: torch.Tensor, tau_y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """OpenCV's ``computeTiltProjectionMatrix(tauX, tauY)`` and its inverse (as OpenCV writes it): (3, 3) each."""
+    cx, sx, cy, sy = torch.cos(tau_x), torch.sin(tau_x), torch.cos(tau_y), torch.sin(tau_y)
+    one, zero = torch.ones_like(cx), torch.zeros_like(cx)
+    rot_x = torch.stack([one, zero, zero, zero, cx, sx, zero, -sx, cx]).reshape(3, 3)
+    rot_y = torch.stack([cy, zero, -sy, zero, one, zero, sy, zero, cy]).reshape(3, 3)
+    rot = rot_y @ rot_x
+    proj = torch.stack([rot[2, 2], zero, -rot[0, 2], zero, rot[2, 2], -rot[1, 2], zero, zero, one]).reshape(3, 3)
+    inv_z = 1.0 / rot[2, 2]
+    inv_proj = torch.stack([inv_z, zero, inv_z * rot[0, 2], zero, inv_z, inv_z * rot[1, 2], zero, zero,
+                            one]).reshape(3, 3)
+    return proj @ rot, rot.transpose(0, 1) @ inv_proj
+
+
+def _apply_projective(m: torch.Tensor, x: torch.Tensor, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(x, y) -> m (x, y, 1) dehomogenized; a zero third coordinate divides by 1, as OpenCV does."""
+    w = m[2, 0] * x + m[2, 1] * y + m[2, 2]
+    inv = torch.where(w != 0, 1.0 / torch.where(w != 0, w, 1.0), 1.0)
+    return (m[0, 0] * x + m[0, 1] * y + m[0, 2]) * inv, (m[1, 0] * x + m[1, 1] * y + m[1, 2]) * inv
+
+
+def distort(x: torch.Tensor, y: torch.Tensor, k: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Undistorted normalized (x, y) (...) -> distorted normalized, OpenCV's model, k (14,)."""
+    r2 = x * x + y * y
+    kr = (1 + ((k[4] * r2 + k[1]) * r2 + k[0]) * r2) / (1 + ((k[7] * r2 + k[6]) * r2 + k[5]) * r2)
+    xy2 = 2 * x * y
+    xd = x * kr + k[2] * xy2 + k[3] * (r2 + 2 * x * x) + k[8] * r2 + k[9] * r2 * r2
+    yd = y * kr + k[2] * (r2 + 2 * y * y) + k[3] * xy2 + k[10] * r2 + k[11] * r2 * r2
+    return _apply_projective(_tilt(k[12], k[13])[0], xd, yd)
+
+
+def undistort(x: torch.Tensor, y: torch.Tensor, k: torch.Tensor, iterations: int = UNDISTORT_ITERATIONS
+              ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Distorted normalized (x, y) (M,) -> undistorted, OpenCV's ``undistortPoints`` iteration unrolled
+    (including its fallback: where the radial factor turns negative the point keeps its distorted value)."""
+    x0, y0 = _apply_projective(_tilt(k[12], k[13])[1], x, y)
+    xu, yu, bad = x0, y0, torch.zeros_like(x0, dtype=torch.bool)
+    for _ in range(iterations):
+        r2 = xu * xu + yu * yu
+        icdist = (1 + ((k[7] * r2 + k[6]) * r2 + k[5]) * r2) / (1 + ((k[4] * r2 + k[1]) * r2 + k[0]) * r2)
+        bad = bad | (icdist < 0)
+        dx = 2 * k[2] * xu * yu + k[3] * (r2 + 2 * xu * xu) + k[8] * r2 + k[9] * r2 * r2
+        dy = k[2] * (r2 + 2 * yu * yu) + 2 * k[3] * xu * yu + k[10] * r2 + k[11] * r2 * r2
+        xu, yu = (x0 - dx) * icdist, (y0 - dy) * icdist
+    return torch.where(bad, x, xu), torch.where(bad, y, yu)
+
+
+def _border_pixels(width: torch.Tensor, height: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The image border as ``canonicalize._undistorted_border`` traces it: (4n,) u and v, a closed loop."""
+    t = torch.arange(BORDER_SAMPLES_PER_SIDE, dtype=torch.float32) / (BORDER_SAMPLES_PER_SIDE - 1)
+    xs, ys = t * (width - 1), t * (height - 1)
+    zeros = torch.zeros_like(t)
+    u = torch.cat([xs, zeros + (width - 1), xs.flip(0), zeros])
+    v = torch.cat([zeros, ys, zeros + (height - 1), ys.flip(0)])
+    return u, v
+
+
+def _radius_table(bx: torch.Tensor, by: torch.Tensor) -> torch.Tensor:
+    """Radius (LENS_BINS,) of the closed polygon (bx, by) (M,) along the bearings -pi + 2 pi (i + 0.5) / bins."""
+    phi = -math.pi + 2 * math.pi * (torch.arange(LENS_BINS, dtype=torch.float32) + 0.5) / LENS_BINS
+    dx, dy = torch.cos(phi)[:, None], torch.sin(phi)[:, None]  # (K, 1)
+    ax, ay = bx[None, :], by[None, :]  # (1, M)
+    ex, ey = torch.roll(bx, -1)[None, :] - ax, torch.roll(by, -1)[None, :] - ay  # edge vectors
+    den = dx * ey - dy * ex  # cross(d, e)
+    safe = torch.where(den != 0, den, 1.0)
+    s = (ax * ey - ay * ex) / safe  # distance along the bearing to the edge's line
+    t = (ax * dy - ay * dx) / safe  # where on the edge it crosses
+    hit = (den != 0) & (s > 0) & (t >= 0) & (t <= 1)
+    return torch.where(hit, s, float("inf")).amin(dim=1)
+
+
+def _inside_lens(xn: torch.Tensor, yn: torch.Tensor, table: torch.Tensor) -> torch.Tensor:
+    """Rays (normalized, any shape) whose radius is below the border's at their bearing, linear between bins."""
+    pos = (torch.atan2(yn, xn) + math.pi) * (LENS_BINS / (2 * math.pi)) - 0.5
+    i0 = torch.floor(pos)
+    w = pos - i0
+    lo = torch.remainder(i0.to(torch.int64), LENS_BINS)
+    hi = torch.remainder(i0.to(torch.int64) + 1, LENS_BINS)
+    radius = (1 - w) * table[lo] + w * table[hi]
+    return torch.sqrt(xn * xn + yn * yn) < radius
+
+
+def _canonical_rays(c: CanonicalCamera) -> torch.Tensor:
+    u, v = np.meshgrid(np.arange(c.width, dtype=np.float64), np.arange(c.height, dtype=np.float64))
+    rays = np.stack([(u - c.cx) / c.fx, (v - c.cy) / c.fy, np.ones_like(u)], axis=-1)
+    return torch.from_numpy((rays / np.linalg.norm(rays, axis=-1, keepdims=True)).astype(np.float32))
+
+
+class Preprocess(nn.Module):
+    """image (H, W, 3) uint8 RGB, intrinsics (4,) [fx, fy, cx, cy], distortion (14,), pitch_deg (), height_m (),
+    goal (2,) m -> canonical (1, H~, W~, 3) uint8, canonical_valid (H~, W~) bool, goal_tilde (1, 2),
+    scale () = height_m, goal (2,) passed through, canonical_image (H~, W~, 3)."""
+
+    def __init__(self, canonical: CanonicalCamera) -> None:
+        super().__init__()
+        self.register_buffer("rays", _canonical_rays(canonical), persistent=False)  # (H~, W~, 3)
+
+    def forward(self, image: torch.Tensor, intrinsics: torch.Tensor, distortion: torch.Tensor,
+                pitch_deg: torch.Tensor, height_m: torch.Tensor, goal: torch.Tensor):
+        height = torch.ones((), dtype=torch.float32) * image.shape[0]
+        width = torch.ones((), dtype=torch.float32) * image.shape[1]
+        fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
+        p = pitch_deg * (math.pi / 180.0)
+        c, s = torch.cos(p), torch.sin(p)
+        rx, ry, rz = self.rays[..., 0], self.rays[..., 1], self.rays[..., 2]
+        sy, sz = ry * c - rz * s, ry * s + rz * c  # R^T ray: canonical -> source camera (x unchanged)
+        usable = sz > BEHIND_EPS
+        depth = torch.where(usable, sz, 1.0)
+        xn, yn = rx / depth, sy / depth
+        xd, yd = distort(xn, yn, distortion)
+        u, v = fx * xd + cx, fy * yd + cy
+        bu, bv = _border_pixels(width, height)
+        bx, by = undistort((bu - cx) / fx, (bv - cy) / fy, distortion)
+        usable = usable & _inside_lens(xn, yn, _radius_table(bx, by))
+        valid = usable & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+        grid = torch.stack([2 * u / (width - 1) - 1, 2 * v / (height - 1) - 1], dim=-1)[None]  # (1, H~, W~, 2)
+        src = image.permute(2, 0, 1)[None].to(torch.float32)  # (1, 3, H, W)
+        warped = F.grid_sample(src, grid, mode="bilinear", padding_mode="zeros", align_corners=True)[0]
+        warped = torch.where(valid[None], torch.round(warped).clamp(0, 255), 0.0)
+        canonical = warped.permute(1, 2, 0)[None].to(torch.uint8)  # (1, H~, W~, 3)
+        r = torch.sqrt(goal[0] * goal[0] + goal[1] * goal[1])
+        goal_tilde = torch.stack([r / height_m, torch.atan2(goal[1], goal[0])])[None]
+        return canonical, valid, goal_tilde, height_m * 1.0, goal * 1.0, canonical[0]
+
+
+class SamplerToWaypoints(nn.Module):
+    """x_0 (B, N, 2) in diffusion space -> height-normalized waypoints, the manifest's normalization."""
+
+    def __init__(self, norm: TrajectoryNormalization) -> None:
+        super().__init__()
+        self.increments = norm.representation == "increments"
+        self.register_buffer("center", torch.tensor(norm.center, dtype=torch.float32), persistent=False)
+        self.register_buffer("scale", torch.tensor(norm.scale, dtype=torch.float32), persistent=False)
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        v = z * self.scale + self.center
+        return torch.cumsum(v, dim=-2) if self.increments else v
+
+
+def _h(a: torch.Tensor) -> torch.Tensor:
+    """expm1(a) / a for a <= 0 (1 at 0, 0 at -inf) without Expm1 (not an ONNX op): a series where |a| < 0.1."""
+    series = 1 + a * (1 / 2 + a * (1 / 6 + a * (1 / 24 + a * (1 / 120 + a / 720))))
+    safe = torch.where(a < -0.1, a, -torch.ones_like(a))
+    return torch.where(a < -0.1, (torch.exp(safe) - 1) / safe, series)
+
+
+class Postprocess(nn.Module):
+    """tau (B, N, 2) height-normalized, q (B, N), scale (), goal (2,) m, previous_path (N, 2) m,
+    has_previous () bool, sor_mean/sor_std (1, 2) -> the plan's metric outputs (Supplementary S1.1)."""
+
+    OUTPUTS = ("path", "selected", "candidates", "traversability", "scores", "s_goal", "s_disp", "s_temp",
+               "reach_points", "reach_length", "sor_mean", "sor_std", "goal_beyond_horizon", "num_tied")
+
+    def __init__(self, params: SelectionParams) -> None:
+        super().__init__()
+        self.p = params
+
+    def forward(self, tau: torch.Tensor, q: torch.Tensor, scale: torch.Tensor, goal: torch.Tensor,
+                previous_path: torch.Tensor, has_previous: torch.Tensor, sor_mean: torch.Tensor,
+                sor_std: torch.Tensor):
+        p = self.p
+        pts = tau * scale  # (B, N, 2) metres
+        starts = torch.cat([torch.zeros_like(pts[:, :1]), pts[:, :-1]], dim=1)
+        lengths = torch.linalg.vector_norm(pts - starts, dim=-1)  # (B, N) l_i
+        positive = lengths > 0
+        a = torch.where(positive, lengths * torch.log(q), torch.zeros_like(q))  # ln q_i^l_i
+        log_r_all = torch.cumsum(a, dim=1)
+        log_r = torch.cat([torch.zeros_like(a[:, :1]), log_r_all[:, :-1]], dim=1)
+        reach = torch.exp(log_r) * lengths * _h(a)  # R_i d_i
+        cum = torch.cumsum(lengths, dim=1)  # C_1..C_N
+        length = torch.minimum(reach.sum(dim=1), cum[:, -1])  # L-hat (B,)
+        point = self._point_at(pts, lengths, cum, length)  # p-bar (B, 2)
+        distance = torch.linalg.vector_norm(point - goal, dim=-1)
+        goal_norm = torch.linalg.vector_norm(goal)
+        s_goal = torch.clamp((goal_norm - distance) / p.rho_goal_m, max=1.0)
+        s_disp = torch.clamp(torch.linalg.vector_norm(point, dim=-1) / p.rho_disp_m, max=1.0)
+        dphi = torch.atan2(pts[..., 1], pts[..., 0]) - torch.atan2(previous_path[:, 1], previous_path[:, 0])
+        dphi = dphi - 2 * math.pi * torch.ceil((dphi - math.pi) / (2 * math.pi))
+        s_temp = torch.clamp(1 - dphi.abs().mean(dim=1) / p.phi_temp_rad, 0.0, 1.0)
+        s_temp = torch.where(has_previous, s_temp, torch.zeros_like(s_temp))
+        scores = p.lambda_goal * s_goal + p.lambda_disp * s_disp + p.lambda_temp * s_temp
+        index, tied = self._break_ties(scores, distance, log_r_all[:, -1])
+        return (pts[index], index, pts, q, scores, s_goal, s_disp, s_temp, point, length, sor_mean[0] * scale,
+                sor_std[0] * scale, goal_norm > p.rho_goal_m, tied)
+
+    @staticmethod
+    def _point_at(pts: torch.Tensor, lengths: torch.Tensor, cum: torch.Tensor, arc: torch.Tensor) -> torch.Tensor:
+        """``selection._point_at_arc_length``: the point at arc length ``arc`` (B,) along p_0..p_N, (B, 2)."""
+        cum_prev = torch.cat([torch.zeros_like(cum[:, :1]), cum[:, :-1]], dim=1)
+        hit = (cum >= arc[:, None]) & (lengths > 0)
+        found = hit.any(dim=1)
+        k = torch.argmax(hit.to(torch.float32), dim=1, keepdim=True)  # (B, 1) first hit
+        l_k = torch.gather(lengths, 1, k)[:, 0]
+        safe = torch.where(found, l_k, torch.ones_like(l_k))
+        alpha = torch.clamp((arc - torch.gather(cum_prev, 1, k)[:, 0]) / safe, 0.0, 1.0)
+        alpha = torch.where(arc >= torch.gather(cum, 1, k)[:, 0], torch.ones_like(alpha), alpha)
+        alpha = torch.where(found, alpha, torch.zeros_like(alpha))[:, None]
+        nodes = torch.cat([torch.zeros_like(pts[:, :1]), pts], dim=1)  # (B, N+1, 2)
+        a = torch.gather(nodes, 1, k[:, :, None].expand(-1, 1, 2))[:, 0]
+        b = torch.gather(nodes, 1, (k + 1)[:, :, None].expand(-1, 1, 2))[:, 0]
+        return (1 - alpha) * a + alpha * b
+
+    @staticmethod
+    def _break_ties(scores: torch.Tensor, distance: torch.Tensor, log_end: torch.Tensor):
+        """``selection._break_ties`` in float32: (index () int64, tied () int64)."""
+        tied = scores >= scores.max() - TIE_TOL
+        closest = torch.where(tied, distance, torch.full_like(distance, float("inf")))
+        tied_closest = tied & (closest <= closest.min() + TIE_TOL)
+        safest = torch.where(tied_closest, log_end, torch.full_like(log_end, float("-inf")))
+        chosen = tied_closest & (safest >= safest.max() - TIE_TOL)
+        return torch.argmax(chosen.to(torch.float32)), tied.to(torch.int64).sum()

@@ -1,0 +1,91 @@
+"""The fused planner: one ``planner.onnx`` session per plan (``canonnav fuse``), the same Plan as :class:`Planner`.
+
+What other languages run, from Python: the same feeds a C++, Rust or JavaScript caller builds
+(``docs/onnx-contract.md``), so a plan here is the reference for theirs. No torch, no OpenCV in the plan.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import onnxruntime as ort
+
+from .camera import Camera
+from .checks import finite_array
+from .errors import InputError
+from .manifest import Manifest, ModelError, load_manifest
+from .planner import Plan, _session, check_session_io
+from .sampler import DiffusionSampler
+
+__all__ = ["FusedPlanner", "fused_feeds"]
+
+
+def fused_feeds(image_rgb: np.ndarray, camera: Camera, goal_xy: Any, noise: np.ndarray, previous_path: Any,
+                num_coefficients: int) -> dict[str, np.ndarray]:
+    """The fused graph's inputs for one plan: image (H, W, 3) uint8, intrinsics (4,), distortion
+    (num_coefficients,) zero-padded, pitch_deg (), height_m (), goal (2,), noise (T, B, N, 2),
+    previous_path (N, 2) and has_previous ()."""
+    if not isinstance(image_rgb, np.ndarray) or image_rgb.ndim != 3 or image_rgb.shape[2] != 3 or (
+            image_rgb.dtype != np.uint8):
+        raise InputError("image", f"image must be (H, W, 3) uint8, got {getattr(image_rgb, 'shape', None)} "
+                                  f"{getattr(image_rgb, 'dtype', type(image_rgb).__name__)}")
+    camera = camera.with_image_size(image_rgb.shape[1], image_rgb.shape[0])  # the runtime's calibration check
+    dist = np.zeros(num_coefficients, np.float32)
+    if camera.dist is not None:
+        dist[: len(camera.dist)] = camera.dist
+    n = noise.shape[2]
+    prev = np.zeros((n, 2), np.float32) if previous_path is None else finite_array(
+        "previous_path", previous_path, (n, 2)).astype(np.float32)
+    return {"image": np.ascontiguousarray(image_rgb),
+            "intrinsics": np.array([camera.fx, camera.fy, camera.cx, camera.cy], np.float32), "distortion": dist,
+            "pitch_deg": np.array(camera.pitch_deg, np.float32), "height_m": np.array(camera.height_m, np.float32),
+            "goal": finite_array("goal_xy", goal_xy, (2,)).astype(np.float32), "noise": noise,
+            "previous_path": prev, "has_previous": np.array(previous_path is not None)}
+
+
+class FusedPlanner:
+    """``planner.onnx`` of a model directory behind the :class:`Planner` call. Build with :meth:`load`."""
+
+    def __init__(self, manifest: Manifest, providers: list[str] | None = None, threads: int | None = None) -> None:
+        if "planner" not in manifest.graphs:
+            raise ModelError(f"model {manifest.name!r} has no fused planner.onnx (add one with canonnav fuse)")
+        self.manifest = manifest
+        self.num_coefficients = int(manifest.fused.get("distortion_coefficients", 14))
+        self.sampler = DiffusionSampler.from_schedule(manifest.diffusion)
+        self.num_waypoints, self.num_candidates = manifest.num_waypoints, manifest.num_candidates
+        self.session: ort.InferenceSession = _session(manifest.graph_path("planner"),
+                                                      providers or ["CPUExecutionProvider"], threads)
+        check_session_io({"planner": self.session}, manifest)
+        self._outputs = [o.name for o in self.session.get_outputs()]
+
+    @classmethod
+    def load(cls, model_dir: str | Path, providers: list[str] | None = None, threads: int | None = None
+             ) -> FusedPlanner:
+        return cls(load_manifest(model_dir), providers=providers, threads=threads)
+
+    def plan(self, image_rgb: np.ndarray, camera: Camera, goal_xy: Any, previous_path: Any = None,
+             seed: int | None = None, noise: np.ndarray | None = None) -> Plan:
+        """As :meth:`Planner.plan`: the same noise (or seed) gives the same plan."""
+        if not isinstance(camera, Camera):
+            raise InputError("camera", f"camera must be a canonnav.runtime.Camera, got {type(camera).__name__}")
+        shape = (self.sampler.num_steps, self.num_candidates, self.num_waypoints, 2)
+        if noise is None:
+            noise = self.sampler.draw_noise(np.random.default_rng(seed), self.num_candidates, self.num_waypoints)
+        noise = finite_array("noise", noise, shape).astype(np.float32)
+        t0 = time.perf_counter()
+        feeds = fused_feeds(image_rgb, camera, goal_xy, noise, previous_path, self.num_coefficients)
+        out = dict(zip(self._outputs, self.session.run(None, feeds), strict=True))
+        total = (time.perf_counter() - t0) * 1e3
+        f64 = {k: np.asarray(out[k], np.float64) for k in ("path", "candidates", "reach_points", "reach_length",
+                                                           "scores", "s_goal", "s_disp", "s_temp", "sor_mean",
+                                                           "sor_std")}
+        return Plan(path=f64["path"], selected=int(out["selected"]), candidates=f64["candidates"],
+                    traversability=out["traversability"], reach_points=f64["reach_points"],
+                    reach_length=f64["reach_length"], scores=f64["scores"], s_goal=f64["s_goal"],
+                    s_disp=f64["s_disp"], s_temp=f64["s_temp"], sor_mean=f64["sor_mean"], sor_std=f64["sor_std"],
+                    goal=feeds["goal"].astype(np.float64), canonical_image=out["canonical_image"],
+                    canonical_valid=out["canonical_valid"], goal_beyond_horizon=bool(out["goal_beyond_horizon"]),
+                    num_tied=int(out["num_tied"]), timings_ms={"fused": total, "total": total})

@@ -1,0 +1,71 @@
+"""The Node.js client (clients/node) plans what the Python runtime plans, under noise saved from Python.
+
+Runs ``npm ci`` (onnxruntime-node's CPU binaries ship in the package; its CUDA download is skipped) and the
+client's CLI on the examples. Without ``node`` and ``npm`` the test is skipped with that reason, never passed.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from canonnav.runtime import Camera
+from canonnav.runtime.cli import read_image
+
+ROOT = Path(__file__).resolve().parents[2]
+CLIENT = ROOT / "clients" / "node"
+EXAMPLES = ROOT / "examples"
+
+
+@pytest.fixture(scope="module")
+def node_client():
+    node, npm = shutil.which("node"), shutil.which("npm")
+    if node is None or npm is None:
+        reason = f"node.js client test needs node and npm on PATH (node: {node}, npm: {npm}); .ci/run installs them"
+        print(reason)
+        pytest.skip(reason)
+    env = {**os.environ, "ONNXRUNTIME_NODE_INSTALL": "skip"}
+    done = subprocess.run([npm, "ci", "--no-audit", "--no-fund"], cwd=CLIENT, env=env, capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return node
+
+
+@pytest.mark.parametrize("stem", ["outdoor_path", "low_wide_distorted"])
+def test_node_client_reproduces_the_python_plan(node_client, fused_default_dir, tmp_path, stem) -> None:
+    from canonnav.runtime.fused import FusedPlanner
+
+    meta = json.loads((EXAMPLES / f"{stem}.json").read_text())
+    cam = Camera(meta["fx"], meta["fy"], meta["cx"], meta["cy"], meta["pitch_deg"], meta["height_m"], dist=meta["dist"])
+    fused = FusedPlanner.load(fused_default_dir, threads=1)
+    noise = fused.sampler.draw_noise(np.random.default_rng(5), fused.num_candidates, fused.num_waypoints)
+    np.save(tmp_path / "noise.npy", noise)
+    ref = fused.plan(read_image(EXAMPLES / f"{stem}.png"), cam, meta["goal"], noise=noise)
+    out = tmp_path / "plan.json"
+    done = subprocess.run([node_client, str(CLIENT / "bin" / "plan.mjs"), "--model", str(fused_default_dir),
+                           "--image", str(EXAMPLES / f"{stem}.png"), "--camera", str(EXAMPLES / f"{stem}.json"),
+                           "--noise", str(tmp_path / "noise.npy"), "--threads", "1", "--json", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads(done.stdout)
+    plan = json.loads(out.read_text())
+    assert summary["selected"] == plan["selected"] == ref.selected
+    assert np.abs(np.asarray(plan["path"]) - ref.path).max() <= 1e-4
+    assert np.abs(np.asarray(plan["candidates"]) - ref.candidates).max() <= 1e-4
+    assert np.abs(np.asarray(plan["scores"]["total"]) - ref.scores).max() <= 1e-4
+    assert summary["model"] == fused.manifest.name
+
+
+def test_node_client_refuses_a_bad_noise_file(node_client, fused_default_dir, tmp_path) -> None:
+    np.save(tmp_path / "noise.npy", np.zeros((2, 3), np.float32))
+    done = subprocess.run([node_client, str(CLIENT / "bin" / "plan.mjs"), "--model", str(fused_default_dir),
+                           "--image", str(EXAMPLES / "outdoor_path.png"), "--camera",
+                           str(EXAMPLES / "outdoor_path.json"), "--noise", str(tmp_path / "noise.npy")],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2 and "noise must hold" in done.stderr

@@ -1,0 +1,176 @@
+"""planner.onnx: its torch glue against OpenCV and the runtime, and the whole fused plan against the Python planner.
+
+Parity under the same injected noise on the examples (one distorted) and on 24 simulator frames with varied
+cameras (half of them given a distortion vector): same selected index, path within 1e-4 m, canonical image
+within one grey level on >= 99 % of valid pixels, validity masks equal on >= 99.5 % of pixels.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from canonnav.export.fused_glue import (  # noqa: E402
+    LENS_BINS,
+    _border_pixels,
+    _inside_lens,
+    _radius_table,
+    distort,
+    undistort,
+)
+from canonnav.runtime import Camera, Planner  # noqa: E402
+from canonnav.runtime.canonicalize import within_lens_view  # noqa: E402
+from canonnav.runtime.fused import FusedPlanner  # noqa: E402
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
+LENSES = {
+    "none": np.zeros(14),
+    "barrel": np.r_[-0.12, 0.02, 0, 0, 0, np.zeros(9)],
+    "pincushion": np.r_[0.08, 0.01, 0.0, 0.0, 0.0, np.zeros(9)],
+    "rational": np.r_[0.1, -0.05, 0.001, -0.002, 0.01, 0.02, 0.003, 0.001, np.zeros(6)],
+    "full": np.r_[0.1, -0.05, 0.001, -0.002, 0.01, 0.02, 0.003, 0.001, 0.001, -0.001, 0.002, 0.0005, 0.02, -0.03],
+}
+
+
+def _t(a) -> torch.Tensor:
+    return torch.tensor(np.asarray(a), dtype=torch.float32)
+
+
+@pytest.mark.parametrize("lens", sorted(LENSES))
+def test_distortion_matches_opencv(lens) -> None:
+    k = LENSES[lens]
+    pts = np.random.default_rng(0).uniform(-0.9, 0.9, (200, 3))
+    pts[:, 2] = 1.0
+    uv, _ = cv2.projectPoints(pts.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), np.eye(3), k)
+    xd, yd = distort(_t(pts[:, 0]), _t(pts[:, 1]), _t(k))
+    np.testing.assert_allclose(np.c_[xd, yd], uv.reshape(-1, 2), atol=2e-6)
+    ref = cv2.undistortPoints(uv.reshape(-1, 1, 2), np.eye(3), k, criteria=(3, 100, 1e-10)).reshape(-1, 2)
+    xu, yu = undistort(_t(uv[:, 0, 0]), _t(uv[:, 0, 1]), _t(k))
+    np.testing.assert_allclose(np.c_[xu, yu], ref, atol=2e-6)
+
+
+@pytest.mark.parametrize("lens", ["barrel", "pincushion", "full"])
+def test_lens_view_matches_the_runtime(lens) -> None:
+    """The polar border test equals the runtime's even-odd polygon test except within a hair of the border."""
+    cam = Camera(300.0, 300.0, 330.0, 230.0, 0.0, 0.5, dist=tuple(LENSES[lens]), image_size=(640, 480))
+    g = np.random.default_rng(1).uniform(-2.5, 2.5, (20000, 2))
+    ref = within_lens_view(g, cam)
+    bu, bv = _border_pixels(_t(640.0), _t(480.0))
+    bx, by = undistort((bu - cam.cx) / cam.fx, (bv - cam.cy) / cam.fy, _t(LENSES[lens]))
+    got = _inside_lens(_t(g[:, 0]), _t(g[:, 1]), _radius_table(bx, by)).numpy()
+    assert 0.1 < ref.mean() < 0.95
+    assert (got != ref).mean() < 2e-3, f"{(got != ref).sum()} of {len(g)} rays differ ({LENS_BINS} bins)"
+
+
+@pytest.fixture(scope="module")
+def fused_default(fused_default_dir):
+    """The fused and the four-graph planner of the same directory (the default with planner.onnx added)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return FusedPlanner.load(fused_default_dir, threads=2), Planner.load(fused_default_dir, threads=2, warmup=False)
+
+
+def _examples():
+    for stem in ("outdoor_path", "low_wide_distorted"):
+        meta = json.loads((EXAMPLES / f"{stem}.json").read_text())
+        image = cv2.cvtColor(cv2.imread(str(EXAMPLES / f"{stem}.png")), cv2.COLOR_BGR2RGB)
+        cam = Camera(meta["fx"], meta["fy"], meta["cx"], meta["cy"], meta["pitch_deg"], meta["height_m"],
+                     dist=meta["dist"])
+        yield stem, image, cam, meta["goal"]
+
+
+def _sim_frames(count: int = 24):
+    """Simulator frames with varied cameras; every other one gets a distortion vector (content need not match)."""
+    pytest.importorskip("canonnav.sim")  # sets MUJOCO_GL=egl before mujoco is imported
+    pytest.importorskip("mujoco")
+    from canonnav.sim.camera import CameraConfig
+    from canonnav.sim.render import WorldRenderer
+    from canonnav.sim.worlds import make_world
+
+    rng = np.random.default_rng(7)
+    lenses = [LENSES["barrel"], LENSES["rational"], LENSES["full"], LENSES["pincushion"]]
+    for family in ("outdoor", "indoor"):
+        world = make_world(family, 11 if family == "outdoor" else 12)
+        with WorldRenderer(world, 320, 240) as renderer:
+            for k in range(count // 2):
+                mount = CameraConfig(float(rng.uniform(60, 110)), float(rng.uniform(-5, 25)),
+                                     float(rng.uniform(0.4, 1.0)))
+                cam = mount.camera(320, 240)
+                pose = (float(rng.uniform(-4, 4)), float(rng.uniform(-4, 4)), float(rng.uniform(-np.pi, np.pi)))
+                frame = renderer.render(pose, cam)
+                if k % 2:
+                    cam = Camera(cam.fx, cam.fy, cam.cx, cam.cy, cam.pitch_deg, cam.height_m,
+                                 dist=tuple(lenses[k // 2 % len(lenses)]))
+                goal = (float(rng.uniform(1.0, 12.0)), float(rng.uniform(-4.0, 4.0)))
+                yield f"{family}{k}", frame.rgb, cam, goal
+
+
+def _compare(name, fused, planner, image, cam, goal, seed, previous=None) -> dict:
+    noise = planner.sampler.draw_noise(np.random.default_rng(seed), planner.num_candidates, planner.num_waypoints)
+    a = fused.plan(image, cam, goal, noise=noise, previous_path=previous)
+    b = planner.plan(image, cam, goal, noise=noise, previous_path=previous, warn=False)
+    valid = b.canonical_valid
+    grey = np.abs(a.canonical_image.astype(int) - b.canonical_image.astype(int)).max(-1)[valid]
+    assert (a.canonical_valid == valid).mean() >= 0.995, name
+    assert (grey <= 1).mean() >= 0.99, f"{name}: {(grey > 1).mean():.4f} of valid pixels differ by > 1 level"
+    assert a.selected == b.selected, f"{name}: selected {a.selected} vs {b.selected}"
+    assert np.abs(a.path - b.path).max() <= 1e-4, name
+    np.testing.assert_allclose(a.candidates, b.candidates, atol=1e-4)
+    np.testing.assert_allclose(a.traversability, b.traversability, atol=1e-4)
+    np.testing.assert_allclose(a.scores, b.scores, atol=1e-4)
+    np.testing.assert_allclose(a.reach_points, b.reach_points, atol=1e-4)
+    np.testing.assert_allclose(a.sor_mean, b.sor_mean, atol=1e-4)
+    assert a.goal_beyond_horizon == b.goal_beyond_horizon
+    return {"plan": b, "grey_max": int(grey.max(initial=0))}
+
+
+def test_fused_plan_matches_the_python_planner(fused_default) -> None:
+    fused, planner = fused_default
+    cases = list(_examples()) + list(_sim_frames())
+    assert len(cases) >= 26
+    for k, (name, image, cam, goal) in enumerate(cases):
+        out = _compare(name, fused, planner, image, cam, goal, seed=k)
+        if k < 2:  # with the plan's own path as the previous one: s_temp in play
+            _compare(name + "+prev", fused, planner, image, cam, goal, seed=k + 100, previous=out["plan"].path)
+
+
+def test_fused_manifest_entry_and_refusals(fused_default) -> None:
+    fused, _ = fused_default
+    m = fused.manifest
+    entry = m.graphs["planner"]
+    assert entry.file == "planner.onnx" and len(entry.sha256) == 64
+    assert [t.name for t in entry.inputs] == ["image", "intrinsics", "distortion", "pitch_deg", "height_m", "goal",
+                                             "noise", "previous_path", "has_previous"]
+    assert entry.inputs[0].shape == ("height", "width", 3) and entry.inputs[0].dtype == "uint8"
+    assert m.fused["composed_of"]["encoder"] == m.graphs["encoder"].sha256
+    with pytest.raises(ValueError, match="noise"):
+        fused.plan(np.zeros((240, 320, 3), np.uint8), Camera(200, 200, 160, 120, 0, 0.5), (3, 0),
+                   noise=np.zeros((1, 2, 3, 2), np.float32))
+
+
+def test_bench_times_the_fused_graph_beside_the_four_graphs(fused_default_dir, tmp_path, capsys) -> None:
+    from canonnav.cli import main
+
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--model", str(fused_default_dir), "--fused", "--runs", "2", "--warmup", "1",
+                 "--threads", "1", "--json", str(out)]) == 0
+    assert "four-graph / fused p50" in capsys.readouterr().out
+    result = json.loads(out.read_text())["fused"]
+    assert result["same_selection"] == 1.0 and result["four_graph"]["p50"] > 0 and result["fused"]["p50"] > 0
+
+
+def test_fuse_refuses_an_ablation_model_and_bench_a_model_without_it(tmp_path, capsys) -> None:
+    from canonnav.cli import main
+
+    twin = Path(__file__).resolve().parents[2] / "models" / "xp-twin"
+    assert main(["fuse", "--model", str(twin), "--out", str(tmp_path / "t")]) == 2
+    assert "no-canonicalization" in capsys.readouterr().err
+    assert main(["bench", "--fused", "--runs", "1", "--warmup", "0"]) == 2
+    assert "no fused planner.onnx" in capsys.readouterr().err
