@@ -9,15 +9,15 @@ uses only ops that TensorRT's ONNX parser and onnxruntime's CUDA provider take (
 Canonical warp, per canonical pixel: the unit ray K~^{-1} (u~, v~, 1) is rotated into the source camera
 (R^T, R = ``rotation_level_from_camera``), divided by its depth, pushed through OpenCV's full distortion
 model (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 tauX tauY, the 14-vector ``cv2.initUndistortRectifyMap``
-uses; shorter vectors are zero-padded, as OpenCV does) and K, then sampled bilinearly with zero padding
-(GridSample, align_corners: pixel centres at integers, as cv2.remap). Validity is the runtime's: the ray is
-in front of the camera, inside the lens's view and lands in [0, W-1] x [0, H-1]. The lens view (the image
-border traced in undistorted coordinates, ``canonicalize.within_lens_view``) is the border's 4 x 64 points
-undistorted with OpenCV's fixed-point iteration (``UNDISTORT_ITERATIONS`` unrolled) and tested in polar form
-about the principal ray: inside when a ray's radius is below the border's at its bearing (``LENS_BINS``
-bearings, linear between them). That equals the runtime's even-odd test for every border that is
-star-shaped about the principal point, i.e. every lens whose distortion does not fold (the camera check keeps
-the principal point inside the image).
+uses; shorter vectors are zero-padded, as OpenCV does) and K, then sampled as ``cv2.remap`` samples uint8
+images with float maps (``_remap_linear``: bilinear at the exact position, rounded; gathers, no GridSample).
+Validity is the runtime's: the ray is in front of the camera, inside the lens's view and lands in
+[0, W-1] x [0, H-1]. The lens view (the image border traced in undistorted coordinates,
+``canonicalize.within_lens_view``) is the border's 4 x 64 points undistorted with OpenCV's fixed-point
+iteration (``UNDISTORT_ITERATIONS`` unrolled), and a ray is inside when it lies on the origin's side of the
+border edge that holds its bearing (looked up through ``LENS_BINS`` bearing bins). That equals the runtime's
+even-odd test for every border that is star-shaped about the principal point, i.e. every lens whose
+distortion does not fold (the camera check keeps the principal point inside the image).
 """
 
 from __future__ import annotations
@@ -26,7 +26,6 @@ import math
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from canonnav.runtime.canonicalize import BEHIND_EPS, BORDER_SAMPLES_PER_SIDE, CanonicalCamera
@@ -42,7 +41,9 @@ UNDISTORT_ITERATIONS = 30
 """Fixed-point iterations of the border's undistortion (OpenCV stops at 1e-10 px or 100; the ordinary lenses
 converge in under 20)."""
 LENS_BINS = 1024
-"""Bearings at which the undistorted border's radius is tabulated for the lens-view test."""
+"""Bearing bins of the lens-view test's lookup of the border edge that holds a ray's bearing."""
+EDGE_SPAN = 2
+"""Edges either side of a bin's own that the lens-view test checks (the 256 border edges span >= 0.35 deg)."""
 
 
 def _tilt(tau_x: torch.Tensor, tau_y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -102,8 +103,9 @@ def _border_pixels(width: torch.Tensor, height: torch.Tensor) -> tuple[torch.Ten
     return u, v
 
 
-def _radius_table(bx: torch.Tensor, by: torch.Tensor) -> torch.Tensor:
-    """Radius (LENS_BINS,) of the closed polygon (bx, by) (M,) along the bearings -pi + 2 pi (i + 0.5) / bins."""
+def _edge_table(bx: torch.Tensor, by: torch.Tensor) -> torch.Tensor:
+    """Index (LENS_BINS,) int64 of the edge of the closed polygon (bx, by) (M,) hit along each bin's central
+    bearing -pi + 2 pi (i + 0.5) / bins: where the exact test of :func:`_inside_lens` starts looking."""
     phi = -math.pi + 2 * math.pi * (torch.arange(LENS_BINS, dtype=torch.float32) + 0.5) / LENS_BINS
     dx, dy = torch.cos(phi)[:, None], torch.sin(phi)[:, None]  # (K, 1)
     ax, ay = bx[None, :], by[None, :]  # (1, M)
@@ -113,18 +115,52 @@ def _radius_table(bx: torch.Tensor, by: torch.Tensor) -> torch.Tensor:
     s = (ax * ey - ay * ex) / safe  # distance along the bearing to the edge's line
     t = (ax * dy - ay * dx) / safe  # where on the edge it crosses
     hit = (den != 0) & (s > 0) & (t >= 0) & (t <= 1)
-    return torch.where(hit, s, float("inf")).amin(dim=1)
+    return torch.argmin(torch.where(hit, s, float("inf")), dim=1)
 
 
-def _inside_lens(xn: torch.Tensor, yn: torch.Tensor, table: torch.Tensor) -> torch.Tensor:
-    """Rays (normalized, any shape) whose radius is below the border's at their bearing, linear between bins."""
-    pos = (torch.atan2(yn, xn) + math.pi) * (LENS_BINS / (2 * math.pi)) - 0.5
-    i0 = torch.floor(pos)
-    w = pos - i0
-    lo = torch.remainder(i0.to(torch.int64), LENS_BINS)
-    hi = torch.remainder(i0.to(torch.int64) + 1, LENS_BINS)
-    radius = (1 - w) * table[lo] + w * table[hi]
-    return torch.sqrt(xn * xn + yn * yn) < radius
+def _inside_lens(xn: torch.Tensor, yn: torch.Tensor, bx: torch.Tensor, by: torch.Tensor,
+                 edges: torch.Tensor) -> torch.Tensor:
+    """Rays (normalized, any shape) inside the closed border polygon (bx, by) (M,), star-shaped about the
+    origin and traced with increasing bearing: the ray lies on the origin's side of the edge that holds its
+    bearing, found among the ``EDGE_SPAN`` edges either side of its bin's (``edges``, from :func:`_edge_table`)."""
+    pos = (torch.atan2(yn, xn) + math.pi) * (LENS_BINS / (2 * math.pi))  # in [0, LENS_BINS]
+    first = edges[torch.clamp(torch.floor(pos), 0, LENS_BINS - 1).to(torch.int64)]  # the bin centre's edge
+    px = torch.cat([bx[-EDGE_SPAN:], bx, bx[: EDGE_SPAN + 1]])  # edge e + d runs from px[k] to px[k + 1],
+    py = torch.cat([by[-EDGE_SPAN:], by, by[: EDGE_SPAN + 1]])  # k = e + d + EDGE_SPAN
+    inside = torch.zeros_like(xn, dtype=torch.bool)
+    for d in range(-EDGE_SPAN, EDGE_SPAN + 1):
+        k = first + (d + EDGE_SPAN)
+        ax, ay, bx_, by_ = px[k], py[k], px[k + 1], py[k + 1]
+        holds = (ax * yn - ay * xn >= 0) & (xn * by_ - yn * bx_ >= 0)  # the bearing between A and B (the origin
+        # holds for every edge, and a vertex's bearing for both of its edges, which agree there)
+        side = (bx_ - ax) * (yn - ay) - (by_ - ay) * (xn - ax) > 0  # the origin's side of A -> B
+        inside = inside | (holds & side)
+    return inside
+
+
+def _remap_linear(image: torch.Tensor, u: torch.Tensor, v: torch.Tensor, width: torch.Tensor,
+                  height: torch.Tensor) -> torch.Tensor:
+    """``cv2.remap(image, u, v, INTER_LINEAR)`` of a uint8 image with float maps: bilinear interpolation at the
+    exact position, rounded (what OpenCV 5 computes; OpenCV 4 rounded the position to 1/32 pixel first).
+    image (H, W, 3) uint8, u, v (H~, W~) -> (H~, W~, 3) float32 whole grey levels; neighbours off the image
+    clamp (the caller masks every pixel whose position is not inside it). Gathers, not GridSample."""
+    u, v = torch.minimum(torch.clamp(u, min=-2.0), width + 1), torch.minimum(torch.clamp(v, min=-2.0), height + 1)
+    ix, iy = torch.floor(u), torch.floor(v)
+    fx, fy = (u - ix)[..., None], (v - iy)[..., None]
+    flat = image.reshape(-1, 3).to(torch.float32)  # (H W, 3)
+    w = image.shape[1]
+
+    def inside(i: torch.Tensor, size: torch.Tensor) -> torch.Tensor:
+        return torch.minimum(torch.clamp(i, min=0.0), size - 1)
+
+    x0, x1, y0, y1 = inside(ix, width), inside(ix + 1, width), inside(iy, height), inside(iy + 1, height)
+
+    def at(y: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+        return flat[(y * w + x).to(torch.int64)]  # (H~, W~, 3)
+
+    top = (1 - fx) * at(y0, x0) + fx * at(y0, x1)
+    bottom = (1 - fx) * at(y1, x0) + fx * at(y1, x1)
+    return torch.clamp(torch.round((1 - fy) * top + fy * bottom), 0, 255)
 
 
 def _canonical_rays(c: CanonicalCamera) -> torch.Tensor:
@@ -158,13 +194,10 @@ class Preprocess(nn.Module):
         u, v = fx * xd + cx, fy * yd + cy
         bu, bv = _border_pixels(width, height)
         bx, by = undistort((bu - cx) / fx, (bv - cy) / fy, distortion)
-        usable = usable & _inside_lens(xn, yn, _radius_table(bx, by))
+        usable = usable & _inside_lens(xn, yn, bx, by, _edge_table(bx, by))
         valid = usable & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
-        grid = torch.stack([2 * u / (width - 1) - 1, 2 * v / (height - 1) - 1], dim=-1)[None]  # (1, H~, W~, 2)
-        src = image.permute(2, 0, 1)[None].to(torch.float32)  # (1, 3, H, W)
-        warped = F.grid_sample(src, grid, mode="bilinear", padding_mode="zeros", align_corners=True)[0]
-        warped = torch.where(valid[None], torch.round(warped).clamp(0, 255), 0.0)
-        canonical = warped.permute(1, 2, 0)[None].to(torch.uint8)  # (1, H~, W~, 3)
+        warped = torch.where(valid[..., None], _remap_linear(image, u, v, width, height), 0.0)  # (H~, W~, 3)
+        canonical = warped[None].to(torch.uint8)  # (1, H~, W~, 3)
         r = torch.sqrt(goal[0] * goal[0] + goal[1] * goal[1])
         goal_tilde = torch.stack([r / height_m, torch.atan2(goal[1], goal[0])])[None]
         return canonical, valid, goal_tilde, height_m * 1.0, goal * 1.0, canonical[0]

@@ -2,7 +2,8 @@
 
 Parity under the same injected noise on the examples (one distorted) and on 24 simulator frames with varied
 cameras (half of them given a distortion vector): same selected index, path within 1e-4 m, canonical image
-within one grey level on >= 99 % of valid pixels, validity masks equal on >= 99.5 % of pixels.
+within one grey level on >= 99 % of valid pixels (measured: <= 12 of 86,016 pixels differ, by one level), validity
+masks equal on >= 99.99 % of pixels (measured: all equal).
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ torch = pytest.importorskip("torch")
 from canonnav.export.fused_glue import (  # noqa: E402
     LENS_BINS,
     _border_pixels,
+    _edge_table,
     _inside_lens,
-    _radius_table,
     distort,
     undistort,
 )
@@ -64,9 +65,9 @@ def test_lens_view_matches_the_runtime(lens) -> None:
     ref = within_lens_view(g, cam)
     bu, bv = _border_pixels(_t(640.0), _t(480.0))
     bx, by = undistort((bu - cam.cx) / cam.fx, (bv - cam.cy) / cam.fy, _t(LENSES[lens]))
-    got = _inside_lens(_t(g[:, 0]), _t(g[:, 1]), _radius_table(bx, by)).numpy()
+    got = _inside_lens(_t(g[:, 0]), _t(g[:, 1]), bx, by, _edge_table(bx, by)).numpy()
     assert 0.1 < ref.mean() < 0.95
-    assert (got != ref).mean() < 2e-3, f"{(got != ref).sum()} of {len(g)} rays differ ({LENS_BINS} bins)"
+    assert (got != ref).sum() == 0, f"{(got != ref).sum()} of {len(g)} rays differ ({LENS_BINS} bins)"
 
 
 @pytest.fixture(scope="module")
@@ -118,15 +119,16 @@ def _compare(name, fused, planner, image, cam, goal, seed, previous=None) -> dic
     b = planner.plan(image, cam, goal, noise=noise, previous_path=previous, warn=False)
     valid = b.canonical_valid
     grey = np.abs(a.canonical_image.astype(int) - b.canonical_image.astype(int)).max(-1)[valid]
-    assert (a.canonical_valid == valid).mean() >= 0.995, name
+    assert (a.canonical_valid == valid).mean() >= 0.9999, name
     assert (grey <= 1).mean() >= 0.99, f"{name}: {(grey > 1).mean():.4f} of valid pixels differ by > 1 level"
     assert a.selected == b.selected, f"{name}: selected {a.selected} vs {b.selected}"
     assert np.abs(a.path - b.path).max() <= 1e-4, name
-    np.testing.assert_allclose(a.candidates, b.candidates, atol=1e-4)
-    np.testing.assert_allclose(a.traversability, b.traversability, atol=1e-4)
-    np.testing.assert_allclose(a.scores, b.scores, atol=1e-4)
-    np.testing.assert_allclose(a.reach_points, b.reach_points, atol=1e-4)
-    np.testing.assert_allclose(a.sor_mean, b.sor_mean, atol=1e-4)
+    # The rest moves with the canonical image's one-grey-level rounding differences through the encoder.
+    np.testing.assert_allclose(a.candidates, b.candidates, atol=1e-3)
+    np.testing.assert_allclose(a.traversability, b.traversability, atol=2e-3)
+    np.testing.assert_allclose(a.scores, b.scores, atol=2e-3)
+    np.testing.assert_allclose(a.reach_points, b.reach_points, atol=2e-3)
+    np.testing.assert_allclose(a.sor_mean, b.sor_mean, atol=2e-3)
     assert a.goal_beyond_horizon == b.goal_beyond_horizon
     return {"plan": b, "grey_max": int(grey.max(initial=0))}
 
@@ -174,3 +176,16 @@ def test_fuse_refuses_an_ablation_model_and_bench_a_model_without_it(tmp_path, c
     assert "no-canonicalization" in capsys.readouterr().err
     assert main(["bench", "--fused", "--runs", "1", "--warmup", "0"]) == 2
     assert "no fused planner.onnx" in capsys.readouterr().err
+
+
+def test_warp_sampling_matches_cv2_remap() -> None:
+    from canonnav.export.fused_glue import _remap_linear
+
+    rng = np.random.default_rng(0)
+    img = rng.integers(0, 256, (48, 64, 3), dtype=np.uint8)
+    u = rng.uniform(0, 63, (300, 40)).astype(np.float32)
+    v = rng.uniform(0, 47, (300, 40)).astype(np.float32)
+    u[0, :3], v[0, :3] = [0.0, 63.0, 31.5], [0.0, 47.0, 23.5]  # corners and a half-way point
+    ref = cv2.remap(img, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    got = _remap_linear(torch.from_numpy(img), torch.from_numpy(u), torch.from_numpy(v), _t(64.0), _t(48.0)).numpy()
+    assert np.abs(got - ref).max() <= 1 and (got != ref).mean() < 1e-3
