@@ -17,7 +17,7 @@ from .camera import Camera
 from .checks import finite_array
 from .errors import InputError
 from .manifest import Manifest, ModelError, load_manifest
-from .planner import Plan, _session, check_session_io
+from .planner import Plan, check_session_io, make_session
 from .sampler import DiffusionSampler
 
 __all__ = ["FusedPlanner", "fused_feeds"]
@@ -56,8 +56,8 @@ class FusedPlanner:
         self.num_coefficients = int(manifest.fused.get("distortion_coefficients", 14))
         self.sampler = DiffusionSampler.from_schedule(manifest.diffusion)
         self.num_waypoints, self.num_candidates = manifest.num_waypoints, manifest.num_candidates
-        self.session: ort.InferenceSession = _session(manifest.graph_path("planner"),
-                                                      providers or ["CPUExecutionProvider"], threads)
+        self.session: ort.InferenceSession = make_session(manifest.graph_path("planner"),
+                                                          providers or ["CPUExecutionProvider"], threads)
         check_session_io({"planner": self.session}, manifest)
         self._outputs = [o.name for o in self.session.get_outputs()]
 

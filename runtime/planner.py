@@ -85,8 +85,9 @@ class Plan:
         return out
 
 
-def _session(path: Path, providers: list[str], threads: int | None,
-             provider_options: list[dict[str, Any]] | None = None) -> ort.InferenceSession:
+def make_session(path: Path, providers: list[str], threads: int | None,
+                 provider_options: list[dict[str, Any]] | None = None) -> ort.InferenceSession:
+    """The runtime's onnxruntime session of one graph: all graph optimizations, one inter-op thread, no spinning."""
     opts = ort.SessionOptions()
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.inter_op_num_threads = 1
@@ -178,7 +179,7 @@ class Planner:
         self.min_camera_height_m = manifest.trajectory_normalization.min_camera_height_m
         self.selection = manifest.selection
         unused = ("denoiser" if self.sampler_mode == "graph" else "sampler", "planner")  # planner: FusedPlanner's
-        self._sessions = {name: _session(manifest.graph_path(name), self.providers, threads, self.provider_options)
+        self._sessions = {name: make_session(manifest.graph_path(name), self.providers, threads, self.provider_options)
                           for name in manifest.graphs if name not in unused}
         check_session_io(self._sessions, manifest)
         in_use = next(iter(self._sessions.values())).get_providers()
