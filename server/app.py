@@ -32,6 +32,7 @@ from .concurrency import PlanLimiter
 from .errors import ErrorResponse, install_error_handlers
 from .metrics import Metrics, MetricsMiddleware
 from .middleware import OPEN_PATHS, AuthMiddleware, BodyLimitMiddleware, TrustedHostMiddleware
+from .page import PAGE_PATHS, install_page
 from .protocol import header_deadline_protocol
 from .service import Service
 from .settings import Settings
@@ -102,11 +103,13 @@ def create_app(settings: Settings | None = None, planner: Planner | None = None)
     app.include_router(routes.router)
     app.include_router(navdp.router)
     install_api_docs(app)
+    install_page(app)  # the camera-setup page at /ui/
     # Added innermost first: metrics sees every response (400, 401, 408 and 413 included); the host check and
     # auth run before the body is read.
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes, timeout_s=settings.body_timeout_s)
     if settings.api_token is not None:
-        app.add_middleware(AuthMiddleware, token=settings.api_token.get_secret_value())
+        app.add_middleware(AuthMiddleware, token=settings.api_token.get_secret_value(),
+                           open_paths=OPEN_PATHS | PAGE_PATHS)  # the page needs none; its API calls do
     document_deployment(app, settings)
     app.add_middleware(TrustedHostMiddleware, allowed=trusted_hosts(settings))
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)

@@ -19,13 +19,13 @@ OPEN_PATHS = frozenset({"/healthz"})
 
 
 class AuthMiddleware:
-    """``Authorization: Bearer <token>`` on every path but ``/healthz``; 401 otherwise."""
+    """``Authorization: Bearer <token>`` on every path but ``open_paths`` (``/healthz``); 401 otherwise."""
 
-    def __init__(self, app: ASGIApp, token: str) -> None:
-        self.app, self.token = app, token.encode()
+    def __init__(self, app: ASGIApp, token: str, open_paths: frozenset[str] = OPEN_PATHS) -> None:
+        self.app, self.token, self.open_paths = app, token.encode(), open_paths
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope.get("path") in OPEN_PATHS:
+        if scope["type"] != "http" or scope.get("path") in self.open_paths:
             await self.app(scope, receive, send)
             return
         scheme, _, given = Headers(scope=scope).get("authorization", "").partition(" ")

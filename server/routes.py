@@ -1,4 +1,5 @@
-"""Native API routes: ``POST /v1/plan``, ``GET /v1/model``, ``/healthz``, ``/readyz``, ``/metrics``.
+"""Native API routes: ``POST /v1/plan``, ``POST /v1/canonicalize``, ``GET /v1/model``, ``/healthz``, ``/readyz``,
+``/metrics``.
 
 A plan request is checked on the event loop in this order, cheapest first: content type, part type,
 size, image header (format and pixel count), JSON fields, camera. Only then does it take a plan slot,
@@ -7,19 +8,23 @@ and the image is decoded and planned in a worker thread.
 
 from __future__ import annotations
 
+import base64
 import time
 from typing import Annotated, Any
 
+import cv2
 import numpy as np
 from fastapi import APIRouter, Depends, Form, Request, Response
 
 from canonnav.runtime import Camera, Plan, Planner
 
-from .errors import ERROR_RESPONSES, ErrorResponse, MediaTypeRoute
+from .errors import ERROR_RESPONSES, ApiError, ErrorResponse, MediaTypeRoute
 from .imaging import ImageHeader, check_pixels, check_upload_type, decode_image, read_header, read_upload
 from .schemas import (
     DIST_ADAPTER,
     PATH_ADAPTER,
+    CameraForm,
+    CanonicalizeResponse,
     Health,
     ModelSummary,
     PlanForm,
@@ -57,8 +62,8 @@ async def model_summary(service: ServiceDep) -> dict[str, Any]:
     summary = p.manifest.summary()
     if not service.settings.expose_model_path:  # where the service's files live is nobody's business by default
         summary.pop("directory", None)
-    return {**summary, "providers": list(p.providers), "provider_options": p.provider_options,
-            "sampler": p.sampler_mode}
+    return {**summary, "traversability": dict(p.manifest.traversability), "providers": list(p.providers),
+            "provider_options": p.provider_options, "sampler": p.sampler_mode}
 
 
 @router.get("/metrics", tags=["ops"], summary="Prometheus metrics (text exposition format)",
@@ -69,7 +74,7 @@ async def metrics(request: Request) -> Response:
     return Response(body, media_type=content_type)
 
 
-def camera_from_form(form: PlanForm, dist: list[float] | None, header: ImageHeader) -> Camera:
+def camera_from_form(form: CameraForm, dist: list[float] | None, header: ImageHeader) -> Camera:
     """The request's Camera, validated against the image size from its header (422 naming the field)."""
     try:
         return Camera(form.fx, form.fy, form.cx, form.cy, form.pitch_deg, form.height_m, dist=dist,
@@ -109,4 +114,58 @@ async def plan(form: Annotated[PlanForm, Form(media_type="multipart/form-data")]
     out = result.to_dict(include_candidates=form.include_candidates)
     out.update(model=service.model_block(), warning=service.request_warning("POST /v1/plan", camera),
                server_timings_ms={"queue_wait": round(waited_s * 1e3, 3), "decode": round(decode_s * 1e3, 3)})
+    return out
+
+
+def png_base64(image: np.ndarray) -> str:
+    """(H, W, 3) RGB or (H, W) grey uint8 -> base64 of its PNG."""
+    bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR) if image.ndim == 3 else image
+    ok, png = cv2.imencode(".png", bgr)
+    if not ok:  # never for uint8 arrays; a server fault, not the client's
+        raise RuntimeError("cv2.imencode could not write a PNG")
+    return base64.b64encode(png.tobytes()).decode("ascii")
+
+
+def decode_and_canonicalize(planner: Planner, data: bytes, header: ImageHeader, max_pixels: int,
+                            camera: Camera) -> dict[str, Any]:
+    """Worker thread: decode, Eq. 3 warp (``Planner.canonicalize``), PNG-encode; the response's image fields."""
+    start = time.perf_counter()
+    image = decode_image(data, header, max_pixels)
+    decoded = time.perf_counter()
+    try:
+        canon, valid = planner.canonicalize(image, camera)  # (H~, W~, 3) uint8, (H~, W~) bool
+    except ValueError as exc:
+        raise input_error(exc, PLAN_FIELDS) from None
+    except cv2.error as exc:
+        raise ApiError(422, "unplannable", f"OpenCV rejected the camera or image: {exc.msg}") from None
+    warped = time.perf_counter()
+    out = {"image_png": png_base64(canon), "valid_png": png_base64(valid.astype(np.uint8) * 255),
+           "valid_fraction": float(valid.mean())}
+    ms = {"decode": decoded - start, "canonicalize": warped - decoded, "encode": time.perf_counter() - warped}
+    return {**out, "timings_ms": {k: round(v * 1e3, 3) for k, v in ms.items()}}
+
+
+@router.post("/v1/canonicalize", response_model=CanonicalizeResponse, responses=ERROR_RESPONSES, tags=["plan"],
+             summary="The canonical view of one image (Eq. 3) and its validity mask, without planning")
+async def canonicalize(form: Annotated[CameraForm, Form(media_type="multipart/form-data")],
+                       service: ServiceDep, request: Request) -> dict[str, Any]:
+    """What the network sees: the image warped into the model's canonical camera (level, undistorted pinhole
+    K~ from the manifest). With the right camera the level horizon lies on row ``horizon_row`` (c~y) and the
+    ground of a point (x, y) metres ahead on Eq. 5's pixel. Checked like ``/v1/plan`` and run in a plan slot."""
+    settings = service.settings
+    check_upload_type(form.image, "image")
+    data = await read_upload(form.image, "image", settings.max_upload_bytes)
+    header = read_header(data, "image")
+    check_pixels(header, settings.max_pixels, "image")
+    dist = None if form.dist is None else parse_json_field(DIST_ADAPTER, "dist", form.dist)
+    camera = camera_from_form(form, dist, header)
+    p = service.planner
+    out, waited_s = await service.limiter.run(decode_and_canonicalize, p, data, header, settings.max_pixels,
+                                              camera, abandoned=client_gone(request))
+    out["timings_ms"] = {"queue_wait": round(waited_s * 1e3, 3), **out["timings_ms"]}
+    c = p.canonical
+    out.update(canonical_camera={"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "width": c.width,
+                                 "height": c.height},
+               canonicalize=p.canonicalizes, horizon_row=c.cy if p.canonicalizes else None,
+               model=service.model_block(), warning=service.request_warning("POST /v1/canonicalize", camera))
     return out

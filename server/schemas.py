@@ -23,8 +23,8 @@ from canonnav.runtime.camera import (
 
 from .errors import ApiError
 
-__all__ = ["DIST_ADAPTER", "PATH_ADAPTER", "Health", "ModelBlock", "ModelSummary", "PlanForm", "PlanResponse",
-           "Ready", "json_float", "json_int", "parse_json_field"]
+__all__ = ["DIST_ADAPTER", "PATH_ADAPTER", "CameraForm", "CanonicalizeResponse", "Health", "ModelBlock",
+           "ModelSummary", "PlanForm", "PlanResponse", "Ready", "json_float", "json_int", "parse_json_field"]
 
 MAX_PIXELS_COORD = MAX_FOCAL_PX  # cx, cy bound (pixels) before the image size is known
 MAX_SEED = 2**53 - 1  # JSON's largest exact integer: a bigger bound reads as a float and admits larger seeds
@@ -77,9 +77,9 @@ def parse_json_field(adapter: TypeAdapter[Any], name: str, text: str) -> Any:
         raise ApiError(422, "invalid_field", f"{where}: {err.get('msg')} (got {text[:80]!r})", name) from None
 
 
-class PlanForm(BaseModel):
-    """``POST /v1/plan`` multipart form: one image, its camera, and a goal. A form has no null: an optional
-    field is left out (its schema is not nullable)."""
+class CameraForm(BaseModel):
+    """The multipart form of one image and its camera (``POST /v1/canonicalize``; ``/v1/plan`` adds a goal). A
+    form has no null: an optional field is left out (its schema is not nullable)."""
 
     model_config = ConfigDict(extra="ignore")
 
@@ -95,10 +95,15 @@ class PlanForm(BaseModel):
     pitch_deg: Finite = Field(gt=-MAX_ABS_PITCH_DEG, lt=MAX_ABS_PITCH_DEG,
                               description="camera pitch, degrees, positive = tilted down")
     height_m: Finite = Field(ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M, description="camera height above flat ground, m")
-    goal_x: Finite = Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M, description="goal, m forward (robot frame)")
-    goal_y: Finite = Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M, description="goal, m to the left (robot frame)")
     dist: str | SkipJsonSchema[None] = Field(None, max_length=1024,
                              description="JSON list of OpenCV distortion coefficients (4, 5, 8, 12 or 14)")
+
+
+class PlanForm(CameraForm):
+    """``POST /v1/plan`` multipart form: one image and its camera (:class:`CameraForm`), and a goal."""
+
+    goal_x: Finite = Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M, description="goal, m forward (robot frame)")
+    goal_y: Finite = Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M, description="goal, m to the left (robot frame)")
     previous_path: str | SkipJsonSchema[None] = Field(None, max_length=16384,
                                       description="JSON list of [x, y]: last selected path in the current "
                                                   "robot frame, for the temporal-consistency score")
@@ -161,6 +166,35 @@ class PlanResponse(BaseModel):
                                                   "(long trajectories shortened); also logged at WARNING")
 
 
+class CanonicalCameraInfo(BaseModel):
+    """The model's canonical pinhole K~ and image size (manifest ``canonical_camera``), pixels."""
+
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    width: int
+    height: int
+
+
+class CanonicalizeResponse(BaseModel):
+    """The canonical view of one image (paper Sec. 3.2, Eq. 3): what the network sees."""
+
+    image_png: str = Field(description="base64 PNG, (H~, W~) RGB: the canonical image, black where not valid")
+    valid_png: str = Field(description="base64 PNG, (H~, W~) 8-bit grey: 255 where the source camera saw the "
+                                       "canonical pixel, 0 elsewhere (behind it, outside its image or lens view)")
+    valid_fraction: float = Field(ge=0, le=1, description="share of canonical pixels that are valid")
+    canonical_camera: CanonicalCameraInfo
+    canonicalize: bool = Field(description="false: a model without canonicalization (ablation): the image is "
+                                           "only resized, and the ground geometry below does not apply")
+    horizon_row: float | None = Field(description="row v~ of the level horizon in the canonical image, c~y (Eq. 5 "
+                                                  "as x -> infinity); null without canonicalization")
+    timings_ms: dict[str, float] = Field(description="queue_wait, decode, canonicalize, encode")
+    model: ModelBlock
+    warning: str | None = Field(None, description="as in /v1/plan: untrained model or camera below the "
+                                                  "model's min_camera_height_m")
+
+
 class Health(BaseModel):
     """Liveness."""
 
@@ -188,6 +222,8 @@ class ModelSummary(BaseModel):
     num_waypoints: int
     num_candidates: int
     canonical_camera: dict[str, float]
+    traversability: dict[str, float] = Field(description="out_of_view_value: the q the model gives waypoints "
+                                             "out of the canonical view (\"unknown\"); min_depth")
     graphs: dict[str, dict[str, Any]]
     precision: dict[str, str] = Field(description="per graph: fp32, fp16, int8-dynamic or int8-qdq")
     accuracy_gate: dict[str, Any] = Field(description="the figures a faster mode passed against fp32 (empty: fp32)")

@@ -1,0 +1,156 @@
+/* Ground-plane geometry of the camera-setup page: the runtime's conventions (runtime/camera.py, geometry.py).
+ *
+ * Robot frame: x forward, y left, z up, metres; the camera at the origin, height_m above flat ground.
+ * Level camera frame (X right, Y down, Z forward): a ground point (x, y) is (X, Y, Z) = (-y, h, x)
+ * (paper Eq. 4 with the sign of v fixed). The source camera is pitched by p (positive = tilted down):
+ * level = R_pitch^-1 source (runtime canonicalize.rotation_level_from_camera), so
+ *   Xs = X,  Ys = cos p Y - sin p Z,  Zs = sin p Y + cos p Z.
+ * Pixels: OpenCV's (u right, v down, pixel centres at integers), with OpenCV's polynomial distortion
+ * (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4]]]; the tilted-sensor terms tx, ty of a 14-vector are ignored).
+ * The canonical view is the same projection with pitch 0, no distortion and the model's K~ (Eq. 5).
+ *
+ * A camera here: {fx, fy, cx, cy, pitch_deg, height_m, dist (array or null), width, height}.
+ * Browser: window.CanonGeometry; node: require("./geometry.js").
+ */
+(function (root) {
+  "use strict";
+  const BEHIND_EPS = 1e-6; // rays with source z at or below this are behind the camera (canonicalize.py)
+  const BORDER_SAMPLES = 64; // per image side, for the lens view of a distorted camera (canonicalize.py)
+
+  function coeffs(dist) {
+    const d = (dist || []).concat(new Array(14).fill(0)).slice(0, 14);
+    return { k1: d[0], k2: d[1], p1: d[2], p2: d[3], k3: d[4], k4: d[5], k5: d[6], k6: d[7],
+             s1: d[8], s2: d[9], s3: d[10], s4: d[11], tilted: d[12] !== 0 || d[13] !== 0 };
+  }
+
+  /* Undistorted normalized (x, y) -> distorted normalized, OpenCV's projectPoints model. */
+  function distort(x, y, dist) {
+    if (!dist || dist.length === 0) return [x, y];
+    const c = coeffs(dist), r2 = x * x + y * y, r4 = r2 * r2, r6 = r4 * r2;
+    const radial = (1 + c.k1 * r2 + c.k2 * r4 + c.k3 * r6) / (1 + c.k4 * r2 + c.k5 * r4 + c.k6 * r6);
+    return [x * radial + 2 * c.p1 * x * y + c.p2 * (r2 + 2 * x * x) + c.s1 * r2 + c.s2 * r4,
+            y * radial + c.p1 * (r2 + 2 * y * y) + 2 * c.p2 * x * y + c.s3 * r2 + c.s4 * r4];
+  }
+
+  /* Distorted normalized -> undistorted, OpenCV's undistortPoints fixed-point iteration. */
+  function undistort(xd, yd, dist, iterations = 100) {
+    if (!dist || dist.length === 0) return [xd, yd];
+    const c = coeffs(dist);
+    let x = xd, y = yd;
+    for (let i = 0; i < iterations; i++) {
+      const r2 = x * x + y * y;
+      const icdist = (1 + ((c.k6 * r2 + c.k5) * r2 + c.k4) * r2) / (1 + ((c.k3 * r2 + c.k2) * r2 + c.k1) * r2);
+      if (icdist < 0) return [xd, yd]; // OpenCV's answer where the model folds over
+      const dx = 2 * c.p1 * x * y + c.p2 * (r2 + 2 * x * x) + c.s1 * r2 + c.s2 * r2 * r2;
+      const dy = c.p1 * (r2 + 2 * y * y) + 2 * c.p2 * x * y + c.s3 * r2 + c.s4 * r2 * r2;
+      const nx = (xd - dx) * icdist, ny = (yd - dy) * icdist;
+      if (Math.abs(nx - x) < 1e-12 && Math.abs(ny - y) < 1e-12) return [nx, ny];
+      x = nx; y = ny;
+    }
+    return [x, y];
+  }
+
+  function pitchTrig(cam) {
+    const p = cam.pitch_deg * Math.PI / 180;
+    return [Math.cos(p), Math.sin(p)];
+  }
+
+  /* Undistorted image border in normalized coordinates, a closed polygon (canonicalize._undistorted_border). */
+  const borders = new Map();
+  function lensBorder(cam) {
+    const key = JSON.stringify([cam.fx, cam.fy, cam.cx, cam.cy, cam.dist, cam.width, cam.height]);
+    if (borders.has(key)) return borders.get(key);
+    const n = BORDER_SAMPLES, w = cam.width - 1, h = cam.height - 1, pts = [];
+    const at = (i) => i / (n - 1);
+    for (let i = 0; i < n; i++) pts.push([w * at(i), 0]);
+    for (let i = 0; i < n; i++) pts.push([w, h * at(i)]);
+    for (let i = 0; i < n; i++) pts.push([w * (1 - at(i)), h]);
+    for (let i = 0; i < n; i++) pts.push([0, h * (1 - at(i))]);
+    const poly = pts.map(([u, v]) => undistort((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, cam.dist));
+    if (borders.size > 16) borders.clear();
+    borders.set(key, poly);
+    return poly;
+  }
+
+  function insidePolygon(x, y, poly) {
+    let inside = false;
+    for (let i = 0, j = poly.length - 1; i < poly.length; j = i++) {
+      const [ax, ay] = poly[j], [bx, by] = poly[i];
+      if (ay !== by && (ay > y) !== (by > y) && x < ax + (y - ay) * (bx - ax) / (by - ay)) inside = !inside;
+    }
+    return inside;
+  }
+
+  /* A ray seen by the camera (within the lens view, runtime canonicalize.within_lens_view). */
+  function inLensView(xn, yn, cam) {
+    if (!cam.dist || cam.dist.length === 0 || !cam.width) return true;
+    return insidePolygon(xn, yn, lensBorder(cam));
+  }
+
+  /* Level-camera direction (X, Y, Z) -> pixel [u, v], or null behind the camera or outside its lens view. */
+  function projectLevel(X, Y, Z, cam) {
+    const [c, s] = pitchTrig(cam);
+    const Xs = X, Ys = c * Y - s * Z, Zs = s * Y + c * Z;
+    const norm = Math.hypot(Xs, Ys, Zs);
+    if (!(Zs > BEHIND_EPS * norm)) return null;
+    const xn = Xs / Zs, yn = Ys / Zs;
+    if (!inLensView(xn, yn, cam)) return null;
+    const [xd, yd] = distort(xn, yn, cam.dist);
+    return [cam.fx * xd + cam.cx, cam.fy * yd + cam.cy];
+  }
+
+  /* Robot-frame ground point [x, y] (metres) -> pixel [u, v] of the camera, or null. */
+  function projectGround(point, cam) {
+    return projectLevel(-point[1], cam.height_m, point[0], cam);
+  }
+
+  /* Pixel [u, v] -> robot-frame ground point [x, y], or null at or above the horizon (the inverse). */
+  function pixelToGround(u, v, cam) {
+    const [xn, yn] = undistort((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, cam.dist);
+    const [c, s] = pitchTrig(cam);
+    const X = xn, Y = c * yn + s, Z = -s * yn + c; // level = R_pitch^-1 (xn, yn, 1)
+    if (!(Y > 1e-9 * Math.hypot(X, Y, Z))) return null;
+    const t = cam.height_m / Y;
+    return Z * t > 0 ? [Z * t, -X * t] : null;
+  }
+
+  /* The level horizon, pixels: directions (X, 0, 1) for X across the view; a straight row without distortion. */
+  function horizon(cam, samples = 81) {
+    const pts = [];
+    for (let i = 0; i < samples; i++) pts.push(projectLevel(-4 + 8 * i / (samples - 1), 0, 1, cam));
+    return pts;
+  }
+
+  /* The camera of the canonical view: the model's K~ (from GET /v1/model), level, no distortion. */
+  function canonicalCamera(canonical, heightM) {
+    return { fx: canonical.fx, fy: canonical.fy, cx: canonical.cx, cy: canonical.cy, pitch_deg: 0,
+             height_m: heightM, dist: null, width: canonical.width, height: canonical.height };
+  }
+
+  /* The metre grid: polylines of ground points, lines x = 1..maxX (then every 5 m to farX) and y = -maxY..maxY,
+   * 1 m apart (the far lines would crowd the horizon). */
+  function groundGrid(maxX = 10, farX = 20, maxY = 5) {
+    const lines = [];
+    for (let x = 1; x <= farX; x += x < maxX ? 1 : 5) lines.push({ kind: "x", value: x, points: [[x, -maxY], [x, maxY]] });
+    for (let y = -maxY; y <= maxY; y++) lines.push({ kind: "y", value: y, points: [[0, y], [farX, y]] });
+    return lines;
+  }
+
+  /* Cut a ground segment a -> b (metres) to x >= xNear, the near plane in front of the camera; null when
+   * it lies behind (runtime viz: segments are cut on the ground first, so lines stay straight). */
+  function clipNear(a, b, xNear) {
+    if (a[0] < xNear && b[0] < xNear) return null;
+    const cut = (p, q) => { const t = (xNear - p[0]) / (q[0] - p[0]); return [xNear, p[1] + t * (q[1] - p[1])]; };
+    return [a[0] < xNear ? cut(a, b) : a, b[0] < xNear ? cut(b, a) : b];
+  }
+
+  /* Near plane of a camera in metres: its ground row lies four image heights below the view (viz._near_plane). */
+  function nearPlane(cam) {
+    return cam.height_m * cam.fy / (4 * cam.height);
+  }
+
+  const api = { clipNear, nearPlane, distort, undistort, inLensView, projectLevel, projectGround, pixelToGround, horizon,
+                canonicalCamera, groundGrid, coeffs };
+  if (typeof module !== "undefined" && module.exports) module.exports = api;
+  else root.CanonGeometry = api;
+})(typeof window !== "undefined" ? window : globalThis);
