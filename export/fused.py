@@ -5,7 +5,7 @@
 
 The fused graph chains, in one ONNX file: the canonical warp and goal normalization (``fused_glue.Preprocess``),
 the directory's ``encoder`` and ``sor_head`` graphs, the ten reverse DDPM steps unrolled (the directory's
-``sampler`` graph if it has one, else traced from the U-Net rebuilt from ``denoiser.onnx``), the manifest's
+``sampler`` graph if it has one, else ``denoiser.onnx`` unrolled, ``unroll.unroll_denoiser``), the manifest's
 trajectory normalization, the ``traversability`` graph and the S1 selection (``fused_glue.Postprocess``).
 The network's graphs go in as they are (a quantized encoder stays quantized), so the fused graph plans what
 the four-graph runtime plans under the same noise. Its contract: ``docs/onnx-contract.md``.
@@ -27,12 +27,12 @@ from onnx import TensorProto, helper
 from canonnav.models import default_model_dir
 from canonnav.runtime import CliError
 from canonnav.runtime.manifest import Manifest, load_manifest
+from canonnav.runtime.sampler import DiffusionSampler
 
-from .config import ModelConfig
 from .fused_glue import DIST_COEFFS, LENS_BINS, UNDISTORT_ITERATIONS, Postprocess, Preprocess, SamplerToWaypoints
 from .manifest import graph_entry
-from .onnx_export import GraphSpec, export_graph, sampler_spec
-from .recover import unet_from_onnx
+from .onnx_export import GraphSpec, export_graph
+from .unroll import unroll_denoiser
 
 __all__ = ["FUSED_FILE", "build_parser", "fuse_model_dir", "fused_inputs", "run"]
 
@@ -116,14 +116,12 @@ def _compose(parts: list[tuple[str, onnx.ModelProto, dict[str, str]]], inputs: l
     return fused
 
 
-def _sampler_graph(m: Manifest, work: Path) -> onnx.ModelProto:
-    """The directory's unrolled sampler, or one traced from the U-Net rebuilt from ``denoiser.onnx``."""
+def _sampler_graph(m: Manifest) -> onnx.ModelProto:
+    """The directory's unrolled sampler (``canonnav optimize``), or ``denoiser.onnx`` unrolled T times."""
     if "sampler" in m.graphs:
         return onnx.load(str(m.graph_path("sampler")))
-    cfg = ModelConfig.from_dict(m.network)
-    unet = unet_from_onnx(m.graph_path("denoiser"), cfg)
-    export_graph(sampler_spec(unet, m.diffusion, cfg.cond_dim, m.num_waypoints), work / "sampler.onnx")
-    return onnx.load(str(work / "sampler.onnx"))
+    return unroll_denoiser(onnx.load(str(m.graph_path("denoiser"))), DiffusionSampler.from_schedule(m.diffusion),
+                           m.num_candidates, m.num_waypoints)
 
 
 def _check_fusable(m: Manifest) -> None:
@@ -142,7 +140,7 @@ def build_fused(m: Manifest, path: Path) -> list[str]:
             export_graph(spec, work / spec.file)
             glue[spec.name] = onnx.load(str(work / spec.file))
         net = {g: onnx.load(str(m.graph_path(g))) for g in ("encoder", "sor_head", "traversability")}
-        sampler = _sampler_graph(m, work)
+        sampler = _sampler_graph(m)
     parts = [
         ("pre/", glue["pre"], {k: k for k in ("image", "intrinsics", "distortion", "pitch_deg", "height_m", "goal")}),
         ("encoder/", net["encoder"], {"image": "pre/canonical", "goal": "pre/goal_tilde"}),

@@ -22,6 +22,7 @@ distortion does not fold (the camera check keeps the principal point inside the 
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -42,8 +43,9 @@ UNDISTORT_ITERATIONS = 30
 converge in under 20)."""
 LENS_BINS = 1024
 """Bearing bins of the lens-view test's lookup of the border edge that holds a ray's bearing."""
-EDGE_SPAN = 2
-"""Edges either side of a bin's own that the lens-view test checks (the 256 border edges span >= 0.35 deg)."""
+EDGE_SPAN = 1
+"""Edges either side of a bin's own that the lens-view test checks: enough while every border edge spans more
+than half a bin's bearing (0.18 deg at 1024 bins; the 256 edges of ordinary lenses span >= 0.8 deg)."""
 
 
 def _tilt(tau_x: torch.Tensor, tau_y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -94,12 +96,15 @@ def undistort(x: torch.Tensor, y: torch.Tensor, k: torch.Tensor, iterations: int
 
 
 def _border_pixels(width: torch.Tensor, height: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """The image border as ``canonicalize._undistorted_border`` traces it: (4n,) u and v, a closed loop."""
-    t = torch.arange(BORDER_SAMPLES_PER_SIDE, dtype=torch.float32) / (BORDER_SAMPLES_PER_SIDE - 1)
+    """The image border as ``canonicalize._undistorted_border`` traces it, without the repeated corner that
+    ends each side (its zero-length edges would take the lens-view test's slots): (4 (n - 1),) u and v, a
+    closed loop of the same polygon."""
+    t = torch.arange(BORDER_SAMPLES_PER_SIDE - 1, dtype=torch.float32) / (BORDER_SAMPLES_PER_SIDE - 1)
     xs, ys = t * (width - 1), t * (height - 1)
     zeros = torch.zeros_like(t)
-    u = torch.cat([xs, zeros + (width - 1), xs.flip(0), zeros])
-    v = torch.cat([zeros, ys, zeros + (height - 1), ys.flip(0)])
+    xs_back, ys_back = (width - 1) - xs, (height - 1) - ys  # right -> left, bottom -> top
+    u = torch.cat([xs, zeros + (width - 1), xs_back, zeros])
+    v = torch.cat([zeros, ys, zeros + (height - 1), ys_back])
     return u, v
 
 
@@ -120,53 +125,69 @@ def _edge_table(bx: torch.Tensor, by: torch.Tensor) -> torch.Tensor:
 
 def _inside_lens(xn: torch.Tensor, yn: torch.Tensor, bx: torch.Tensor, by: torch.Tensor,
                  edges: torch.Tensor) -> torch.Tensor:
-    """Rays (normalized, any shape) inside the closed border polygon (bx, by) (M,), star-shaped about the
+    """Rays (normalized, (P,) each) inside the closed border polygon (bx, by) (M,), star-shaped about the
     origin and traced with increasing bearing: the ray lies on the origin's side of the edge that holds its
     bearing, found among the ``EDGE_SPAN`` edges either side of its bin's (``edges``, from :func:`_edge_table`)."""
     pos = (torch.atan2(yn, xn) + math.pi) * (LENS_BINS / (2 * math.pi))  # in [0, LENS_BINS]
-    first = edges[torch.clamp(torch.floor(pos), 0, LENS_BINS - 1).to(torch.int64)]  # the bin centre's edge
+    bins = torch.clamp(torch.floor(pos), 0, LENS_BINS - 1).to(torch.int64)  # (P,)
     px = torch.cat([bx[-EDGE_SPAN:], bx, bx[: EDGE_SPAN + 1]])  # edge e + d runs from px[k] to px[k + 1],
     py = torch.cat([by[-EDGE_SPAN:], by, by[: EDGE_SPAN + 1]])  # k = e + d + EDGE_SPAN
-    inside = torch.zeros_like(xn, dtype=torch.bool)
-    for d in range(-EDGE_SPAN, EDGE_SPAN + 1):
-        k = first + (d + EDGE_SPAN)
-        ax, ay, bx_, by_ = px[k], py[k], px[k + 1], py[k + 1]
-        holds = (ax * yn - ay * xn >= 0) & (xn * by_ - yn * bx_ >= 0)  # the bearing between A and B (the origin
-        # holds for every edge, and a vertex's bearing for both of its edges, which agree there)
-        side = (bx_ - ax) * (yn - ay) - (by_ - ay) * (xn - ax) > 0  # the origin's side of A -> B
-        inside = inside | (holds & side)
-    return inside
+    n = 2 * EDGE_SPAN + 2  # the vertices of a bin's candidate edges: k = e .. e + n - 1
+    vx = torch.stack([_take(px, edges + j) for j in range(n)], 1)  # (bins, n)
+    vy = torch.stack([_take(py, edges + j) for j in range(n)], 1)
+    ex, ey = vx[:, 1:] - vx[:, :-1], vy[:, 1:] - vy[:, :-1]  # (bins, n - 1) edge vectors A -> B
+    offset = ex * vy[:, :-1] - ey * vx[:, :-1]  # cross(B - A, A): the line through A and B
+    # one Gather of the bin's row per ray, then one Transpose: every later op is on leading-axis slices (P last)
+    table = torch.cat([vx, vy, ex, ey, offset], 1)  # (bins, 5 n - 3)
+    t = torch.index_select(table, 0, bins).transpose(0, 1)  # (5 n - 3, P)
+    m = n - 1
+    vx, vy, ex, ey, offset = t[:n], t[n: 2 * n], t[2 * n: 2 * n + m], t[2 * n + m: 2 * n + 2 * m], t[2 * n + 2 * m:]
+    turn = vx * yn - vy * xn  # (n, P) cross(V, ray) >= 0: the ray's bearing is at or after vertex V's
+    holds = (turn[:-1] >= 0) & (turn[1:] <= 0)  # (m, P) the bearing between A and B (a vertex's for both edges,
+    # which agree there)
+    side = ex * yn - ey * xn > offset  # (m, P) cross(B - A, ray - A) > 0: the origin's side of A -> B
+    inside = holds & side
+    return functools.reduce(torch.logical_or, inside.unbind(0))  # (P,): Or, not a cast to int64 and ReduceMax
+
+
+def _take(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """values (M,) at index (any shape): one ONNX Gather (advanced indexing traces to a slower GatherND)."""
+    return torch.index_select(values, 0, index.reshape(-1)).reshape(index.shape)
 
 
 def _remap_linear(image: torch.Tensor, u: torch.Tensor, v: torch.Tensor, width: torch.Tensor,
                   height: torch.Tensor) -> torch.Tensor:
     """``cv2.remap(image, u, v, INTER_LINEAR)`` of a uint8 image with float maps: bilinear interpolation at the
     exact position, rounded (what OpenCV 5 computes; OpenCV 4 rounded the position to 1/32 pixel first).
-    image (H, W, 3) uint8, u, v (H~, W~) -> (H~, W~, 3) float32 whole grey levels; neighbours off the image
-    clamp (the caller masks every pixel whose position is not inside it). Gathers, not GridSample."""
+    image (H, W, 3) uint8, u, v (P,) -> (3, P) float32 whole grey levels, channels first; neighbours off the
+    image clamp (the caller masks every pixel whose position is not inside it). Gathers, not GridSample.
+    Every per-pixel tensor is (P,) or (3, P): onnxruntime broadcasts a trailing axis of 1 element by element
+    (a (H~, W~, 1) op took ~0.9 ms here, the same op on (P,) ~0.01 ms)."""
     u, v = torch.minimum(torch.clamp(u, min=-2.0), width + 1), torch.minimum(torch.clamp(v, min=-2.0), height + 1)
     ix, iy = torch.floor(u), torch.floor(v)
-    fx, fy = (u - ix)[..., None], (v - iy)[..., None]
-    flat = image.reshape(-1, 3).to(torch.float32)  # (H W, 3)
+    fx, fy = u - ix, v - iy
     w = image.shape[1]
 
     def inside(i: torch.Tensor, size: torch.Tensor) -> torch.Tensor:
         return torch.minimum(torch.clamp(i, min=0.0), size - 1)
 
-    x0, x1, y0, y1 = inside(ix, width), inside(ix + 1, width), inside(iy, height), inside(iy + 1, height)
-
-    def at(y: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-        return flat[(y * w + x).to(torch.int64)]  # (H~, W~, 3)
-
-    top = (1 - fx) * at(y0, x0) + fx * at(y0, x1)
-    bottom = (1 - fx) * at(y1, x0) + fx * at(y1, x1)
+    x0, x1, y0, y1 = (inside(i, size).to(torch.int32) for i, size in
+                      ((ix, width), (ix + 1, width), (iy, height), (iy + 1, height)))  # whole pixels
+    index = torch.cat([y0 * w + x0, y0 * w + x1, y1 * w + x0, y1 * w + x1])  # (4 P,) int32: exact to 2^31 px
+    corners = torch.index_select(image.reshape(-1, 3), 0, index).reshape(4, -1, 3)  # (4, P, 3): one Gather
+    c00, c01, c10, c11 = corners.permute(0, 2, 1).to(torch.float32).unbind(0)  # (3, P) each (four Gathers of
+    # a (P,) index each measured slower)
+    top = (1 - fx) * c00 + fx * c01
+    bottom = (1 - fx) * c10 + fx * c11
     return torch.clamp(torch.round((1 - fy) * top + fy * bottom), 0, 255)
 
 
 def _canonical_rays(c: CanonicalCamera) -> torch.Tensor:
+    """Unit rays K~^{-1} (u~, v~, 1) of the canonical pixels, (3, P) with P = H~ W~ in row-major order."""
     u, v = np.meshgrid(np.arange(c.width, dtype=np.float64), np.arange(c.height, dtype=np.float64))
     rays = np.stack([(u - c.cx) / c.fx, (v - c.cy) / c.fy, np.ones_like(u)], axis=-1)
-    return torch.from_numpy((rays / np.linalg.norm(rays, axis=-1, keepdims=True)).astype(np.float32))
+    rays = (rays / np.linalg.norm(rays, axis=-1, keepdims=True)).astype(np.float32)
+    return torch.from_numpy(np.ascontiguousarray(rays.reshape(-1, 3).T))
 
 
 class Preprocess(nn.Module):
@@ -176,7 +197,10 @@ class Preprocess(nn.Module):
 
     def __init__(self, canonical: CanonicalCamera) -> None:
         super().__init__()
-        self.register_buffer("rays", _canonical_rays(canonical), persistent=False)  # (H~, W~, 3)
+        self.size = (canonical.height, canonical.width)
+        rays = _canonical_rays(canonical)
+        for i, axis in enumerate("xyz"):  # three (P,) rows: per-pixel work stays one-dimensional
+            self.register_buffer(f"ray_{axis}", rays[i].clone(), persistent=False)
 
     def forward(self, image: torch.Tensor, intrinsics: torch.Tensor, distortion: torch.Tensor,
                 pitch_deg: torch.Tensor, height_m: torch.Tensor, goal: torch.Tensor):
@@ -185,7 +209,7 @@ class Preprocess(nn.Module):
         fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
         p = pitch_deg * (math.pi / 180.0)
         c, s = torch.cos(p), torch.sin(p)
-        rx, ry, rz = self.rays[..., 0], self.rays[..., 1], self.rays[..., 2]
+        rx, ry, rz = self.ray_x, self.ray_y, self.ray_z  # (P,) each
         sy, sz = ry * c - rz * s, ry * s + rz * c  # R^T ray: canonical -> source camera (x unchanged)
         usable = sz > BEHIND_EPS
         depth = torch.where(usable, sz, 1.0)
@@ -195,12 +219,12 @@ class Preprocess(nn.Module):
         bu, bv = _border_pixels(width, height)
         bx, by = undistort((bu - cx) / fx, (bv - cy) / fy, distortion)
         usable = usable & _inside_lens(xn, yn, bx, by, _edge_table(bx, by))
-        valid = usable & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
-        warped = torch.where(valid[..., None], _remap_linear(image, u, v, width, height), 0.0)  # (H~, W~, 3)
-        canonical = warped[None].to(torch.uint8)  # (1, H~, W~, 3)
+        valid = usable & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)  # (P,)
+        warped = torch.where(valid, _remap_linear(image, u, v, width, height), 0.0)  # (3, P)
+        canonical = warped.to(torch.uint8).transpose(0, 1).reshape(1, *self.size, 3)  # (1, H~, W~, 3)
         r = torch.sqrt(goal[0] * goal[0] + goal[1] * goal[1])
         goal_tilde = torch.stack([r / height_m, torch.atan2(goal[1], goal[0])])[None]
-        return canonical, valid, goal_tilde, height_m * 1.0, goal * 1.0, canonical[0]
+        return canonical, valid.reshape(self.size), goal_tilde, height_m * 1.0, goal * 1.0, canonical[0]
 
 
 class SamplerToWaypoints(nn.Module):

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from .camera import Camera
-from .checks import finite_float, positive_int
+from .checks import check_image, finite_float, positive_int
 from .errors import InputError
 
 logger = logging.getLogger(__name__)
@@ -190,17 +190,6 @@ def canonical_maps(
     if camera.image_size is None:
         raise InputError("image_size", "image_size of the camera must be set to build canonical maps, got None")
     return _cached_maps(camera, canonical, finite_float("yaw_deg", yaw_deg))
-
-
-def check_image(image: object) -> np.ndarray:
-    """Accept only a non-empty (H, W, 3) uint8 numpy array (8-bit colour, any channel order)."""
-    if not isinstance(image, np.ndarray):
-        raise InputError("image", f"image must be a numpy array, got {type(image).__name__}")
-    if image.size == 0:
-        raise InputError("image", f"image must be non-empty, got shape {image.shape}")
-    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-        raise InputError("image", f"image must be (H, W, 3) uint8, got shape {image.shape} dtype {image.dtype}")
-    return image
 
 
 def canonicalize(

@@ -9,7 +9,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["finite_array", "finite_float", "positive_int"]
+__all__ = ["check_image", "finite_array", "finite_float", "positive_int"]
 
 
 def finite_float(field: str, value: object) -> float:
@@ -40,3 +40,14 @@ def finite_array(field: str, value: object, shape: tuple[int, ...]) -> np.ndarra
     if not np.all(np.isfinite(arr)):
         raise InputError(field, f"{field} must be finite, got {arr.tolist()!r}")
     return arr
+
+
+def check_image(image: object) -> np.ndarray:
+    """Accept only a non-empty (H, W, 3) uint8 numpy array (8-bit colour, any channel order)."""
+    if not isinstance(image, np.ndarray):
+        raise InputError("image", f"image must be a numpy array, got {type(image).__name__}")
+    if image.size == 0:
+        raise InputError("image", f"image must be non-empty, got shape {image.shape}")
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise InputError("image", f"image must be (H, W, 3) uint8, got shape {image.shape} dtype {image.dtype}")
+    return image

@@ -14,7 +14,7 @@ import numpy as np
 import onnxruntime as ort
 
 from .camera import Camera
-from .checks import finite_array
+from .checks import check_image, finite_array
 from .errors import InputError
 from .manifest import Manifest, ModelError, load_manifest
 from .planner import Plan, check_session_io, make_session
@@ -28,10 +28,7 @@ def fused_feeds(image_rgb: np.ndarray, camera: Camera, goal_xy: Any, noise: np.n
     """The fused graph's inputs for one plan: image (H, W, 3) uint8, intrinsics (4,), distortion
     (num_coefficients,) zero-padded, pitch_deg (), height_m (), goal (2,), noise (T, B, N, 2),
     previous_path (N, 2) and has_previous ()."""
-    if not isinstance(image_rgb, np.ndarray) or image_rgb.ndim != 3 or image_rgb.shape[2] != 3 or (
-            image_rgb.dtype != np.uint8):
-        raise InputError("image", f"image must be (H, W, 3) uint8, got {getattr(image_rgb, 'shape', None)} "
-                                  f"{getattr(image_rgb, 'dtype', type(image_rgb).__name__)}")
+    image_rgb = check_image(image_rgb)
     camera = camera.with_image_size(image_rgb.shape[1], image_rgb.shape[0])  # the runtime's calibration check
     dist = np.zeros(num_coefficients, np.float32)
     if camera.dist is not None:
@@ -56,8 +53,11 @@ class FusedPlanner:
         self.num_coefficients = int(manifest.fused.get("distortion_coefficients", 14))
         self.sampler = DiffusionSampler.from_schedule(manifest.diffusion)
         self.num_waypoints, self.num_candidates = manifest.num_waypoints, manifest.num_candidates
+        # One session runs the whole plan, so its pool may spin between the graph's ~8,000 nodes (no other
+        # session waits for the cores); measured on the tiny config, 2 threads: 90 ms spinning, 110 ms not.
         self.session: ort.InferenceSession = make_session(manifest.graph_path("planner"),
-                                                          providers or ["CPUExecutionProvider"], threads)
+                                                          providers or ["CPUExecutionProvider"], threads,
+                                                          spinning=True)
         check_session_io({"planner": self.session}, manifest)
         self._outputs = [o.name for o in self.session.get_outputs()]
 

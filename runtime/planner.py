@@ -86,14 +86,16 @@ class Plan:
 
 
 def make_session(path: Path, providers: list[str], threads: int | None,
-                 provider_options: list[dict[str, Any]] | None = None) -> ort.InferenceSession:
-    """The runtime's onnxruntime session of one graph: all graph optimizations, one inter-op thread, no spinning."""
+                 provider_options: list[dict[str, Any]] | None = None, spinning: bool = False
+                 ) -> ort.InferenceSession:
+    """The runtime's onnxruntime session of one graph: all graph optimizations, one inter-op thread, no
+    spinning unless asked (the fused planner's single session asks)."""
     opts = ort.SessionOptions()
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.inter_op_num_threads = 1
     # Four sessions run one after another; a spinning idle pool of one steals the cores of the next
     # (measured here: the encoder 2x and the first denoise steps 2x slower with spinning on).
-    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "1" if spinning else "0")
     if threads is not None:
         opts.intra_op_num_threads = threads
     return ort.InferenceSession(str(path), sess_options=opts, providers=providers, provider_options=provider_options)

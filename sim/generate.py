@@ -120,6 +120,17 @@ def world_seed(seed: int, family: str, index: int) -> int:
     return int(np.random.SeedSequence([int(seed), FAMILIES.index(family), int(index), 0x51D]).generate_state(1)[0])
 
 
+def _expert_path(expert: Expert, start: np.ndarray, field: GoalField, cfg: GenerateConfig) -> np.ndarray | None:
+    """The expert's smoothed, resampled path (M, 2) world from ``start`` (2,) down ``field``; None when there is
+    none or its length is outside ``cfg.goal_range_m``. Draws nothing from the rng."""
+    lo, hi = cfg.goal_range_m
+    raw = expert.raw_path(start, field)
+    if raw is None:
+        return None
+    path = resample_polyline(expert.smooth(raw), expert.config.spacing_m)
+    return path if lo <= polyline_length(path) <= hi else None
+
+
 def _draw_pose(expert: Expert, fields: list[GoalField], rng: np.random.Generator, cfg: GenerateConfig):
     """(pose, path (M, 2) world, goal (2,)) of one sample; None when no draw fits."""
     lo, hi = cfg.goal_range_m
@@ -129,11 +140,8 @@ def _draw_pose(expert: Expert, fields: list[GoalField], rng: np.random.Generator
         return None
     node = int(rng.choice(ok))
     start = expert.centre(node) + rng.uniform(-0.3, 0.3, 2) * expert.config.resolution_m
-    raw = expert.raw_path(start, f)
-    if raw is None:
-        return None
-    path = resample_polyline(expert.smooth(raw), expert.config.spacing_m)
-    if not lo <= polyline_length(path) <= hi:
+    path = _expert_path(expert, start, f, cfg)
+    if path is None:
         return None
     noise = np.clip(rng.normal(0.0, cfg.heading_noise_deg), -2 * cfg.heading_noise_deg, 2 * cfg.heading_noise_deg)
     yaw = heading_at(path, 0.0) + np.radians(noise)
@@ -143,7 +151,6 @@ def _draw_pose(expert: Expert, fields: list[GoalField], rng: np.random.Generator
 def _draw_recovery_pose(expert: Expert, fields: list[GoalField], rng: np.random.Generator, cfg: GenerateConfig):
     """(pose, path (M, 2) world, goal (2,)) of a recovery sample: a start close to an obstacle, facing it
     within +-``recovery_heading_deg``; None when no draw fits."""
-    lo, hi = cfg.goal_range_m
     f = fields[int(rng.integers(len(fields)))]
     clear = expert.sdf.ravel() - expert.config.robot_radius_m
     near = np.flatnonzero((clear >= cfg.recovery_clearance_m[0]) & (clear <= cfg.recovery_clearance_m[1]))
@@ -153,11 +160,8 @@ def _draw_recovery_pose(expert: Expert, fields: list[GoalField], rng: np.random.
     start = expert.centre(int(rng.choice(near))) + rng.uniform(-0.5, 0.5, 2) * res
     if expert.world.distance(start[None], cap_m=1.0)[0] <= expert.config.robot_radius_m:
         return None  # the jitter moved the disc into the obstacle
-    raw = expert.raw_path(start, f)
-    if raw is None:
-        return None
-    path = resample_polyline(expert.smooth(raw), expert.config.spacing_m)
-    if not lo <= polyline_length(path) <= hi:
+    path = _expert_path(expert, start, f, cfg)
+    if path is None:
         return None
     # toward the nearest obstacle: down the distance field's gradient (central differences, one cell)
     d = np.array([[res, 0.0], [-res, 0.0], [0.0, res], [0.0, -res]]) + start

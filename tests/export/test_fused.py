@@ -9,6 +9,7 @@ masks equal on >= 99.99 % of pixels (measured: all equal).
 from __future__ import annotations
 
 import json
+import re
 import warnings
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from canonnav.export.fused_glue import (  # noqa: E402
 )
 from canonnav.runtime import Camera, Planner  # noqa: E402
 from canonnav.runtime.canonicalize import within_lens_view  # noqa: E402
+from canonnav.runtime.errors import InputError  # noqa: E402
 from canonnav.runtime.fused import FusedPlanner  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -155,6 +157,21 @@ def test_fused_manifest_entry_and_refusals(fused_default) -> None:
     with pytest.raises(ValueError, match="noise"):
         fused.plan(np.zeros((240, 320, 3), np.uint8), Camera(200, 200, 160, 120, 0, 0.5), (3, 0),
                    noise=np.zeros((1, 2, 3, 2), np.float32))
+    cam = Camera(200, 200, 160, 120, 0, 0.5)
+    for bad in (np.zeros((0, 0, 3), np.uint8), np.zeros((240, 320), np.uint8), np.zeros((240, 320, 3), np.float32)):
+        with pytest.raises(InputError) as info:  # the runtime's own image check, field named
+            fused.plan(bad, cam, (3, 0), seed=0)
+        assert info.value.field == "image" and str(bad.shape) in str(info.value)
+
+
+def test_the_contract_lists_the_graph_ops(fused_default_dir) -> None:
+    import onnx
+
+    text = (Path(__file__).resolve().parents[2] / "docs" / "onnx-contract.md").read_text()
+    listed = text[text.index("checks against the default model's graph:"):].split(".\n\n")[0]
+    ops = {n.op_type for n in onnx.load(str(fused_default_dir / "planner.onnx")).graph.node}
+    assert set(re.findall(r"`(\w+)`", listed)) == ops
+    assert not ops & {"Loop", "If", "Mod", "Expm1", "GatherND"}
 
 
 def test_bench_times_the_fused_graph_beside_the_four_graphs(fused_default_dir, tmp_path, capsys) -> None:
@@ -187,5 +204,6 @@ def test_warp_sampling_matches_cv2_remap() -> None:
     v = rng.uniform(0, 47, (300, 40)).astype(np.float32)
     u[0, :3], v[0, :3] = [0.0, 63.0, 31.5], [0.0, 47.0, 23.5]  # corners and a half-way point
     ref = cv2.remap(img, u, v, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-    got = _remap_linear(torch.from_numpy(img), torch.from_numpy(u), torch.from_numpy(v), _t(64.0), _t(48.0)).numpy()
+    got = _remap_linear(torch.from_numpy(img), torch.from_numpy(u.ravel()), torch.from_numpy(v.ravel()), _t(64.0),
+                        _t(48.0)).numpy().T.reshape(ref.shape)  # (3, P) channels first
     assert np.abs(got - ref).max() <= 1 and (got != ref).mean() < 1e-3
