@@ -29,9 +29,9 @@ from .robot import Robot, RobotConfig, to_robot_frame, to_world_frame
 from .routes import Subgoal, reference_paths, split_subgoals
 from .worlds import World, make_world
 
-__all__ = ["INTERVALS_M", "HEIGHTS_M", "BenchConfig", "SubgoalResult", "EpisodeFrame", "paper_cameras",
-           "quick_cameras", "wide_cameras", "preset_config", "setup", "run_benchmark", "run_route", "summarize",
-           "sr_by"]
+__all__ = ["INTERVALS_M", "HEIGHTS_M", "BenchCase", "BenchConfig", "SubgoalResult", "EpisodeFrame", "bench_cases",
+           "paper_cameras", "quick_cameras", "wide_cameras", "preset_config", "setup", "run_benchmark", "run_route",
+           "summarize", "sr_by"]
 
 log = logging.getLogger(__name__)
 
@@ -232,6 +232,27 @@ def setup(cfg: BenchConfig, need_images: bool, world: World | None = None,
     return _Context(world, expert, cfg, renderer), paths
 
 
+@dataclass(frozen=True)
+class BenchCase:
+    """One route run of the benchmark: the unit a worker runs alone (``run_route``)."""
+
+    planner: str  # the planner's row name
+    interval_m: float
+    route: int  # index into the reference paths
+    camera: int  # index into cfg.cameras
+    seed: int  # the repeat
+
+    def key(self) -> str:
+        return f"{self.planner}|{self.interval_m:g}|{self.route}|{self.camera}|{self.seed}"
+
+
+def bench_cases(cfg: BenchConfig, planners: list[str], paths: list[np.ndarray]) -> list[BenchCase]:
+    """Every case in the serial run's order: planner x interval x path x camera x seed (cameras vary fastest
+    after seeds, so consecutive runs share subgoals and the oracle's fields stay cached)."""
+    return [BenchCase(p, d, r, c, s) for p, d, r, c, s in itertools.product(
+        planners, cfg.intervals_m, range(len(paths)), range(len(cfg.cameras)), range(cfg.seeds))]
+
+
 def run_benchmark(cfg: BenchConfig, planners: list, progress: bool = True, record_episode: bool = True,
                   context: tuple[_Context, list[np.ndarray]] | None = None) -> dict[str, Any]:
     """Every planner x interval x reference path x camera x seed. Returns results, one recorded episode
@@ -249,10 +270,11 @@ def run_benchmark(cfg: BenchConfig, planners: list, progress: bool = True, recor
     results: list[SubgoalResult] = []
     episode: dict[str, Any] = {"frames": [], "trace": [], "path": paths[0].tolist(), "planner": None}
     t0 = time.perf_counter()
+    by_name = {p.name: p for p in planners}
     with tqdm(total=total, desc=f"{cfg.family} eval", unit="subgoal", disable=not progress) as bar:
-        # cameras vary fastest after seeds: consecutive runs share subgoals (the oracle's fields stay cached)
-        for planner, d, (ri, path), (ci, cam), seed in itertools.product(
-                planners, cfg.intervals_m, enumerate(paths), enumerate(cfg.cameras), range(cfg.seeds)):
+        for case in bench_cases(cfg, [p.name for p in planners], paths):
+            planner, d, ri, ci, seed = by_name[case.planner], case.interval_m, case.route, case.camera, case.seed
+            path, cam = paths[ri], cfg.cameras[ci]
             chosen = planner is rec_planner and ci == 0 and ri == 0 and seed == 0 and d == max(cfg.intervals_m)
             rec = episode["frames"].append if chosen else None
             trace = episode["trace"] if chosen else None

@@ -3,9 +3,10 @@
     canonnav sim eval --family outdoor indoor --configs quick --planner straight oracle [--json OUT]
     canonnav sim eval --model models/default --family outdoor --configs paper --planner canonnav \\
                       --seeds 3 --out bench_out [--cameras cams.json] [--threads 2]
-    canonnav sim report canon.json twin.json baselines.json --out report/    (merge runs split over processes)
+    canonnav sim eval ... --ray [ADDRESS] [--resume DIR] [--repeats 10]   (cases as Ray tasks: sim/cluster.py)
+    canonnav sim report canon.json twin.json baselines.json --out report/    (combine runs made separately)
     canonnav sim generate --out data/sim --worlds 40 --cameras-per-world 8 --family outdoor indoor --seed 0 \\
-                          [--samples-per-camera 32] [--resolution 320x240] [--workers 2]
+                          [--samples-per-camera 32] [--resolution 320x240] [--workers 2 | --ray [ADDRESS]]
 
 ``build_parser(parser)`` fills an existing (sub)parser and ``run(args)`` executes it, so the main
 ``canonnav`` CLI can mount this as a subcommand; ``main(argv)`` runs it standalone. User errors exit
@@ -15,6 +16,7 @@ with status 2 and one ``canonnav sim: error: ...`` line.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import sys
@@ -64,7 +66,8 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     e.add_argument("--cameras", type=Path, default=None,
                    help="JSON list of {hfov_deg, pitch_deg, height_m} replacing the preset's cameras")
     e.add_argument("--planner", nargs="+", choices=["canonnav", "straight", "oracle"], default=["canonnav"])
-    e.add_argument("--seeds", type=_positive, default=1, help="repeats of every case")
+    e.add_argument("--seeds", "--repeats", dest="seeds", type=_positive, default=1,
+                   help="repeats of every case (the paper: 10); SR is reported as mean +- std over cameras")
     e.add_argument("--routes", type=_positive, default=None, help="reference paths (overrides the preset)")
     e.add_argument("--route-length", type=float, default=None, metavar="M",
                    help="length of each reference path, metres (overrides the preset: paper 60 outdoor / 48 indoor)")
@@ -75,7 +78,11 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     e.add_argument("--out", type=Path, default=None,
                    help="folder for table.md, delta_sr_hfov.png, delta_sr_pitch.png, episode_<family>.png")
     e.add_argument("--no-progress", action="store_true")
-    r = sub.add_parser("report", help="merge eval --json files (e.g. runs split over processes) into one report")
+    _ray_flag(e, "cases (planner x interval x path x camera x repeat)")
+    e.add_argument("--resume", type=Path, default=None, metavar="DIR",
+                   help="with --ray: keep each finished case in DIR and skip those already there")
+    r = sub.add_parser("report", help="merge eval --json files of runs made separately (e.g. a model and its "
+                                      "twin) into one report")
     r.add_argument("json_files", type=Path, nargs="+", metavar="EVAL.json")
     r.add_argument("--out", type=Path, default=None, help="folder for table.md, delta_sr_hfov.png, delta_sr_pitch.png")
     r.add_argument("--json", type=Path, default=None, help="write the merged summary and results")
@@ -99,8 +106,19 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         "of canonnav train)")
     g.add_argument("--workers", type=_positive, default=1, help="processes (each renders its own worlds)")
     g.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
+    _ray_flag(g, "worlds")
     g.add_argument("--no-progress", action="store_true")
     return parser
+
+
+def _ray_flag(parser: argparse.ArgumentParser, what: str) -> None:
+    parser.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                        help=f"shard the {what} as Ray tasks: alone, a local Ray instance on this machine's cores; "
+                             "with an address (ray://HEAD:10001, auto), an existing cluster (extra [cluster])")
+
+
+def _ray_address(args: argparse.Namespace) -> str | None:
+    return None if args.ray == "local" else args.ray
 
 
 def _cameras(path: Path | None):
@@ -140,34 +158,91 @@ def _planners(args: argparse.Namespace) -> list:
     return out
 
 
+def _family_config(args: argparse.Namespace, family: str, cameras):
+    from .bench import INTERVALS_M, preset_config
+
+    overrides: dict[str, Any] = {"resolution": args.resolution}
+    if args.routes:
+        overrides["routes"] = args.routes
+    if args.route_length is not None:
+        if not (args.route_length >= max(INTERVALS_M[family])):
+            raise CliError(f"--route-length must be at least the longest {family} interval "
+                           f"{max(INTERVALS_M[family]):g} m, got {args.route_length!r}")
+        overrides["route_length_m"] = args.route_length
+    if args.world_seed is not None:
+        overrides["world_seed"] = args.world_seed
+    return preset_config(family, args.configs, cameras=cameras, seeds=args.seeds, **overrides)
+
+
 def _eval(args: argparse.Namespace) -> int:
-    from .bench import INTERVALS_M, preset_config, run_benchmark, sr_by, summarize
+    from .bench import run_benchmark, sr_by, summarize
     from .report import draw_episode_strip
 
+    if args.resume is not None and args.ray is None:
+        raise CliError("--resume needs --ray")
     cameras, planners = _cameras(args.cameras), _planners(args)
     summaries, by_hfov, by_pitch, report = {}, {}, {}, {"families": {}}
-    for family in args.family:
-        overrides: dict[str, Any] = {"resolution": args.resolution}
-        if args.routes:
-            overrides["routes"] = args.routes
-        if args.route_length is not None:
-            if not (args.route_length >= max(INTERVALS_M[family])):
-                raise CliError(f"--route-length must be at least the longest {family} interval "
-                               f"{max(INTERVALS_M[family]):g} m, got {args.route_length!r}")
-            overrides["route_length_m"] = args.route_length
-        if args.world_seed is not None:
-            overrides["world_seed"] = args.world_seed
-        cfg = preset_config(family, args.configs, cameras=cameras, seeds=args.seeds, **overrides)
-        res = run_benchmark(cfg, planners, progress=not args.no_progress, record_episode=args.out is not None)
-        summaries[family] = summarize(res["results"])
-        by_hfov[family], by_pitch[family] = sr_by(res["results"], "hfov_deg"), sr_by(res["results"], "pitch_deg")
-        report["families"][family] = {"config": cfg.to_json(), "summary": summaries[family], "wall_s": res["wall_s"],
-                                      "results": [vars(r) for r in res["results"]]}
-        if args.out is not None and res["episode"]["frames"]:
-            cam = cfg.cameras[0].camera(*cfg.resolution)
-            draw_episode_strip(res["episode"], res["world"], cam, args.out / f"episode_{family}.png")
+    models: dict[str, Any] = {}  # model key -> object ref, shared by the families
+    with _maybe_ray(args) as ray:
+        for family in args.family:
+            cfg = _family_config(args, family, cameras)
+            if ray is not None:
+                from .cluster import run_benchmark_ray
+
+                specs = _ray_planners(ray, planners, args.threads, models)
+                res = run_benchmark_ray(cfg, specs, models, resume=args.resume, progress=not args.no_progress)
+            else:
+                res = run_benchmark(cfg, planners, progress=not args.no_progress,
+                                    record_episode=args.out is not None)
+            rows = res["results"]
+            summaries[family] = summarize(rows)
+            by_hfov[family], by_pitch[family] = sr_by(rows, "hfov_deg"), sr_by(rows, "pitch_deg")
+            report["families"][family] = {"config": cfg.to_json(), "summary": summaries[family],
+                                          "wall_s": res["wall_s"], "results": [vars(r) for r in rows]}
+            if ray is not None:
+                report["families"][family]["ray"] = {"cases": res["cases"], "resumed": res["resumed"],
+                                                     "cpus": ray.cluster_resources().get("CPU")}
+            if args.out is not None and res.get("episode", {}).get("frames"):
+                cam = cfg.cameras[0].camera(*cfg.resolution)
+                draw_episode_strip(res["episode"], res["world"], cam, args.out / f"episode_{family}.png")
     _write_report(args, summaries, by_hfov, by_pitch, report)
     return 0
+
+
+def _ray_planners(ray, planners: list, threads: int | None, models: dict[str, Any]) -> list:
+    """The workers' PlannerSpecs; each model directory goes to the object store once (``models``: key -> ref)."""
+    from .cluster import PlannerSpec, model_files
+
+    specs = []
+    for p in planners:
+        key = None
+        if p.kind == "canonnav":
+            key, files = model_files(p.planner.manifest.directory)
+            if key not in models:
+                models[key] = ray.put(files)
+        specs.append(PlannerSpec(p.kind, p.name, key, threads=threads or 1))
+    return specs
+
+
+@contextlib.contextmanager
+def _maybe_ray(args: argparse.Namespace):
+    """A Ray session when ``--ray`` was given (None otherwise); its failures as one-line user errors."""
+    if args.ray is None:
+        yield None
+        return
+    from canonnav.dataset.cluster import ray_session
+
+    try:
+        session = ray_session(_ray_address(args))
+        ray = session.__enter__()
+    except ImportError as exc:
+        raise CliError(str(exc)) from None
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise CliError(f"--ray {args.ray}: {exc}") from None
+    try:
+        yield ray
+    finally:
+        session.__exit__(None, None, None)
 
 
 def _write_report(args: argparse.Namespace, summaries: dict, by_hfov: dict, by_pitch: dict, report: dict) -> None:
@@ -245,8 +320,9 @@ def _generate(args: argparse.Namespace) -> int:
             raise CliError(f"{' and '.join(missing)} required (or --preset NAME)")
         cfg = GenerateConfig(resolution=args.resolution, ranges=ranges, **given)
     try:
-        info = generate_dataset(cfg, args.out, workers=args.workers, progress=not args.no_progress,
-                                overwrite=args.overwrite)
+        with _maybe_ray(args) as ray:
+            info = generate_dataset(cfg, args.out, workers=args.workers, progress=not args.no_progress,
+                                    overwrite=args.overwrite, use_ray=ray is not None)
     except FileExistsError as exc:
         raise CliError(str(exc)) from None
     print(json.dumps({"out": str(args.out), "samples": info["samples"], "shards": sum(len(w["shards"]) for w in

@@ -65,7 +65,7 @@ def model_horizon(model_dir: str | Path | None = None) -> tuple[int, float]:
 
 
 class StraightPlanner:
-    name, needs_image = "straight", False
+    name, kind, needs_image = "straight", "straight", False
 
     def __init__(self, num_waypoints: int, spacing_m: float) -> None:
         self.num_waypoints, self.spacing_m = int(num_waypoints), float(spacing_m)
@@ -78,7 +78,7 @@ class StraightPlanner:
 
 
 class OraclePlanner:
-    name, needs_image = "oracle", False
+    name, kind, needs_image = "oracle", "oracle", False
     num_waypoints = None  # the expert's paths run to the goal: their length varies
 
     def __init__(self, fallback: StraightPlanner) -> None:
@@ -95,7 +95,7 @@ class OraclePlanner:
 
 
 class CanonNavPlanner:
-    needs_image = True
+    kind, needs_image = "canonnav", True
 
     def __init__(self, model_dir: str | Path | None = None, threads: int | None = None) -> None:
         from canonnav.runtime import Planner, UntrainedModelWarning

@@ -2,7 +2,8 @@
 
 Shards whose labels exist and are current (same shard sha256, same config) are skipped unless --force;
 ``--shard i/n`` takes every n-th shard of the index starting at i so machines can split a dataset;
-``--workers N`` labels N shards at a time in worker processes. Labels are written atomically.
+``--workers N`` labels N shards at a time in worker processes; ``--ray [ADDRESS]`` labels them as Ray tasks
+(a local Ray instance, or a cluster whose workers see the dataset). Labels are written atomically.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from canonnav.dataset import DatasetIndex, open_dataset
 
 from .labels import LabelConfig, label_shard, labels_are_current
 
-__all__ = ["build_parser", "run", "main", "parse_shard_spec", "select_shards"]
+__all__ = ["build_parser", "label_or_error", "run", "main", "parse_shard_spec", "select_shards"]
 
 logger = logging.getLogger(__name__)
 
@@ -51,6 +52,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--resample-m", type=float, default=LabelConfig.resample_m,
                    help="SoR resampling step along the expert path, metres (default 0.33)")
     p.add_argument("--force", action="store_true", help="recompute labels that are already current")
+    p.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="label the shards as Ray tasks: alone, a local Ray instance on this machine's cores; with an "
+                        "address (ray://HEAD:10001, auto), an existing cluster (extra [cluster])")
     return p
 
 
@@ -67,6 +71,22 @@ def _open(root: Path) -> DatasetIndex:
         raise FileNotFoundError(f"{root}: {len(missing)} shard file(s) listed in dataset.json are missing: "
                                 f"{', '.join(missing[:5])}{' ...' if len(missing) > 5 else ''}")
     return index
+
+
+def label_or_error(shard: Path, out: Path, config: LabelConfig) -> tuple[int | None, str | None]:
+    """(samples, None) or (None, message): one shard's labels, its failure as data (for a Ray task)."""
+    try:
+        return label_shard(shard, out, config), None
+    except (OSError, ValueError, KeyError) as exc:
+        return None, str(exc)
+
+
+def _label_ray(index: DatasetIndex, todo: list[Path], config: LabelConfig) -> dict[Path, str]:
+    from canonnav.dataset.cluster import ray_map
+
+    jobs = [(shard, index.label_path(shard), config) for shard in todo]
+    return {todo[i]: message for i, (_, message) in ray_map(label_or_error, jobs, "labels (ray)", "shard")
+            if message is not None}
 
 
 def _label_all(index: DatasetIndex, todo: list[Path], config: LabelConfig, workers: int) -> dict[Path, str]:
@@ -105,7 +125,17 @@ def run(args: argparse.Namespace) -> int:
     print(f"{len(shards)} shard(s) in part {args.shard[0]}/{args.shard[1]}: {len(shards) - len(todo)} current, "
           f"{len(todo)} to label", file=sys.stderr)
     start = time.perf_counter()
-    errors = _label_all(index, todo, config, args.workers)
+    if args.ray is not None:
+        from canonnav.dataset.cluster import ray_session
+
+        try:
+            with ray_session(None if args.ray == "local" else args.ray):
+                errors = _label_ray(index, todo, config)
+        except ImportError as exc:
+            print(f"canonnav labels: error: {exc}", file=sys.stderr)
+            return 2
+    else:
+        errors = _label_all(index, todo, config, args.workers)
     for shard, message in errors.items():
         print(f"canonnav labels: error: {shard}: {message} (run `canonnav validate {index.root}`)", file=sys.stderr)
     print(f"labelled {len(todo) - len(errors)} shard(s) in {time.perf_counter() - start:.1f} s", file=sys.stderr)

@@ -1,0 +1,69 @@
+"""Ray: the sharded benchmark, generator and labeller give the serial results, survive a killed worker, resume."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("ray")
+pytest.importorskip("mujoco")
+
+from canonnav.dataset.cluster import CRASH_ONCE_ENV  # noqa: E402
+from canonnav.sim.cli import main  # noqa: E402
+from canonnav.training.labels_cli import main as labels_main  # noqa: E402
+
+SMALL = ["eval", "--family", "indoor", "--configs", "quick", "--routes", "1", "--route-length", "12",
+         "--threads", "1", "--no-progress"]
+
+
+def _eval(tmp: Path, name: str, *extra: str) -> dict:
+    out = tmp / f"{name}.json"
+    assert main([*SMALL, *extra, "--json", str(out)]) == 0
+    return json.loads(out.read_text())["families"]["indoor"]
+
+
+def test_ray_eval_equals_the_serial_run_case_for_case(tmp_path) -> None:
+    serial = _eval(tmp_path, "serial", "--planner", "straight", "canonnav")
+    sharded = _eval(tmp_path, "ray", "--planner", "straight", "canonnav", "--ray")
+    assert len(serial["results"]) == 16 and {r["planner"] for r in serial["results"]} == {"straight",
+                                                                                           "canonnav:default"}
+    assert sharded["results"] == serial["results"]  # every subgoal's outcome, in the serial order
+    assert sharded["summary"] == serial["summary"]
+    assert sharded["ray"]["cases"] == 2 * 3 * 2 and sharded["ray"]["resumed"] == 0  # planners x intervals x cams
+
+
+def test_ray_eval_survives_a_killed_worker_and_resumes(tmp_path, monkeypatch) -> None:
+    serial = _eval(tmp_path, "serial", "--planner", "straight", "oracle")
+    marker = tmp_path / "killed"
+    monkeypatch.setenv(CRASH_ONCE_ENV, str(marker))  # the first task to start kills its worker process
+    resume = tmp_path / "resume"
+    killed = _eval(tmp_path, "killed", "--planner", "straight", "oracle", "--ray", "--resume", str(resume))
+    assert marker.exists(), "no worker died: the drill did not run"
+    assert killed["results"] == serial["results"]
+    monkeypatch.delenv(CRASH_ONCE_ENV)
+    (saved,) = resume.glob("cases-indoor-*.jsonl")
+    lines = saved.read_text().splitlines()
+    assert len(lines) == 12
+    saved.write_text("\n".join(lines[:5]) + "\n" + lines[5][: len(lines[5]) // 2])  # interrupted mid-write
+    resumed = _eval(tmp_path, "resumed", "--planner", "straight", "oracle", "--ray", "--resume", str(resume))
+    assert resumed["ray"]["resumed"] == 5 and resumed["results"] == serial["results"]
+
+
+def test_ray_generate_and_labels_write_the_serial_files(tmp_path) -> None:
+    args = ["generate", "--worlds", "1", "--cameras-per-world", "2", "--samples-per-camera", "3", "--family",
+            "outdoor", "indoor", "--no-progress"]
+    assert main([*args, "--out", str(tmp_path / "serial")]) == 0
+    assert main([*args, "--out", str(tmp_path / "ray"), "--ray"]) == 0
+    assert labels_main([str(tmp_path / "serial")]) == 0
+    assert labels_main([str(tmp_path / "ray"), "--ray"]) == 0
+    files = sorted(p.relative_to(tmp_path / "serial") for p in (tmp_path / "serial").rglob("*.npz"))
+    assert len(files) == 8  # 4 shards and their labels
+    for rel in files:
+        assert (tmp_path / "ray" / rel).read_bytes() == (tmp_path / "serial" / rel).read_bytes(), rel
+
+
+def test_resume_needs_ray(capsys) -> None:
+    assert main([*SMALL, "--planner", "straight", "--resume", "somewhere"]) == 2
+    assert "--resume needs --ray" in capsys.readouterr().err
