@@ -2,9 +2,13 @@
 
 Conventions (fixed across the package):
 
-- robot frame: x forward, y left, z up, meters; the camera sits at the robot origin (x = y = 0)
-  at height ``height_m`` above flat ground, looking forward;
-- ``pitch_deg`` > 0 means the camera is tilted DOWN;
+- robot frame: x forward, y left, z up, meters (REP-103); the camera sits at the robot origin (x = y = 0)
+  at height ``height_m`` above flat ground;
+- its orientation is REP-103 yaw-pitch-roll, Rz(yaw) Ry(pitch) Rx(roll) from a level camera looking along
+  robot +x: ``pitch_deg`` > 0 means the camera is tilted DOWN; ``roll_deg`` > 0 is a right-hand turn about
+  its forward axis (its right side goes down: the level horizon runs from lower left to upper right in the
+  image); ``yaw_deg`` > 0 turns it LEFT (counter-clockwise seen from above). Canonicalization rotates all
+  three away: the canonical view is level and looks along robot +x;
 - image coordinates are OpenCV's (u right, v down, pixel centres at integers), camera frame
   X right, Y down, Z forward;
 - distortion uses OpenCV's polynomial model ``(k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]])``.
@@ -29,6 +33,10 @@ logger = logging.getLogger(__name__)
 
 MAX_ABS_PITCH_DEG = 80.0
 """Pitches at or beyond this magnitude (degrees) are rejected: the level view degenerates."""
+MAX_ABS_ROLL_DEG = 45.0
+"""Rolls at or beyond this magnitude (degrees) are rejected (a camera on its side is not a forward camera)."""
+MAX_ABS_YAW_DEG = 90.0
+"""Mount yaws beyond this magnitude (degrees) are rejected: the camera would look backwards."""
 MIN_HEIGHT_M = 0.01  # below this, height-normalized coordinates overflow float32
 MAX_HEIGHT_M = 20.0
 MIN_FOCAL_PX, MAX_FOCAL_PX = 1.0, 1e6
@@ -103,6 +111,9 @@ class Camera:
     dist: tuple[float, ...] | None = None
     # Optional (width, height) of the source image in pixels; filled from the first image if None.
     image_size: tuple[int, int] | None = None
+    # Mount roll and yaw (degrees, REP-103: roll right side down, yaw left positive); 0 = level, forward.
+    roll_deg: float = 0.0
+    yaw_deg: float = 0.0
 
     def __post_init__(self) -> None:
         values = {name: finite_float(name, getattr(self, name)) for name in ("fx", "fy", "cx", "cy")}
@@ -118,6 +129,14 @@ class Camera:
         if abs(values["pitch_deg"]) >= MAX_ABS_PITCH_DEG:
             raise InputError("pitch_deg",
                              f"pitch_deg must satisfy |pitch_deg| < {MAX_ABS_PITCH_DEG}, got {self.pitch_deg!r}")
+        values["roll_deg"] = finite_float("roll_deg", self.roll_deg)
+        if abs(values["roll_deg"]) >= MAX_ABS_ROLL_DEG:
+            raise InputError("roll_deg",
+                             f"roll_deg must satisfy |roll_deg| < {MAX_ABS_ROLL_DEG:g}, got {self.roll_deg!r}")
+        values["yaw_deg"] = finite_float("yaw_deg", self.yaw_deg)
+        if abs(values["yaw_deg"]) > MAX_ABS_YAW_DEG:
+            raise InputError("yaw_deg",
+                             f"yaw_deg must satisfy |yaw_deg| <= {MAX_ABS_YAW_DEG:g}, got {self.yaw_deg!r}")
         dist = _as_dist(self.dist)
         image_size = _as_image_size(self.image_size)
         if image_size is not None:
@@ -152,7 +171,8 @@ class Camera:
 
     @classmethod
     def from_matrix(cls, K: object, pitch_deg: float, height_m: float, dist: object = None,
-                    image_size: tuple[int, int] | None = None) -> Camera:
+                    image_size: tuple[int, int] | None = None, roll_deg: float = 0.0, yaw_deg: float = 0.0
+                    ) -> Camera:
         """Camera from a (3, 3) intrinsic matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` (pixels).
 
         A skew ``s`` other than 0 or a last row other than (0, 0, 1) is refused (field ``K``), never dropped.
@@ -166,7 +186,7 @@ class Camera:
         if k[0, 1] != 0.0 or k[1, 0] != 0.0 or not np.array_equal(k[2], [0.0, 0.0, 1.0]):
             raise InputError("K", f"K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew), got {k.tolist()!r}")
         return cls(fx=float(k[0, 0]), fy=float(k[1, 1]), cx=float(k[0, 2]), cy=float(k[1, 2]), pitch_deg=pitch_deg,
-                   height_m=height_m, dist=dist, image_size=image_size)
+                   height_m=height_m, dist=dist, image_size=image_size, roll_deg=roll_deg, yaw_deg=yaw_deg)
 
     def K(self) -> np.ndarray:
         """Intrinsic matrix, (3, 3) float64."""

@@ -74,8 +74,13 @@ class CanonicalCamera:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]], dtype=np.float64)
 
 
-def rotation_level_from_camera(pitch_deg: float, yaw_deg: float = 0.0) -> np.ndarray:
+def rotation_level_from_camera(pitch_deg: float, yaw_deg: float = 0.0, roll_deg: float = 0.0,
+                               camera_yaw_deg: float = 0.0) -> np.ndarray:
     """R = R_yaw R_pitch^{-1}: source-camera coordinates -> canonical-view coordinates, (3, 3).
+
+    With a mounted camera's roll r and yaw y (``Camera.roll_deg``, ``Camera.yaw_deg``; REP-103 as in
+    ``camera``): R = R_yaw M^T Rz(y) Ry(p) Rx(r) M, M the optical -> body axes (x_b = z_o, y_b = -x_o,
+    z_b = -y_o); with r = y = 0 this is R_yaw R_pitch^{-1} below.
 
     Pitch p (down positive): R_pitch^{-1} = [[1, 0, 0], [0, cos p, sin p], [0, -sin p, cos p]]
     takes the pitched optical axis (0, 0, 1) to (0, sin p, cos p), i.e. below the level horizon
@@ -88,9 +93,17 @@ def rotation_level_from_camera(pitch_deg: float, yaw_deg: float = 0.0) -> np.nda
     """
     p = math.radians(finite_float("pitch_deg", pitch_deg))
     psi = math.radians(finite_float("yaw_deg", yaw_deg))
-    r_pitch_inv = np.array(
-        [[1.0, 0.0, 0.0], [0.0, math.cos(p), math.sin(p)], [0.0, -math.sin(p), math.cos(p)]]
-    )
+    r, y = math.radians(finite_float("roll_deg", roll_deg)), math.radians(finite_float("yaw_deg", camera_yaw_deg))
+    if r == 0.0 and y == 0.0:
+        r_pitch_inv = np.array(
+            [[1.0, 0.0, 0.0], [0.0, math.cos(p), math.sin(p)], [0.0, -math.sin(p), math.cos(p)]]
+        )
+    else:
+        optical_to_body = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+        rz = np.array([[math.cos(y), -math.sin(y), 0.0], [math.sin(y), math.cos(y), 0.0], [0.0, 0.0, 1.0]])
+        ry = np.array([[math.cos(p), 0.0, math.sin(p)], [0.0, 1.0, 0.0], [-math.sin(p), 0.0, math.cos(p)]])
+        rx = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(r), -math.sin(r)], [0.0, math.sin(r), math.cos(r)]])
+        r_pitch_inv = optical_to_body.T @ rz @ ry @ rx @ optical_to_body  # source optical -> level optical
     r_yaw = np.array(
         [[math.cos(psi), 0.0, math.sin(psi)], [0.0, 1.0, 0.0], [-math.sin(psi), 0.0, math.cos(psi)]]
     )
@@ -156,7 +169,7 @@ def within_lens_view(normalized: np.ndarray, camera: Camera) -> np.ndarray:
 def _cached_maps(
     camera: Camera, canonical: CanonicalCamera, yaw_deg: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    r = rotation_level_from_camera(camera.pitch_deg, yaw_deg)
+    r = rotation_level_from_camera(camera.pitch_deg, yaw_deg, camera.roll_deg, camera.yaw_deg)
     size = (canonical.width, canonical.height)
     map_x, map_y = cv2.initUndistortRectifyMap(
         camera.K(), camera.dist_array(), r, canonical.K(), size, cv2.CV_32FC1

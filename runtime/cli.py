@@ -33,7 +33,8 @@ __all__ = ["at_least", "bench", "camera_from_args", "info", "plan", "read_camera
 
 PROG = "canonnav"
 CAMERA_FIELDS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "pitch_deg": "--pitch-deg",
-                 "height_m": "--height", "dist": "--dist"}
+                 "height_m": "--height", "dist": "--dist", "roll_deg": "--roll-deg", "yaw_deg": "--yaw-deg"}
+OPTIONAL_CAMERA_FIELDS = ("dist", "roll_deg", "yaw_deg")
 BENCH_CAMERA = {"width": 640, "height": 480, "hfov_deg": 80.0, "pitch_deg": 12.0, "height_m": 0.6}
 BENCH_GOAL = (4.0, 0.0)
 
@@ -93,11 +94,16 @@ def _camera_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("camera", "intrinsics in pixels, pitch in degrees (down positive), height in m; "
                                        "flags override --camera FILE.json")
     g.add_argument("--camera", type=Path, default=None, metavar="FILE.json",
-                   help="JSON with fx, fy, cx, cy, pitch_deg, height_m and optional dist, image_size, goal")
+                   help="JSON with fx, fy, cx, cy, pitch_deg, height_m and optional dist, image_size, roll_deg, "
+                        "yaw_deg, goal")
     for name in ("fx", "fy", "cx", "cy"):
         g.add_argument(f"--{name}", type=float, default=None)
     g.add_argument("--pitch-deg", dest="pitch_deg", type=float, default=None)
     g.add_argument("--height", dest="height_m", type=float, default=None, help="above the ground, m")
+    g.add_argument("--roll-deg", dest="roll_deg", type=float, default=None,
+                   help="mount roll, degrees (REP-103: right side down positive; default 0)")
+    g.add_argument("--yaw-deg", dest="yaw_deg", type=float, default=None,
+                   help="mount yaw, degrees (left positive; default 0)")
     g.add_argument("--dist", type=float, nargs="+", default=None, metavar="K",
                    help="OpenCV distortion k1 k2 p1 p2 [k3 ...]")
     g.add_argument("--goal", type=float, nargs=2, default=None, metavar=("X", "Y"),
@@ -168,13 +174,14 @@ def camera_from_args(args: argparse.Namespace) -> tuple[Camera, tuple[float, flo
     for key, flag in CAMERA_FIELDS.items():
         if getattr(args, key) is not None:
             data[key], source[key] = getattr(args, key), flag
-    missing = [CAMERA_FIELDS[k] for k in CAMERA_FIELDS if k != "dist" and data.get(k) is None]
+    missing = [CAMERA_FIELDS[k] for k in CAMERA_FIELDS if k not in OPTIONAL_CAMERA_FIELDS and data.get(k) is None]
     if missing:
         raise CliError(f"missing camera parameters {' '.join(missing)} (flags or --camera FILE.json)")
     size = data.get("image_size")
     try:
         camera = Camera(*(data[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")),
-                        dist=data.get("dist"), image_size=tuple(size) if size is not None else None)
+                        dist=data.get("dist"), image_size=tuple(size) if size is not None else None,
+                        roll_deg=data.get("roll_deg", 0.0), yaw_deg=data.get("yaw_deg", 0.0))
     except InputError as exc:
         raise CliError(f"{exc} (from {source[exc.field]})" if exc.field in source else str(exc)) from exc
     if args.goal is not None:

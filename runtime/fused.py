@@ -30,6 +30,10 @@ def fused_feeds(image_rgb: np.ndarray, camera: Camera, goal_xy: Any, noise: np.n
     previous_path (N, 2) and has_previous ()."""
     image_rgb = check_image(image_rgb)
     camera = camera.with_image_size(image_rgb.shape[1], image_rgb.shape[0])  # the runtime's calibration check
+    for name in ("roll_deg", "yaw_deg"):  # not inputs of the graph (yet): refused, never dropped
+        if getattr(camera, name) != 0.0:
+            raise InputError(name, f"planner.onnx takes a camera without roll or yaw (its inputs are pitch_deg and "
+                                   f"height_m), got {name} = {getattr(camera, name)!r}: plan with Planner")
     dist = np.zeros(num_coefficients, np.float32)
     if camera.dist is not None:
         dist[: len(camera.dist)] = camera.dist

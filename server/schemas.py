@@ -14,6 +14,8 @@ from pydantic.json_schema import SkipJsonSchema
 
 from canonnav.runtime.camera import (
     MAX_ABS_PITCH_DEG,
+    MAX_ABS_ROLL_DEG,
+    MAX_ABS_YAW_DEG,
     MAX_FOCAL_PX,
     MAX_HEIGHT_M,
     MAX_PRINCIPAL_OFFSET,
@@ -95,6 +97,10 @@ class CameraForm(BaseModel):
     pitch_deg: Finite = Field(gt=-MAX_ABS_PITCH_DEG, lt=MAX_ABS_PITCH_DEG,
                               description="camera pitch, degrees, positive = tilted down")
     height_m: Finite = Field(ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M, description="camera height above flat ground, m")
+    roll_deg: Finite = Field(0.0, gt=-MAX_ABS_ROLL_DEG, lt=MAX_ABS_ROLL_DEG,
+                             description="camera mount roll, degrees (REP-103: right side down positive)")
+    yaw_deg: Finite = Field(0.0, ge=-MAX_ABS_YAW_DEG, le=MAX_ABS_YAW_DEG,
+                            description="camera mount yaw, degrees (REP-103: turned left positive)")
     dist: str | SkipJsonSchema[None] = Field(None, max_length=1024,
                              description="JSON list of OpenCV distortion coefficients (4, 5, 8, 12 or 14)")
 

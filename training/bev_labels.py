@@ -81,7 +81,7 @@ class Extent:
 def ground_in_camera(xy: np.ndarray, camera: Camera) -> np.ndarray:
     """Ground points (N, 2) robot frame -> source-camera coordinates (N, 3), X right, Y down, Z forward."""
     level = np.stack([-xy[:, 1], np.full(len(xy), camera.height_m), xy[:, 0]], axis=-1)  # level camera frame
-    return level @ rotation_level_from_camera(camera.pitch_deg)  # R^T p per row: level -> source
+    return level @ rotation_level_from_camera(camera.pitch_deg, 0.0, camera.roll_deg, camera.yaw_deg)  # R^T p
 
 
 @functools.lru_cache(maxsize=8)

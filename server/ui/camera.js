@@ -33,6 +33,11 @@
     for (const key of FIELDS) if (data[key] !== undefined && data[key] !== null) $(key).value = data[key];
     $("dist").value = data.dist ? JSON.stringify(data.dist) : "";
     if (Array.isArray(data.goal)) [$("goal_x").value, $("goal_y").value] = data.goal;
+    const mount = ["roll_deg", "yaw_deg"].filter((k) => data[k] !== undefined && data[k] !== null && data[k] !== 0);
+    if (mount.length) {  // not fields of this page yet: say so instead of planning as if they were 0
+      return `${mount.map((k) => `${k} = ${data[k]}`).join(", ")}: this page does not take a camera's roll or ` +
+        "yaw yet; its grid and plan assume 0 (canonnav plan and POST /v1/plan take them)";
+    }
     const want = data.image_size;
     if (want && size && (want[0] !== size[0] || want[1] !== size[1])) {
       return `camera image_size ${want.join("x")} differs from the frame's ${size.join("x")}: ` +

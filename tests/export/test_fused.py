@@ -162,6 +162,11 @@ def test_fused_manifest_entry_and_refusals(fused_default) -> None:
         with pytest.raises(InputError) as info:  # the runtime's own image check, field named
             fused.plan(bad, cam, (3, 0), seed=0)
         assert info.value.field == "image" and str(bad.shape) in str(info.value)
+    for field in ("roll_deg", "yaw_deg"):  # not graph inputs yet: refused, never dropped
+        with pytest.raises(InputError) as info:
+            fused.plan(np.zeros((240, 320, 3), np.uint8), Camera(200, 200, 160, 120, 0, 0.5, **{field: 5.0}), (3, 0),
+                       seed=0)
+        assert info.value.field == field
 
 
 def test_the_contract_lists_the_graph_ops(fused_default_dir) -> None:

@@ -30,7 +30,7 @@ from fastapi.testclient import TestClient
 
 from canonnav.runtime import Camera
 from canonnav.runtime.canonicalize import canonical_maps, rotation_level_from_camera
-from canonnav.runtime.cli import camera_from_args
+from canonnav.runtime.cli import CAMERA_FIELDS, camera_from_args
 from canonnav.runtime.geometry import normalize_by_height, project_canonical
 from canonnav.server.app import create_app
 from canonnav.server.navdp import NavdpReset
@@ -304,7 +304,7 @@ def test_browser_plans_like_the_api(browser, ui_url: str, default_planner, tmp_p
     data = json.loads(saved.read_text())
     assert {k: data[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m", "dist", "image_size", "goal")} \
         == {k: camera[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m", "dist", "image_size", "goal")}
-    flags = {k: None for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m", "dist", "goal")}
+    flags = {k: None for k in (*CAMERA_FIELDS, "goal")}  # no flag given: the file alone
     parsed, goal = camera_from_args(argparse.Namespace(camera=saved, **flags))
     assert parsed == Camera(**{k: camera[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")},
                             image_size=(640, 480)) and goal == (8.0, 0.5)
