@@ -14,7 +14,7 @@ import itertools
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,8 +30,8 @@ from .routes import Subgoal, reference_paths, split_subgoals
 from .worlds import World, make_world
 
 __all__ = ["INTERVALS_M", "HEIGHTS_M", "BenchCase", "BenchConfig", "SubgoalResult", "EpisodeFrame", "bench_cases",
-           "paper_cameras", "quick_cameras", "wide_cameras", "preset_config", "setup", "run_benchmark", "run_route",
-           "summarize", "sr_by"]
+           "merge_results", "paper_cameras", "quick_cameras", "wide_cameras", "preset_config", "setup",
+           "run_benchmark", "run_route", "summarize", "sr_by"]
 
 log = logging.getLogger(__name__)
 
@@ -290,6 +290,24 @@ def run_benchmark(cfg: BenchConfig, planners: list, progress: bool = True, recor
         ctx.renderer.close()
     return {"config": cfg, "results": results, "episode": episode, "wall_s": wall, "world": ctx.world,
             "paths": paths}
+
+
+def merge_results(groups: Iterable[list[SubgoalResult]]) -> list[SubgoalResult]:
+    """Subgoal results of cases run apart (Ray tasks, resumed runs, runs made separately) as one list, in the
+    groups' order; a subgoal that is in two groups (same planner, camera, interval, route, index, seed) is a
+    ValueError naming it."""
+    out: list[SubgoalResult] = []
+    seen: set[tuple] = set()
+    for group in groups:
+        for r in group:
+            key = (r.planner, r.camera, r.interval_m, r.route, r.index, r.seed)
+            if key in seen:
+                raise ValueError(f"the same case is in more than one file or task (planner {r.planner!r}, "
+                                 f"camera {r.camera}, interval {r.interval_m:g} m, route {r.route}, "
+                                 f"subgoal {r.index}, seed {r.seed})")
+            seen.add(key)
+            out.append(r)
+    return out
 
 
 def summarize(results: list[SubgoalResult]) -> dict[str, dict[str, dict[str, float]]]:

@@ -262,7 +262,7 @@ def _write_report(args: argparse.Namespace, summaries: dict, by_hfov: dict, by_p
 
 def _report(args: argparse.Namespace) -> int:
     """Merge the results of several ``eval --json`` files; a family's benchmark settings must agree."""
-    from .bench import SubgoalResult, sr_by, summarize
+    from .bench import SubgoalResult, merge_results, sr_by, summarize
 
     merged: dict[str, dict[str, Any]] = {}
     for path in args.json_files:
@@ -274,23 +274,22 @@ def _report(args: argparse.Namespace) -> int:
             raise CliError(f"{path}: not a canonnav sim eval --json file") from None
         for family, block in families.items():
             if family not in merged:
-                merged[family] = {"config": block["config"], "wall_s": 0.0, "results": [], "sources": []}
+                merged[family] = {"config": block["config"], "wall_s": 0.0, "groups": [], "sources": []}
             m = merged[family]
             diff = sorted(k for k in set(m["config"]) | set(block["config"])
                           if k not in ("preset",) and m["config"].get(k) != block["config"].get(k))
             if diff:
                 raise CliError(f"{path}: {family} benchmark settings differ from {m['sources'][0]} in {diff}")
             m["wall_s"] += float(block.get("wall_s", 0.0))
-            m["results"] += block["results"]
+            m["groups"].append(block["results"])
             m["sources"].append(str(path))
     summaries, by_hfov, by_pitch, report = {}, {}, {}, {"families": {}}
     for family, m in merged.items():
-        rows = [SubgoalResult(**r) for r in m["results"]]
-        keys = [(r.planner, r.camera, r.interval_m, r.route, r.index, r.seed) for r in rows]
-        if len(set(keys)) != len(keys):
-            dup = next(k for k in keys if keys.count(k) > 1)
-            raise CliError(f"{family}: the same case is in more than one file (planner {dup[0]!r}, camera "
-                           f"{dup[1]}, interval {dup[2]:g} m); rename one planner's row or drop a file")
+        try:  # the same merge as a Ray run's cases (bench.merge_results)
+            rows = merge_results([SubgoalResult(**r) for r in group] for group in m.pop("groups"))
+        except ValueError as exc:
+            raise CliError(f"{family}: {exc}; rename one planner's row or drop a file") from None
+        m["results"] = [vars(r) for r in rows]
         summaries[family] = summarize(rows)
         by_hfov[family], by_pitch[family] = sr_by(rows, "hfov_deg"), sr_by(rows, "pitch_deg")
         report["families"][family] = {**m, "summary": summaries[family]}

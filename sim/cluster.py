@@ -109,7 +109,7 @@ def run_benchmark_ray(cfg, specs: list[PlannerSpec], models: dict[str, Any], res
     model_key to its files' object ref. Returns the results in the serial run's order and the wall time."""
     import time
 
-    from .bench import SubgoalResult, bench_cases, setup
+    from .bench import SubgoalResult, bench_cases, merge_results, setup
 
     _, paths = setup(cfg, need_images=False)
     cases = bench_cases(cfg, [s.row for s in specs], paths)
@@ -125,7 +125,7 @@ def run_benchmark_ray(cfg, specs: list[PlannerSpec], models: dict[str, Any], res
         case = cases[todo[j]]
         done[case.key()] = rows
         sink(case.key(), rows)
-    results = [SubgoalResult(**r) for c in cases for r in done[c.key()]]
+    results = merge_results([SubgoalResult(**r) for r in done[c.key()]] for c in cases)
     return {"config": cfg, "results": results, "wall_s": time.perf_counter() - t0, "cases": len(cases),
             "resumed": len(cases) - len(todo)}
 
