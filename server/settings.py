@@ -12,7 +12,7 @@ from typing import Literal
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, MAX_HEIGHT_M, MIN_HEIGHT_M
+from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, MAX_ABS_ROLL_DEG, MAX_ABS_YAW_DEG, MAX_HEIGHT_M, MIN_HEIGHT_M
 
 __all__ = ["LOOPBACK_HOSTS", "Settings"]
 
@@ -77,6 +77,10 @@ class Settings(BaseSettings):
                                    description="NavDP camera pitch, degrees down")
     navdp_height_m: float = Field(0.5, ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M,
                                   description="NavDP camera height above ground, m")
+    navdp_roll_deg: float = Field(0.0, gt=-MAX_ABS_ROLL_DEG, lt=MAX_ABS_ROLL_DEG,
+                                  description="NavDP camera mount roll, degrees (REP-103: right side down positive)")
+    navdp_yaw_deg: float = Field(0.0, ge=-MAX_ABS_YAW_DEG, le=MAX_ABS_YAW_DEG,
+                                 description="NavDP camera mount yaw, degrees (left positive)")
     navdp_max_batch: int = Field(8, ge=1, le=64, description="NavDP frames per step (batch_size); each frame "
                                  "costs one plan slot in admission")
 
