@@ -7,10 +7,11 @@ code mirrors ``runtime.canonicalize``, ``runtime.geometry`` and ``runtime.select
 uses only ops that TensorRT's ONNX parser and onnxruntime's CUDA provider take (no Loop, no double).
 
 Canonical warp, per canonical pixel: the unit ray K~^{-1} (u~, v~, 1) is rotated into the source camera
-(R^T, R = ``rotation_level_from_camera``), divided by its depth, pushed through OpenCV's full distortion
-model (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 tauX tauY, the 14-vector ``cv2.initUndistortRectifyMap``
-uses; shorter vectors are zero-padded, as OpenCV does) and K, then sampled as ``cv2.remap`` samples uint8
-images with float maps (``_remap_linear``: bilinear at the exact position, rounded; gathers, no GridSample).
+(R^T, R = ``rotation_level_from_camera`` of its pitch, roll and yaw), divided by its depth, pushed through
+OpenCV's full distortion model (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 tauX tauY, the 14-vector
+``cv2.initUndistortRectifyMap`` uses; shorter vectors are zero-padded, as OpenCV does) and K, then sampled as
+``cv2.remap`` samples uint8 images with float maps
+(``_remap_linear``: bilinear at the exact position, rounded; gathers, no GridSample).
 Validity is the runtime's: the ray is in front of the camera, inside the lens's view and lands in
 [0, W-1] x [0, H-1]. The lens view (the image border traced in undistorted coordinates,
 ``canonicalize.within_lens_view``) is the border's 4 x 64 points undistorted with OpenCV's fixed-point
@@ -190,10 +191,26 @@ def _canonical_rays(c: CanonicalCamera) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(rays.reshape(-1, 3).T))
 
 
+def _level_from_camera(pitch_deg: torch.Tensor, roll_deg: torch.Tensor, yaw_deg: torch.Tensor) -> torch.Tensor:
+    """``canonicalize.rotation_level_from_camera(pitch, 0, roll, yaw)`` in float32: source optical -> canonical
+    optical, (3, 3) = M^T Rz(yaw) Ry(pitch) Rx(roll) M with M the optical -> body (REP-103) axes."""
+    def cs(deg: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        a = deg * (math.pi / 180.0)
+        return torch.cos(a), torch.sin(a)
+
+    (cp, sp), (cr, sr), (cy, sy) = cs(pitch_deg), cs(roll_deg), cs(yaw_deg)
+    one, zero = torch.ones_like(cp), torch.zeros_like(cp)
+    rz = torch.stack([cy, -sy, zero, sy, cy, zero, zero, zero, one]).reshape(3, 3)
+    ry = torch.stack([cp, zero, sp, zero, one, zero, -sp, zero, cp]).reshape(3, 3)
+    rx = torch.stack([one, zero, zero, zero, cr, -sr, zero, sr, cr]).reshape(3, 3)
+    m = torch.tensor([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    return m.transpose(0, 1) @ rz @ ry @ rx @ m
+
+
 class Preprocess(nn.Module):
     """image (H, W, 3) uint8 RGB, intrinsics (4,) [fx, fy, cx, cy], distortion (14,), pitch_deg (), height_m (),
-    goal (2,) m -> canonical (1, H~, W~, 3) uint8, canonical_valid (H~, W~) bool, goal_tilde (1, 2),
-    scale () = height_m, goal (2,) passed through, canonical_image (H~, W~, 3)."""
+    roll_deg (), yaw_deg (), goal (2,) m -> canonical (1, H~, W~, 3) uint8, canonical_valid (H~, W~) bool,
+    goal_tilde (1, 2), scale () = height_m, goal (2,) passed through, canonical_image (H~, W~, 3)."""
 
     def __init__(self, canonical: CanonicalCamera) -> None:
         super().__init__()
@@ -203,17 +220,19 @@ class Preprocess(nn.Module):
             self.register_buffer(f"ray_{axis}", rays[i].clone(), persistent=False)
 
     def forward(self, image: torch.Tensor, intrinsics: torch.Tensor, distortion: torch.Tensor,
-                pitch_deg: torch.Tensor, height_m: torch.Tensor, goal: torch.Tensor):
+                pitch_deg: torch.Tensor, height_m: torch.Tensor, roll_deg: torch.Tensor, yaw_deg: torch.Tensor,
+                goal: torch.Tensor):
         height = torch.ones((), dtype=torch.float32) * image.shape[0]
         width = torch.ones((), dtype=torch.float32) * image.shape[1]
         fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
-        p = pitch_deg * (math.pi / 180.0)
-        c, s = torch.cos(p), torch.sin(p)
+        r = _level_from_camera(pitch_deg, roll_deg, yaw_deg)  # (3, 3) source -> canonical
         rx, ry, rz = self.ray_x, self.ray_y, self.ray_z  # (P,) each
-        sy, sz = ry * c - rz * s, ry * s + rz * c  # R^T ray: canonical -> source camera (x unchanged)
+        sx = r[0, 0] * rx + r[1, 0] * ry + r[2, 0] * rz  # R^T ray: canonical -> source camera
+        sy = r[0, 1] * rx + r[1, 1] * ry + r[2, 1] * rz
+        sz = r[0, 2] * rx + r[1, 2] * ry + r[2, 2] * rz
         usable = sz > BEHIND_EPS
         depth = torch.where(usable, sz, 1.0)
-        xn, yn = rx / depth, sy / depth
+        xn, yn = sx / depth, sy / depth
         xd, yd = distort(xn, yn, distortion)
         u, v = fx * xd + cx, fy * yd + cy
         bu, bv = _border_pixels(width, height)

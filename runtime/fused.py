@@ -24,27 +24,31 @@ __all__ = ["FusedPlanner", "fused_feeds"]
 
 
 def fused_feeds(image_rgb: np.ndarray, camera: Camera, goal_xy: Any, noise: np.ndarray, previous_path: Any,
-                num_coefficients: int) -> dict[str, np.ndarray]:
+                num_coefficients: int, mount: bool = True) -> dict[str, np.ndarray]:
     """The fused graph's inputs for one plan: image (H, W, 3) uint8, intrinsics (4,), distortion
-    (num_coefficients,) zero-padded, pitch_deg (), height_m (), goal (2,), noise (T, B, N, 2),
-    previous_path (N, 2) and has_previous ()."""
+    (num_coefficients,) zero-padded, pitch_deg (), height_m (), roll_deg () and yaw_deg () (``mount``; a
+    graph fused before they were inputs takes neither, and a camera with either is refused), goal (2,),
+    noise (T, B, N, 2), previous_path (N, 2) and has_previous ()."""
     image_rgb = check_image(image_rgb)
     camera = camera.with_image_size(image_rgb.shape[1], image_rgb.shape[0])  # the runtime's calibration check
-    for name in ("roll_deg", "yaw_deg"):  # not inputs of the graph (yet): refused, never dropped
+    for name in ("roll_deg", "yaw_deg") if not mount else ():  # an older graph: refused, never dropped
         if getattr(camera, name) != 0.0:
-            raise InputError(name, f"planner.onnx takes a camera without roll or yaw (its inputs are pitch_deg and "
-                                   f"height_m), got {name} = {getattr(camera, name)!r}: plan with Planner")
+            raise InputError(name, f"this planner.onnx was fused without roll_deg / yaw_deg inputs, got {name} = "
+                                   f"{getattr(camera, name)!r}: fuse it again (canonnav fuse) or plan with Planner")
     dist = np.zeros(num_coefficients, np.float32)
     if camera.dist is not None:
         dist[: len(camera.dist)] = camera.dist
     n = noise.shape[2]
     prev = np.zeros((n, 2), np.float32) if previous_path is None else finite_array(
         "previous_path", previous_path, (n, 2)).astype(np.float32)
-    return {"image": np.ascontiguousarray(image_rgb),
-            "intrinsics": np.array([camera.fx, camera.fy, camera.cx, camera.cy], np.float32), "distortion": dist,
-            "pitch_deg": np.array(camera.pitch_deg, np.float32), "height_m": np.array(camera.height_m, np.float32),
-            "goal": finite_array("goal_xy", goal_xy, (2,)).astype(np.float32), "noise": noise,
-            "previous_path": prev, "has_previous": np.array(previous_path is not None)}
+    feeds = {"image": np.ascontiguousarray(image_rgb),
+             "intrinsics": np.array([camera.fx, camera.fy, camera.cx, camera.cy], np.float32), "distortion": dist,
+             "pitch_deg": np.array(camera.pitch_deg, np.float32), "height_m": np.array(camera.height_m, np.float32),
+             "goal": finite_array("goal_xy", goal_xy, (2,)).astype(np.float32), "noise": noise,
+             "previous_path": prev, "has_previous": np.array(previous_path is not None)}
+    if mount:
+        feeds.update(roll_deg=np.array(camera.roll_deg, np.float32), yaw_deg=np.array(camera.yaw_deg, np.float32))
+    return feeds
 
 
 class FusedPlanner:
@@ -64,6 +68,7 @@ class FusedPlanner:
                                                           spinning=True)
         check_session_io({"planner": self.session}, manifest)
         self._outputs = [o.name for o in self.session.get_outputs()]
+        self._mount = "roll_deg" in {i.name for i in self.session.get_inputs()}
 
     @classmethod
     def load(cls, model_dir: str | Path, providers: list[str] | None = None, threads: int | None = None
@@ -80,7 +85,7 @@ class FusedPlanner:
             noise = self.sampler.draw_noise(np.random.default_rng(seed), self.num_candidates, self.num_waypoints)
         noise = finite_array("noise", noise, shape).astype(np.float32)
         t0 = time.perf_counter()
-        feeds = fused_feeds(image_rgb, camera, goal_xy, noise, previous_path, self.num_coefficients)
+        feeds = fused_feeds(image_rgb, camera, goal_xy, noise, previous_path, self.num_coefficients, self._mount)
         out = dict(zip(self._outputs, self.session.run(None, feeds), strict=True))
         total = (time.perf_counter() - t0) * 1e3
         f64 = {k: np.asarray(out[k], np.float64) for k in ("path", "candidates", "reach_points", "reach_length",

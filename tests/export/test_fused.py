@@ -1,13 +1,14 @@
 """planner.onnx: its torch glue against OpenCV and the runtime, and the whole fused plan against the Python planner.
 
 Parity under the same injected noise on the examples (one distorted) and on 24 simulator frames with varied
-cameras (half of them given a distortion vector): same selected index, path within 1e-4 m, canonical image
-within one grey level on >= 99 % of valid pixels (measured: <= 12 of 86,016 pixels differ, by one level), validity
-masks equal on >= 99.99 % of pixels (measured: all equal).
+cameras (half of them given a distortion vector, a third a rolled and yawed mount): same selected index, path
+within 1e-4 m, canonical image within one grey level on >= 99 % of valid pixels (measured: <= 12 of 86,016
+pixels differ, by one level), validity masks equal on >= 99.99 % of pixels (measured: all equal).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import warnings
@@ -111,6 +112,9 @@ def _sim_frames(count: int = 24):
                 if k % 2:
                     cam = Camera(cam.fx, cam.fy, cam.cx, cam.cy, cam.pitch_deg, cam.height_m,
                                  dist=tuple(lenses[k // 2 % len(lenses)]))
+                if k % 3 == 2:  # a rolled, yawed mount (the content need not match either)
+                    cam = dataclasses.replace(cam, roll_deg=float(rng.uniform(-12, 12)),
+                                              yaw_deg=float(rng.uniform(-20, 20)))
                 goal = (float(rng.uniform(1.0, 12.0)), float(rng.uniform(-4.0, 4.0)))
                 yield f"{family}{k}", frame.rgb, cam, goal
 
@@ -150,8 +154,8 @@ def test_fused_manifest_entry_and_refusals(fused_default) -> None:
     m = fused.manifest
     entry = m.graphs["planner"]
     assert entry.file == "planner.onnx" and len(entry.sha256) == 64
-    assert [t.name for t in entry.inputs] == ["image", "intrinsics", "distortion", "pitch_deg", "height_m", "goal",
-                                             "noise", "previous_path", "has_previous"]
+    assert [t.name for t in entry.inputs] == ["image", "intrinsics", "distortion", "pitch_deg", "height_m",
+                                             "roll_deg", "yaw_deg", "goal", "noise", "previous_path", "has_previous"]
     assert entry.inputs[0].shape == ("height", "width", 3) and entry.inputs[0].dtype == "uint8"
     assert m.fused["composed_of"]["encoder"] == m.graphs["encoder"].sha256
     with pytest.raises(ValueError, match="noise"):
@@ -162,11 +166,6 @@ def test_fused_manifest_entry_and_refusals(fused_default) -> None:
         with pytest.raises(InputError) as info:  # the runtime's own image check, field named
             fused.plan(bad, cam, (3, 0), seed=0)
         assert info.value.field == "image" and str(bad.shape) in str(info.value)
-    for field in ("roll_deg", "yaw_deg"):  # not graph inputs yet: refused, never dropped
-        with pytest.raises(InputError) as info:
-            fused.plan(np.zeros((240, 320, 3), np.uint8), Camera(200, 200, 160, 120, 0, 0.5, **{field: 5.0}), (3, 0),
-                       seed=0)
-        assert info.value.field == field
 
 
 def test_the_contract_lists_the_graph_ops(fused_default_dir) -> None:

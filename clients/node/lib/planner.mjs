@@ -63,8 +63,16 @@ export class FusedPlanner {
     return new FusedPlanner(manifest, await ort.InferenceSession.create(file, options));
   }
 
-  // image: {data: Uint8Array (H*W*3 RGB), width, height}; camera: {fx, fy, cx, cy, pitch_deg, height_m, dist};
+  // image: {data: Uint8Array (H*W*3 RGB), width, height}; camera: {fx, fy, cx, cy, pitch_deg, height_m, dist,
+  // roll_deg, yaw_deg} (roll and yaw default 0; a graph fused before they were inputs refuses them);
   // goal: [x, y] metres, robot frame; noise: Float32Array (T*B*N*2); previousPath: [[x, y] x N] or null.
+  mountFeeds(camera, scalar) {
+    const roll = camera.roll_deg ?? 0, yaw = camera.yaw_deg ?? 0;
+    if (this.session.inputNames.includes("roll_deg")) return { roll_deg: scalar(roll), yaw_deg: scalar(yaw) };
+    if (roll !== 0 || yaw !== 0) throw new Error("this planner.onnx was fused without roll_deg / yaw_deg inputs: fuse it again");
+    return {};
+  }
+
   async plan({ image, camera, goal, noise, previousPath = null }) {
     const [t, b, n, k] = [this.steps, this.candidates, this.waypoints, this.distortionLength];
     if (noise.length !== t * b * n * 2) throw new Error(`noise must hold ${t}x${b}x${n}x2 values, got ${noise.length}`);
@@ -83,6 +91,7 @@ export class FusedPlanner {
       distortion: new ort.Tensor("float32", dist, [k]),
       pitch_deg: scalar(camera.pitch_deg),
       height_m: scalar(camera.height_m),
+      ...this.mountFeeds(camera, scalar),
       goal: new ort.Tensor("float32", Float32Array.of(goal[0], goal[1]), [2]),
       noise: new ort.Tensor("float32", noise, [t, b, n, 2]),
       previous_path: new ort.Tensor("float32", prev, [n, 2]),
