@@ -1,15 +1,18 @@
 """The robot camera in the simulator, in ``canonnav.runtime.Camera``'s conventions exactly.
 
 Robot frame x forward, y left, z up; the camera sits at the robot origin ``height_m`` above the ground and
-pitches down by ``pitch_deg`` (positive = down). OpenCV camera frame: X right, Y down, Z forward; pixels u
-right, v down, pixel centres at integers. A MuJoCo camera looks along its local -z with +y up, so its
-frame in OpenCV terms is (X, -Y, -Z): ``mujoco_quat`` builds exactly that. Intrinsics go to MuJoCo as a
-sensor (``cam_sensorsize``, ``cam_intrinsic``): focal lengths and the principal point's offset from the
-image centre, which lets any pinhole K render (fx != fy, an off-centre principal point).
+pitches down by ``pitch_deg`` (positive = down), turned by the runtime's REP-103 mount roll and yaw
+(``Camera.roll_deg``: right side down positive, ``Camera.yaw_deg``: left positive). OpenCV camera frame:
+X right, Y down, Z forward; pixels u right, v down, pixel centres at integers. A MuJoCo camera looks along
+its local -z with +y up, so its frame in OpenCV terms is (X, -Y, -Z): ``mujoco_quat`` builds exactly that.
+Intrinsics go to MuJoCo as a sensor (``cam_sensorsize``, ``cam_intrinsic``): focal lengths and the
+principal point's offset from the image centre, which lets any pinhole K render (fx != fy, an off-centre
+principal point).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -28,11 +31,14 @@ PIXEL_PITCH_M = 1e-5
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """A camera mounting as the benchmark and the generator name it: hFoV, pitch (down +), height."""
+    """A camera mounting as the benchmark and the generator name it: hFoV, pitch (down +), height, and the
+    mount's roll and yaw (REP-103, default 0: level and forward)."""
 
     hfov_deg: float
     pitch_deg: float
     height_m: float
+    roll_deg: float = 0.0
+    yaw_deg: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 < self.hfov_deg < 180.0:
@@ -41,60 +47,78 @@ class CameraConfig:
             raise ValueError(f"pitch_deg must satisfy |pitch_deg| < 80, got {self.pitch_deg!r}")
         if not self.height_m > 0.0:
             raise ValueError(f"height_m must be > 0, got {self.height_m!r}")
+        if not (math.isfinite(self.roll_deg) and math.isfinite(self.yaw_deg)):
+            raise ValueError(f"roll_deg and yaw_deg must be finite, got {self.roll_deg!r}, {self.yaw_deg!r}")
 
     def camera(self, width: int, height: int) -> Camera:
-        """The runtime pinhole camera for an image of ``width`` x ``height`` pixels."""
-        return Camera.from_hfov(width, height, self.hfov_deg, self.pitch_deg, self.height_m)
+        """The runtime pinhole camera for an image of ``width`` x ``height`` pixels (the runtime checks the
+        roll and yaw bounds)."""
+        cam = Camera.from_hfov(width, height, self.hfov_deg, self.pitch_deg, self.height_m)
+        return dataclasses.replace(cam, roll_deg=self.roll_deg, yaw_deg=self.yaw_deg) if self.mounted else cam
+
+    @property
+    def mounted(self) -> bool:
+        """Rolled or yawed (a level forward camera keeps the older JSON and label)."""
+        return self.roll_deg != 0.0 or self.yaw_deg != 0.0
 
     def to_json(self) -> dict[str, float]:
-        return {"hfov_deg": self.hfov_deg, "pitch_deg": self.pitch_deg, "height_m": self.height_m}
+        out = {"hfov_deg": self.hfov_deg, "pitch_deg": self.pitch_deg, "height_m": self.height_m}
+        if self.mounted:
+            out.update(roll_deg=self.roll_deg, yaw_deg=self.yaw_deg)
+        return out
 
     @property
     def label(self) -> str:
-        return f"hfov{self.hfov_deg:g}_pitch{self.pitch_deg:g}_h{self.height_m:g}"
+        level = f"hfov{self.hfov_deg:g}_pitch{self.pitch_deg:g}_h{self.height_m:g}"
+        return f"{level}_roll{self.roll_deg:g}_yaw{self.yaw_deg:g}" if self.mounted else level
 
 
 def parse_cameras(items: Any) -> list[CameraConfig]:
-    """A JSON list of ``{hfov_deg, pitch_deg, height_m}`` -> configs; ValueError names a bad entry."""
+    """A JSON list of ``{hfov_deg, pitch_deg, height_m[, roll_deg, yaw_deg]}`` -> configs; ValueError names a
+    bad entry."""
     if not isinstance(items, list) or not items:
         raise ValueError(f"cameras must be a non-empty JSON list of {{hfov_deg, pitch_deg, height_m}}, got {items!r}")
     out = []
     for i, item in enumerate(items):
-        if not isinstance(item, dict) or set(item) != {"hfov_deg", "pitch_deg", "height_m"}:
-            raise ValueError(f"cameras[{i}] must have exactly hfov_deg, pitch_deg, height_m, got {item!r}")
+        required, optional = {"hfov_deg", "pitch_deg", "height_m"}, {"roll_deg", "yaw_deg"}
+        if not isinstance(item, dict) or not required <= set(item) <= required | optional:
+            raise ValueError(f"cameras[{i}] must have hfov_deg, pitch_deg, height_m and optionally roll_deg, "
+                             f"yaw_deg, got {item!r}")
         try:
-            out.append(CameraConfig(*(float(item[k]) for k in ("hfov_deg", "pitch_deg", "height_m"))))
+            out.append(CameraConfig(**{k: float(v) for k, v in item.items()}))
         except (TypeError, ValueError) as exc:
             raise ValueError(f"cameras[{i}]: {exc}") from None
     return out
 
 
-def camera_axes(yaw: float, pitch_deg: float) -> np.ndarray:
+def camera_axes(yaw: float, pitch_deg: float, roll_deg: float = 0.0, mount_yaw_deg: float = 0.0) -> np.ndarray:
     """OpenCV camera axes in the world, rows X (right), Y (down), Z (forward): (3, 3) = R_cam_from_world.
 
-    The robot faces ``yaw`` (radians, counter-clockwise from world +x); pitching down by p turns the
-    forward axis about the robot's +y (left) axis, below the horizon.
+    The robot faces ``yaw`` (radians, counter-clockwise from world +x); the camera's mount is REP-103
+    Rz(mount yaw) Ry(pitch) Rx(roll) of a level camera looking along the robot's +x: pitching down by p turns
+    the forward axis about the robot's +y (left) axis, below the horizon; a positive roll lowers its right side.
     """
-    p = math.radians(pitch_deg)
-    c, s = math.cos(yaw), math.sin(yaw)
-    forward = np.array([math.cos(p) * c, math.cos(p) * s, -math.sin(p)])
-    right = np.array([s, -c, 0.0])  # robot -y in the world
-    down = np.cross(forward, right)  # X x Y = Z
-    return np.stack([right, down, forward])
+    p, r, y = math.radians(pitch_deg), math.radians(roll_deg), yaw + math.radians(mount_yaw_deg)
+    cy, sy, cp, sp, cr, sr = math.cos(y), math.sin(y), math.cos(p), math.sin(p), math.cos(r), math.sin(r)
+    body = (np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]])
+            @ np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+            @ np.array([[1.0, 0.0, 0.0], [0.0, cr, -sr], [0.0, sr, cr]]))  # body axes of the camera in the world
+    forward, left, up = body[:, 0], body[:, 1], body[:, 2]
+    return np.stack([-left, -up, forward])
 
 
 def camera_extrinsics(pose: tuple[float, float, float], camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     """R (3, 3), t (3,) with X_cam = R X_world + t, for a robot at ``pose`` = (x, y, yaw) in the world."""
     x, y, yaw = pose
-    rot = camera_axes(yaw, camera.pitch_deg)
+    rot = camera_axes(yaw, camera.pitch_deg, camera.roll_deg, camera.yaw_deg)
     return rot, -rot @ np.array([x, y, camera.height_m])
 
 
-def mujoco_quat(yaw: float, pitch_deg: float) -> np.ndarray:
+def mujoco_quat(yaw: float, pitch_deg: float, roll_deg: float = 0.0, mount_yaw_deg: float = 0.0) -> np.ndarray:
     """Quaternion (w, x, y, z) of a MuJoCo camera frame whose axes are (X, -Y, -Z) of the OpenCV camera."""
     import mujoco  # here, so camera configs (benchmark reports, generator settings) need no MuJoCo
 
-    axes = camera_axes(yaw, pitch_deg)
+    axes = camera_axes(yaw, pitch_deg, roll_deg, mount_yaw_deg)
     mat = np.stack([axes[0], -axes[1], -axes[2]], axis=1)  # columns: MuJoCo camera x, y, z in the world
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, mat.ravel())

@@ -94,6 +94,10 @@ class GenerateConfig:
         bad = [f for f in self.families if f not in FAMILIES]
         if bad or not self.families:
             raise ValueError(f"families must be among {FAMILIES}, got {self.families!r}")
+        mounted = [r.label for r in self.rigs if r.mounted]
+        if mounted:  # dataset format v1 keeps K, pitch and height per sample: a roll would be lost
+            raise ValueError(f"rigs {mounted}: the dataset format stores no camera roll or yaw yet; generate "
+                             "demonstrations with level, forward rigs (the runtime rotates a mount away)")
         for name in ("worlds", "cameras_per_world", "samples_per_camera", "goals_per_world"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")

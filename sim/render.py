@@ -62,7 +62,7 @@ class WorldRenderer:
         self.model.cam_resolution[c], self.model.cam_sensorsize[c], self.model.cam_intrinsic[c] = res, sensor, intrinsic
         x, y, yaw = pose
         self.data.mocap_pos[self.mocap_id] = (x, y, camera.height_m)
-        self.data.mocap_quat[self.mocap_id] = mujoco_quat(yaw, camera.pitch_deg)
+        self.data.mocap_quat[self.mocap_id] = mujoco_quat(yaw, camera.pitch_deg, camera.roll_deg, camera.yaw_deg)
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)
 

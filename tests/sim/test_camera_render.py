@@ -20,13 +20,19 @@ W, H = 320, 240
 MARKERS = ((2.5, 0.0, 0.12), (3.5, 0.9, 0.15), (4.5, -1.2, 0.2), (6.0, 0.5, 0.25))
 
 
-def reference_extrinsics(pose, pitch_deg: float, height_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """X_cam = R X_world + t for a camera pitched down by p at height h on a robot at pose (x, y, yaw)."""
-    p = math.radians(pitch_deg)
-    forward = np.array([math.cos(p), 0.0, -math.sin(p)])  # robot frame
-    right = np.array([0.0, -1.0, 0.0])
-    down = np.cross(forward, right)
+def _rot(axis: str, deg: float) -> np.ndarray:
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]), "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+            "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
+
+
+def reference_extrinsics(pose, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """X_cam = R X_world + t for the camera (pitched down by p, REP-103 roll and yaw, at height h) on a robot at
+    pose (x, y, yaw): its axes are the robot's turned by Rz(yaw) Ry(pitch) Rx(roll)."""
+    body = _rot("z", camera.yaw_deg) @ _rot("y", camera.pitch_deg) @ _rot("x", camera.roll_deg)
+    right, down, forward = body @ [0.0, -1.0, 0.0], body @ [0.0, 0.0, -1.0], body @ [1.0, 0.0, 0.0]  # robot frame
     rot_cam_robot = np.stack([right, down, forward])
+    height_m = camera.height_m
     x, y, yaw = pose
     c, s = math.cos(yaw), math.sin(yaw)
     rot_world_robot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
@@ -39,7 +45,7 @@ def projected_disc(marker, pose, camera: Camera) -> tuple[np.ndarray, float]:
     mx, my, r = marker
     a = np.linspace(0.0, 2 * math.pi, 720, endpoint=False)
     ring = np.stack([mx + r * np.cos(a), my + r * np.sin(a), np.full_like(a, 0.001)], -1)
-    rot, t = reference_extrinsics(pose, camera.pitch_deg, camera.height_m)
+    rot, t = reference_extrinsics(pose, camera)
     pix, _ = cv2.projectPoints(ring, cv2.Rodrigues(rot)[0], t, camera.K(), None)
     m = cv2.moments(pix.reshape(-1, 2).astype(np.float32))
     return np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]]), m["m00"]
@@ -50,6 +56,9 @@ CAMERAS = [
     Camera.from_hfov(W, H, 90.0, 20.0, 0.75),
     Camera.from_hfov(W, H, 80.0, 10.0, 0.45),
     Camera(fx=230.0, fy=215.0, cx=171.3, cy=108.6, pitch_deg=12.0, height_m=0.65, image_size=(W, H)),
+    Camera(fx=160.0, fy=160.0, cx=159.5, cy=119.5, pitch_deg=15.0, height_m=0.6, image_size=(W, H), roll_deg=12.0),
+    Camera(fx=160.0, fy=160.0, cx=159.5, cy=119.5, pitch_deg=8.0, height_m=0.6, image_size=(W, H), roll_deg=-9.0,
+           yaw_deg=14.0),
 ]
 
 
@@ -60,7 +69,8 @@ def renderer():
         yield r
 
 
-@pytest.mark.parametrize("camera", CAMERAS, ids=lambda c: f"f{c.fx:.0f}_p{c.pitch_deg:g}_h{c.height_m:g}")
+@pytest.mark.parametrize("camera", CAMERAS, ids=lambda c: f"f{c.fx:.0f}_p{c.pitch_deg:g}_h{c.height_m:g}"
+                                                          f"_r{c.roll_deg:g}_y{c.yaw_deg:g}")
 @pytest.mark.parametrize("pose", [(0.0, 0.0, 0.0), (0.7, -0.4, 0.25)])
 def test_marker_lands_on_predicted_pixel(renderer, camera: Camera, pose) -> None:
     frame = renderer.render(pose, camera)
@@ -84,7 +94,26 @@ def test_far_ground_edge_row_matches_pitch(renderer) -> None:
     camera = Camera.from_hfov(W, H, 80.0, 15.0, 0.6)
     frame = renderer.render((0.0, 0.0, 0.0), camera)
     first_ground = int(np.argmax(frame.mask[:, W // 2]))
-    rot, t = reference_extrinsics((0.0, 0.0, 0.0), 15.0, 0.6)
+    rot, t = reference_extrinsics((0.0, 0.0, 0.0), camera)
     edge, _ = cv2.projectPoints(np.array([[30.0, 0.0, 0.0]]), cv2.Rodrigues(rot)[0], t, camera.K(), None)
     assert abs(first_ground - edge[0, 0, 1]) <= 1.0
     assert edge[0, 0, 1] > camera.cy - camera.fy * math.tan(math.radians(15.0))
+
+
+def test_rolled_camera_canonicalizes_to_the_level_view(renderer) -> None:
+    """The same scene seen by a level camera and by a rolled, yawed one: after canonicalization (which rotates
+    the mount away) the two canonical images agree wherever both are valid."""
+    from canonnav.runtime.canonicalize import CanonicalCamera, canonicalize
+
+    canonical = CanonicalCamera(fx=168.0, fy=168.0, cx=168.0, cy=128.0, width=336, height=256)
+    level = Camera.from_hfov(W, H, 100.0, 12.0, 0.6)
+    mounted = Camera(level.fx, level.fy, level.cx, level.cy, 12.0, 0.6, image_size=(W, H), roll_deg=10.0,
+                     yaw_deg=-8.0)
+    views = []
+    for cam in (level, mounted):
+        image, valid = canonicalize(renderer.render((0.3, -0.2, 0.1), cam, mask=False).rgb, cam, canonical)
+        views.append((image.astype(int), valid))
+    both = views[0][1] & views[1][1]
+    assert both.mean() > 0.3
+    diff = np.abs(views[0][0] - views[1][0]).max(-1)[both]
+    assert np.median(diff) <= 2 and np.mean(diff > 40) < 0.02, (np.median(diff), np.mean(diff > 40))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -109,7 +110,7 @@ def test_cross_platform_preset_renders_its_fixed_rigs_and_records_the_recipe(tmp
     index = open_dataset(out)
     recorded = index.info["generator"]["config"]
     assert recorded["preset"] == "cross-platform" and recorded["seed"] == PRESETS["cross-platform"]["seed"]
-    assert recorded["rigs"] == [r.to_json() for r in TRAINING_RIGS.values()]
+    assert recorded["rigs"] == [dataclasses.asdict(r) for r in TRAINING_RIGS.values()]  # the whole dataclass
     mounts = [json.loads(json.dumps(Shard(p).meta.get("camera"))) for p in index.shards]
     assert sorted(map(json.dumps, mounts)) == sorted(json.dumps(r.to_json()) for r in TRAINING_RIGS.values())
 
@@ -172,3 +173,11 @@ def test_recovery_fraction_is_validated_and_off_by_default() -> None:
         GenerateConfig(recovery_fraction=1.5)
     with pytest.raises(ValueError, match="recovery_clearance_m"):
         GenerateConfig(recovery_clearance_m=(0.5, 0.1))
+
+
+def test_a_rolled_rig_is_refused_while_the_dataset_cannot_store_it() -> None:
+    from canonnav.sim.camera import CameraConfig
+    from canonnav.sim.generate import GenerateConfig
+
+    with pytest.raises(ValueError, match="no camera roll or yaw"):
+        GenerateConfig(worlds=1, cameras_per_world=1, rigs=(CameraConfig(80.0, 10.0, 0.5, roll_deg=5.0),))
