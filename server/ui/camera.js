@@ -1,11 +1,13 @@
 /* The camera fields of the page and the camera JSON: the format of `canonnav plan --camera FILE.json`
- * (runtime/cli.py camera_from_args: fx, fy, cx, cy, pitch_deg, height_m, optional dist, image_size, goal)
+ * (runtime/cli.py camera_from_args: fx, fy, cx, cy, pitch_deg, height_m, optional roll_deg, yaw_deg, dist,
+ * image_size, goal)
  * plus `intrinsic`, the 3x3 matrix the NavDP reset takes with pitch_deg and height_m (NavDP has no
  * distortion). Browser: window.CanonCamera. */
 (function (root) {
   "use strict";
   const $ = (id) => document.getElementById(id);
-  const FIELDS = ["fx", "fy", "cx", "cy", "pitch_deg", "height_m"];
+  const FIELDS = ["fx", "fy", "cx", "cy", "pitch_deg", "height_m", "roll_deg", "yaw_deg"];
+  const DEFAULTS = { roll_deg: 0, yaw_deg: 0 }; // a camera JSON without them is a level, forward mount
 
   /* The camera of the fields, with the frame's size when there is one: {cam} or {error, field}. */
   function read(size) {
@@ -30,14 +32,12 @@
   /* Fill the fields (and the goal, when the file has one) from a camera JSON object; returns a warning when
    * its image_size is not the frame's (intrinsics of another resolution), else null. */
   function apply(data, size) {
-    for (const key of FIELDS) if (data[key] !== undefined && data[key] !== null) $(key).value = data[key];
+    for (const key of FIELDS) {
+      const value = data[key] ?? DEFAULTS[key];
+      if (value !== undefined && value !== null) $(key).value = value;
+    }
     $("dist").value = data.dist ? JSON.stringify(data.dist) : "";
     if (Array.isArray(data.goal)) [$("goal_x").value, $("goal_y").value] = data.goal;
-    const mount = ["roll_deg", "yaw_deg"].filter((k) => data[k] !== undefined && data[k] !== null && data[k] !== 0);
-    if (mount.length) {  // not fields of this page yet: say so instead of planning as if they were 0
-      return `${mount.map((k) => `${k} = ${data[k]}`).join(", ")}: this page does not take a camera's roll or ` +
-        "yaw yet; its grid and plan assume 0 (canonnav plan and POST /v1/plan take them)";
-    }
     const want = data.image_size;
     if (want && size && (want[0] !== size[0] || want[1] !== size[1])) {
       return `camera image_size ${want.join("x")} differs from the frame's ${size.join("x")}: ` +

@@ -2,14 +2,16 @@
  *
  * Robot frame: x forward, y left, z up, metres; the camera at the origin, height_m above flat ground.
  * Level camera frame (X right, Y down, Z forward): a ground point (x, y) is (X, Y, Z) = (-y, h, x)
- * (paper Eq. 4 with the sign of v fixed). The source camera is pitched by p (positive = tilted down):
- * level = R_pitch^-1 source (runtime canonicalize.rotation_level_from_camera), so
- *   Xs = X,  Ys = cos p Y - sin p Z,  Zs = sin p Y + cos p Z.
+ * (paper Eq. 4 with the sign of v fixed). The source camera is pitched by p (positive = tilted down) and
+ * mounted with REP-103 roll r (right side down positive) and yaw y (left positive):
+ * level = R source, R = M^T Rz(y) Ry(p) Rx(r) M (M: optical -> body axes; runtime
+ * canonicalize.rotation_level_from_camera), so source = R^T level.
  * Pixels: OpenCV's (u right, v down, pixel centres at integers), with OpenCV's polynomial distortion
  * (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4]]]; the tilted-sensor terms tx, ty of a 14-vector are ignored).
  * The canonical view is the same projection with pitch 0, no distortion and the model's K~ (Eq. 5).
  *
- * A camera here: {fx, fy, cx, cy, pitch_deg, height_m, dist (array or null), width, height}.
+ * A camera here: {fx, fy, cx, cy, pitch_deg, height_m, roll_deg, yaw_deg (0 when absent), dist (array or null),
+ * width, height}.
  * Browser: window.CanonGeometry; node: require("./geometry.js").
  */
 (function (root) {
@@ -50,9 +52,17 @@
     return [x, y];
   }
 
-  function pitchTrig(cam) {
-    const p = cam.pitch_deg * Math.PI / 180;
-    return [Math.cos(p), Math.sin(p)];
+  const mul = (a, b) => a.map((row) => [0, 1, 2].map((j) => row[0] * b[0][j] + row[1] * b[1][j] + row[2] * b[2][j]));
+
+  /* R (3x3, rows): source optical -> level optical, the runtime's rotation_level_from_camera. */
+  function levelFromCamera(cam) {
+    const rad = (d) => (d || 0) * Math.PI / 180;
+    const [p, r, y] = [rad(cam.pitch_deg), rad(cam.roll_deg), rad(cam.yaw_deg)];
+    const [cp, sp, cr, sr, cy, sy] = [Math.cos(p), Math.sin(p), Math.cos(r), Math.sin(r), Math.cos(y), Math.sin(y)];
+    const m = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]], mt = [[0, -1, 0], [0, 0, -1], [1, 0, 0]];
+    const rz = [[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]], ry = [[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]];
+    const rx = [[1, 0, 0], [0, cr, -sr], [0, sr, cr]];
+    return mul(mul(mul(mul(mt, rz), ry), rx), m);
   }
 
   /* Undistorted image border in normalized coordinates, a closed polygon (canonicalize._undistorted_border). */
@@ -89,8 +99,10 @@
 
   /* Level-camera direction (X, Y, Z) -> pixel [u, v], or null behind the camera or outside its lens view. */
   function projectLevel(X, Y, Z, cam) {
-    const [c, s] = pitchTrig(cam);
-    const Xs = X, Ys = c * Y - s * Z, Zs = s * Y + c * Z;
+    const R = levelFromCamera(cam); // source = R^T level
+    const Xs = R[0][0] * X + R[1][0] * Y + R[2][0] * Z;
+    const Ys = R[0][1] * X + R[1][1] * Y + R[2][1] * Z;
+    const Zs = R[0][2] * X + R[1][2] * Y + R[2][2] * Z;
     const norm = Math.hypot(Xs, Ys, Zs);
     if (!(Zs > BEHIND_EPS * norm)) return null;
     const xn = Xs / Zs, yn = Ys / Zs;
@@ -107,8 +119,10 @@
   /* Pixel [u, v] -> robot-frame ground point [x, y], or null at or above the horizon (the inverse). */
   function pixelToGround(u, v, cam) {
     const [xn, yn] = undistort((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, cam.dist);
-    const [c, s] = pitchTrig(cam);
-    const X = xn, Y = c * yn + s, Z = -s * yn + c; // level = R_pitch^-1 (xn, yn, 1)
+    const R = levelFromCamera(cam); // level = R (xn, yn, 1)
+    const X = R[0][0] * xn + R[0][1] * yn + R[0][2];
+    const Y = R[1][0] * xn + R[1][1] * yn + R[1][2];
+    const Z = R[2][0] * xn + R[2][1] * yn + R[2][2];
     if (!(Y > 1e-9 * Math.hypot(X, Y, Z))) return null;
     const t = cam.height_m / Y;
     return Z * t > 0 ? [Z * t, -X * t] : null;
@@ -123,8 +137,8 @@
 
   /* The camera of the canonical view: the model's K~ (from GET /v1/model), level, no distortion. */
   function canonicalCamera(canonical, heightM) {
-    return { fx: canonical.fx, fy: canonical.fy, cx: canonical.cx, cy: canonical.cy, pitch_deg: 0,
-             height_m: heightM, dist: null, width: canonical.width, height: canonical.height };
+    return { fx: canonical.fx, fy: canonical.fy, cx: canonical.cx, cy: canonical.cy, pitch_deg: 0, roll_deg: 0,
+             yaw_deg: 0, height_m: heightM, dist: null, width: canonical.width, height: canonical.height };
   }
 
   /* The metre grid: polylines of ground points, lines x = 1..maxX (then every 5 m to farX) and y = -maxY..maxY,
@@ -150,7 +164,7 @@
   }
 
   const api = { clipNear, nearPlane, distort, undistort, inLensView, projectLevel, projectGround, pixelToGround, horizon,
-                canonicalCamera, groundGrid, coeffs };
+                canonicalCamera, groundGrid, coeffs, levelFromCamera };
   if (typeof module !== "undefined" && module.exports) module.exports = api;
   else root.CanonGeometry = api;
 })(typeof window !== "undefined" ? window : globalThis);
