@@ -52,6 +52,7 @@ def fused_inputs(m: Manifest) -> list[onnx.ValueInfoProto]:
             helper.make_tensor_value_info("height_m", f, []),
             helper.make_tensor_value_info("roll_deg", f, []),
             helper.make_tensor_value_info("yaw_deg", f, []),
+            helper.make_tensor_value_info("camera_xy", f, [2]),
             helper.make_tensor_value_info("goal", f, [2]),
             helper.make_tensor_value_info("noise", f, [t, b, n, 2]),
             helper.make_tensor_value_info("previous_path", f, [n, 2]),
@@ -63,16 +64,19 @@ def _glue_specs(m: Manifest) -> list[GraphSpec]:
     image = torch.randint(0, 256, (37, 53, 3), dtype=torch.uint8)
     pre = GraphSpec("pre", Preprocess(c).eval(),
                     (image, torch.tensor([40.0, 40.0, 26.0, 18.0]), torch.zeros(DIST_COEFFS), torch.tensor(10.0),
-                     torch.tensor(0.5), torch.tensor(3.0), torch.tensor(-2.0), torch.tensor([4.0, 1.0])),
-                    ("image", "intrinsics", "distortion", "pitch_deg", "height_m", "roll_deg", "yaw_deg", "goal"),
+                     torch.tensor(0.5), torch.tensor(3.0), torch.tensor(-2.0), torch.tensor([0.3, -0.1]),
+                     torch.tensor([4.0, 1.0])),
+                    ("image", "intrinsics", "distortion", "pitch_deg", "height_m", "roll_deg", "yaw_deg", "camera_xy",
+                     "goal"),
                     ("canonical", "canonical_valid", "goal_tilde", "scale", "goal_m", "canonical_image"),
                     {"image": {0: "height", 1: "width"}})
     to_tau = GraphSpec("to_waypoints", SamplerToWaypoints(m.trajectory_normalization).eval(), (torch.randn(b, n, 2),),
                        ("z",), ("tau",), {})
     post = GraphSpec("post", Postprocess(m.selection).eval(),
                      (torch.randn(b, n, 2).abs(), torch.rand(b, n), torch.tensor(0.5), torch.tensor([4.0, 1.0]),
-                      torch.randn(n, 2), torch.tensor(True), torch.randn(1, 2), torch.rand(1, 2)),
-                     ("tau", "q", "scale", "goal", "previous_path", "has_previous", "sor_mean", "sor_std"),
+                      torch.randn(n, 2), torch.tensor(True), torch.randn(1, 2), torch.rand(1, 2),
+                      torch.tensor([0.3, -0.1])),
+                     ("tau", "q", "scale", "goal", "previous_path", "has_previous", "sor_mean", "sor_std", "camera_xy"),
                      Postprocess.OUTPUTS, {})
     return [pre, to_tau, post]
 
@@ -145,7 +149,7 @@ def build_fused(m: Manifest, path: Path) -> list[str]:
         sampler = _sampler_graph(m)
     parts = [
         ("pre/", glue["pre"], {k: k for k in ("image", "intrinsics", "distortion", "pitch_deg", "height_m", "roll_deg",
-                                              "yaw_deg", "goal")}),
+                                              "yaw_deg", "camera_xy", "goal")}),
         ("encoder/", net["encoder"], {"image": "pre/canonical", "goal": "pre/goal_tilde"}),
         ("sor/", net["sor_head"], {"f_cond": "encoder/f_cond"}),
         ("sampler/", sampler, {"f_cond": "encoder/f_cond", "noise": "noise"}),
@@ -153,7 +157,7 @@ def build_fused(m: Manifest, path: Path) -> list[str]:
         ("trav/", net["traversability"], {"waypoints": "tau/tau", "f_image": "encoder/f_image"}),
         ("post/", glue["post"], {"tau": "tau/tau", "q": "trav/q", "scale": "pre/scale", "goal": "pre/goal_m",
                                  "previous_path": "previous_path", "has_previous": "has_previous",
-                                 "sor_mean": "sor/sor_mean", "sor_std": "sor/sor_std"}),
+                                 "sor_mean": "sor/sor_mean", "sor_std": "sor/sor_std", "camera_xy": "camera_xy"}),
     ]
     outputs = {o: f"post/{o}" for o in Postprocess.OUTPUTS}
     outputs.update({"canonical_image": "pre/canonical_image", "canonical_valid": "pre/canonical_valid"})

@@ -209,8 +209,9 @@ def _level_from_camera(pitch_deg: torch.Tensor, roll_deg: torch.Tensor, yaw_deg:
 
 class Preprocess(nn.Module):
     """image (H, W, 3) uint8 RGB, intrinsics (4,) [fx, fy, cx, cy], distortion (14,), pitch_deg (), height_m (),
-    roll_deg (), yaw_deg (), goal (2,) m -> canonical (1, H~, W~, 3) uint8, canonical_valid (H~, W~) bool,
-    goal_tilde (1, 2), scale () = height_m, goal (2,) passed through, canonical_image (H~, W~, 3)."""
+    roll_deg (), yaw_deg (), camera_xy (2,) m in the base frame, goal (2,) m in the base frame -> canonical
+    (1, H~, W~, 3) uint8, canonical_valid (H~, W~) bool, goal_tilde (1, 2), scale () = height_m, the goal in the
+    camera's ground frame (2,), canonical_image (H~, W~, 3)."""
 
     def __init__(self, canonical: CanonicalCamera) -> None:
         super().__init__()
@@ -221,7 +222,7 @@ class Preprocess(nn.Module):
 
     def forward(self, image: torch.Tensor, intrinsics: torch.Tensor, distortion: torch.Tensor,
                 pitch_deg: torch.Tensor, height_m: torch.Tensor, roll_deg: torch.Tensor, yaw_deg: torch.Tensor,
-                goal: torch.Tensor):
+                camera_xy: torch.Tensor, goal: torch.Tensor):
         height = torch.ones((), dtype=torch.float32) * image.shape[0]
         width = torch.ones((), dtype=torch.float32) * image.shape[1]
         fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
@@ -241,9 +242,10 @@ class Preprocess(nn.Module):
         valid = usable & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)  # (P,)
         warped = torch.where(valid, _remap_linear(image, u, v, width, height), 0.0)  # (3, P)
         canonical = warped.to(torch.uint8).transpose(0, 1).reshape(1, *self.size, 3)  # (1, H~, W~, 3)
+        goal = goal - camera_xy  # the camera's ground frame (geometry.to_camera_ground)
         r = torch.sqrt(goal[0] * goal[0] + goal[1] * goal[1])
         goal_tilde = torch.stack([r / height_m, torch.atan2(goal[1], goal[0])])[None]
-        return canonical, valid.reshape(self.size), goal_tilde, height_m * 1.0, goal * 1.0, canonical[0]
+        return canonical, valid.reshape(self.size), goal_tilde, height_m * 1.0, goal, canonical[0]
 
 
 class SamplerToWaypoints(nn.Module):
@@ -268,8 +270,9 @@ def _h(a: torch.Tensor) -> torch.Tensor:
 
 
 class Postprocess(nn.Module):
-    """tau (B, N, 2) height-normalized, q (B, N), scale (), goal (2,) m, previous_path (N, 2) m,
-    has_previous () bool, sor_mean/sor_std (1, 2) -> the plan's metric outputs (Supplementary S1.1)."""
+    """tau (B, N, 2) height-normalized, q (B, N), scale (), goal (2,) m in the camera's ground frame,
+    previous_path (N, 2) m in the base frame, has_previous () bool, sor_mean/sor_std (1, 2), camera_xy (2,) ->
+    the plan's metric outputs in the base frame (Supplementary S1.1, computed in the camera's ground frame)."""
 
     OUTPUTS = ("path", "selected", "candidates", "traversability", "scores", "s_goal", "s_disp", "s_temp",
                "reach_points", "reach_length", "sor_mean", "sor_std", "goal_beyond_horizon", "num_tied")
@@ -280,8 +283,9 @@ class Postprocess(nn.Module):
 
     def forward(self, tau: torch.Tensor, q: torch.Tensor, scale: torch.Tensor, goal: torch.Tensor,
                 previous_path: torch.Tensor, has_previous: torch.Tensor, sor_mean: torch.Tensor,
-                sor_std: torch.Tensor):
+                sor_std: torch.Tensor, camera_xy: torch.Tensor):
         p = self.p
+        previous_path = previous_path - camera_xy
         pts = tau * scale  # (B, N, 2) metres
         starts = torch.cat([torch.zeros_like(pts[:, :1]), pts[:, :-1]], dim=1)
         lengths = torch.linalg.vector_norm(pts - starts, dim=-1)  # (B, N) l_i
@@ -303,8 +307,9 @@ class Postprocess(nn.Module):
         s_temp = torch.where(has_previous, s_temp, torch.zeros_like(s_temp))
         scores = p.lambda_goal * s_goal + p.lambda_disp * s_disp + p.lambda_temp * s_temp
         index, tied = self._break_ties(scores, distance, log_r_all[:, -1])
-        return (pts[index], index, pts, q, scores, s_goal, s_disp, s_temp, point, length, sor_mean[0] * scale,
-                sor_std[0] * scale, goal_norm > p.rho_goal_m, tied)
+        base = pts + camera_xy  # (B, N, 2) back in the base frame (geometry.from_camera_ground)
+        return (base[index], index, base, q, scores, s_goal, s_disp, s_temp, point + camera_xy, length,
+                sor_mean[0] * scale + camera_xy, sor_std[0] * scale, goal_norm > p.rho_goal_m, tied)
 
     @staticmethod
     def _point_at(pts: torch.Tensor, lengths: torch.Tensor, cum: torch.Tensor, arc: torch.Tensor) -> torch.Tensor:

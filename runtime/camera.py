@@ -2,8 +2,10 @@
 
 Conventions (fixed across the package):
 
-- robot frame: x forward, y left, z up, meters (REP-103); the camera sits at the robot origin (x = y = 0)
-  at height ``height_m`` above flat ground;
+- robot frame: x forward, y left, z up, meters (REP-103, the robot's base frame, ROS ``base_link``); the
+  camera sits at (``x_m``, ``y_m``) in it (default the origin), ``height_m`` above flat ground. Planning happens
+  in the camera's ground frame (the base frame moved to the point under the camera); goals, paths and the
+  previous path cross that boundary in one place, ``Planner.plan`` (``geometry.to_camera_ground``);
 - its orientation is REP-103 yaw-pitch-roll, Rz(yaw) Ry(pitch) Rx(roll) from a level camera looking along
   robot +x: ``pitch_deg`` > 0 means the camera is tilted DOWN; ``roll_deg`` > 0 is a right-hand turn about
   its forward axis (its right side goes down: the level horizon runs from lower left to upper right in the
@@ -37,6 +39,8 @@ MAX_ABS_ROLL_DEG = 45.0
 """Rolls at or beyond this magnitude (degrees) are rejected (a camera on its side is not a forward camera)."""
 MAX_ABS_YAW_DEG = 90.0
 """Mount yaws beyond this magnitude (degrees) are rejected: the camera would look backwards."""
+MAX_ABS_OFFSET_M = 10.0
+"""|x_m|, |y_m| bound of the camera's position in the robot's base frame (metres)."""
 MIN_HEIGHT_M = 0.01  # below this, height-normalized coordinates overflow float32
 MAX_HEIGHT_M = 20.0
 MIN_FOCAL_PX, MAX_FOCAL_PX = 1.0, 1e6
@@ -114,6 +118,9 @@ class Camera:
     # Mount roll and yaw (degrees, REP-103: roll right side down, yaw left positive); 0 = level, forward.
     roll_deg: float = 0.0
     yaw_deg: float = 0.0
+    # Position of the camera in the robot's base frame (metres, x forward, y left); 0 = at the origin.
+    x_m: float = 0.0
+    y_m: float = 0.0
 
     def __post_init__(self) -> None:
         values = {name: finite_float(name, getattr(self, name)) for name in ("fx", "fy", "cx", "cy")}
@@ -137,6 +144,11 @@ class Camera:
         if abs(values["yaw_deg"]) > MAX_ABS_YAW_DEG:
             raise InputError("yaw_deg",
                              f"yaw_deg must satisfy |yaw_deg| <= {MAX_ABS_YAW_DEG:g}, got {self.yaw_deg!r}")
+        for name in ("x_m", "y_m"):
+            values[name] = finite_float(name, getattr(self, name))
+            if abs(values[name]) > MAX_ABS_OFFSET_M:
+                raise InputError(name, f"{name} (camera position in the base frame) must satisfy |{name}| <= "
+                                       f"{MAX_ABS_OFFSET_M:g} m, got {getattr(self, name)!r}")
         dist = _as_dist(self.dist)
         image_size = _as_image_size(self.image_size)
         if image_size is not None:
@@ -171,8 +183,8 @@ class Camera:
 
     @classmethod
     def from_matrix(cls, K: object, pitch_deg: float, height_m: float, dist: object = None,
-                    image_size: tuple[int, int] | None = None, roll_deg: float = 0.0, yaw_deg: float = 0.0
-                    ) -> Camera:
+                    image_size: tuple[int, int] | None = None, roll_deg: float = 0.0, yaw_deg: float = 0.0,
+                    x_m: float = 0.0, y_m: float = 0.0) -> Camera:
         """Camera from a (3, 3) intrinsic matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` (pixels).
 
         A skew ``s`` other than 0 or a last row other than (0, 0, 1) is refused (field ``K``), never dropped.
@@ -186,7 +198,8 @@ class Camera:
         if k[0, 1] != 0.0 or k[1, 0] != 0.0 or not np.array_equal(k[2], [0.0, 0.0, 1.0]):
             raise InputError("K", f"K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew), got {k.tolist()!r}")
         return cls(fx=float(k[0, 0]), fy=float(k[1, 1]), cx=float(k[0, 2]), cy=float(k[1, 2]), pitch_deg=pitch_deg,
-                   height_m=height_m, dist=dist, image_size=image_size, roll_deg=roll_deg, yaw_deg=yaw_deg)
+                   height_m=height_m, dist=dist, image_size=image_size, roll_deg=roll_deg, yaw_deg=yaw_deg, x_m=x_m,
+                   y_m=y_m)
 
     def K(self) -> np.ndarray:
         """Intrinsic matrix, (3, 3) float64."""

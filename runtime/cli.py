@@ -33,8 +33,9 @@ __all__ = ["at_least", "bench", "camera_from_args", "info", "plan", "read_camera
 
 PROG = "canonnav"
 CAMERA_FIELDS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "pitch_deg": "--pitch-deg",
-                 "height_m": "--height", "dist": "--dist", "roll_deg": "--roll-deg", "yaw_deg": "--yaw-deg"}
-OPTIONAL_CAMERA_FIELDS = ("dist", "roll_deg", "yaw_deg")
+                 "height_m": "--height", "dist": "--dist", "roll_deg": "--roll-deg", "yaw_deg": "--yaw-deg",
+                 "x_m": "--camera-x", "y_m": "--camera-y"}
+OPTIONAL_CAMERA_FIELDS = ("dist", "roll_deg", "yaw_deg", "x_m", "y_m")
 BENCH_CAMERA = {"width": 640, "height": 480, "hfov_deg": 80.0, "pitch_deg": 12.0, "height_m": 0.6}
 BENCH_GOAL = (4.0, 0.0)
 
@@ -95,7 +96,7 @@ def _camera_args(p: argparse.ArgumentParser) -> None:
                                        "flags override --camera FILE.json")
     g.add_argument("--camera", type=Path, default=None, metavar="FILE.json",
                    help="JSON with fx, fy, cx, cy, pitch_deg, height_m and optional dist, image_size, roll_deg, "
-                        "yaw_deg, goal")
+                        "yaw_deg, x_m, y_m, goal")
     for name in ("fx", "fy", "cx", "cy"):
         g.add_argument(f"--{name}", type=float, default=None)
     g.add_argument("--pitch-deg", dest="pitch_deg", type=float, default=None)
@@ -104,6 +105,10 @@ def _camera_args(p: argparse.ArgumentParser) -> None:
                    help="mount roll, degrees (REP-103: right side down positive; default 0)")
     g.add_argument("--yaw-deg", dest="yaw_deg", type=float, default=None,
                    help="mount yaw, degrees (left positive; default 0)")
+    g.add_argument("--camera-x", dest="x_m", type=float, default=None,
+                   help="camera position ahead of the base frame's origin, m (default 0)")
+    g.add_argument("--camera-y", dest="y_m", type=float, default=None,
+                   help="camera position left of the base frame's origin, m (default 0)")
     g.add_argument("--dist", type=float, nargs="+", default=None, metavar="K",
                    help="OpenCV distortion k1 k2 p1 p2 [k3 ...]")
     g.add_argument("--goal", type=float, nargs=2, default=None, metavar=("X", "Y"),
@@ -181,7 +186,8 @@ def camera_from_args(args: argparse.Namespace) -> tuple[Camera, tuple[float, flo
     try:
         camera = Camera(*(data[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")),
                         dist=data.get("dist"), image_size=tuple(size) if size is not None else None,
-                        roll_deg=data.get("roll_deg", 0.0), yaw_deg=data.get("yaw_deg", 0.0))
+                        roll_deg=data.get("roll_deg", 0.0), yaw_deg=data.get("yaw_deg", 0.0),
+                        x_m=data.get("x_m", 0.0), y_m=data.get("y_m", 0.0))
     except InputError as exc:
         raise CliError(f"{exc} (from {source[exc.field]})" if exc.field in source else str(exc)) from exc
     if args.goal is not None:

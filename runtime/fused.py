@@ -26,14 +26,14 @@ __all__ = ["FusedPlanner", "fused_feeds"]
 def fused_feeds(image_rgb: np.ndarray, camera: Camera, goal_xy: Any, noise: np.ndarray, previous_path: Any,
                 num_coefficients: int, mount: bool = True) -> dict[str, np.ndarray]:
     """The fused graph's inputs for one plan: image (H, W, 3) uint8, intrinsics (4,), distortion
-    (num_coefficients,) zero-padded, pitch_deg (), height_m (), roll_deg () and yaw_deg () (``mount``; a
-    graph fused before they were inputs takes neither, and a camera with either is refused), goal (2,),
+    (num_coefficients,) zero-padded, pitch_deg (), height_m (), roll_deg (), yaw_deg () and camera_xy (2,)
+    (``mount``; a graph fused before they were inputs takes none, and a camera with any is refused), goal (2,),
     noise (T, B, N, 2), previous_path (N, 2) and has_previous ()."""
     image_rgb = check_image(image_rgb)
     camera = camera.with_image_size(image_rgb.shape[1], image_rgb.shape[0])  # the runtime's calibration check
-    for name in ("roll_deg", "yaw_deg") if not mount else ():  # an older graph: refused, never dropped
+    for name in ("roll_deg", "yaw_deg", "x_m", "y_m") if not mount else ():  # an older graph: refused, not dropped
         if getattr(camera, name) != 0.0:
-            raise InputError(name, f"this planner.onnx was fused without roll_deg / yaw_deg inputs, got {name} = "
+            raise InputError(name, f"this planner.onnx was fused without the camera mount inputs, got {name} = "
                                    f"{getattr(camera, name)!r}: fuse it again (canonnav fuse) or plan with Planner")
     dist = np.zeros(num_coefficients, np.float32)
     if camera.dist is not None:
@@ -47,7 +47,8 @@ def fused_feeds(image_rgb: np.ndarray, camera: Camera, goal_xy: Any, noise: np.n
              "goal": finite_array("goal_xy", goal_xy, (2,)).astype(np.float32), "noise": noise,
              "previous_path": prev, "has_previous": np.array(previous_path is not None)}
     if mount:
-        feeds.update(roll_deg=np.array(camera.roll_deg, np.float32), yaw_deg=np.array(camera.yaw_deg, np.float32))
+        feeds.update(roll_deg=np.array(camera.roll_deg, np.float32), yaw_deg=np.array(camera.yaw_deg, np.float32),
+                     camera_xy=np.array([camera.x_m, camera.y_m], np.float32))
     return feeds
 
 
@@ -68,7 +69,7 @@ class FusedPlanner:
                                                           spinning=True)
         check_session_io({"planner": self.session}, manifest)
         self._outputs = [o.name for o in self.session.get_outputs()]
-        self._mount = "roll_deg" in {i.name for i in self.session.get_inputs()}
+        self._mount = "camera_xy" in {i.name for i in self.session.get_inputs()}
 
     @classmethod
     def load(cls, model_dir: str | Path, providers: list[str] | None = None, threads: int | None = None

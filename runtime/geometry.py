@@ -108,6 +108,17 @@ def to_yawed_view(points: np.ndarray, yaw_deg: float) -> np.ndarray:
     return pts @ rot.T
 
 
+def to_camera_ground(points: np.ndarray, camera_xy: tuple[float, float]) -> np.ndarray:
+    """Base-frame points (..., 2) -> the camera's ground frame (the base frame moved to the point under the
+    camera at ``camera_xy``; same axes): p - camera_xy."""
+    return np.asarray(points, np.float64) - np.asarray(camera_xy, np.float64)
+
+
+def from_camera_ground(points: np.ndarray, camera_xy: tuple[float, float]) -> np.ndarray:
+    """The inverse of :func:`to_camera_ground`: (..., 2) + camera_xy."""
+    return np.asarray(points, np.float64) + np.asarray(camera_xy, np.float64)
+
+
 def path_to_current_frame(path: np.ndarray, dx: float, dy: float, dyaw: float) -> np.ndarray:
     """Move a path from the previous robot frame into the current one.
 

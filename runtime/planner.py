@@ -20,7 +20,7 @@ from .camera import Camera
 from .canonicalize import prepare_input
 from .checks import finite_array
 from .errors import InputError
-from .geometry import goal_to_canonical
+from .geometry import from_camera_ground, goal_to_canonical, to_camera_ground
 from .manifest import Manifest, ModelError, load_manifest
 from .sampler import DiffusionSampler
 from .selection import select_path
@@ -305,7 +305,10 @@ class Planner:
 
     def plan(self, image_rgb: np.ndarray, camera: Camera, goal_xy: Any, previous_path: Any = None,
              seed: int | None = None, noise: np.ndarray | None = None, warn: bool = True) -> Plan:
-        """Plan toward ``goal_xy`` (robot frame, m) from one RGB image ``(H, W, 3)`` uint8.
+        """Plan toward ``goal_xy`` (robot base frame, m) from one RGB image ``(H, W, 3)`` uint8.
+
+        Goal, previous path and every metric output are in the base frame; a camera away from the origin
+        (``camera.x_m``, ``camera.y_m``) plans in its ground frame, and the points cross here and only here.
 
         ``previous_path`` (N, 2): the last selected path in the current robot frame (see
         ``geometry.path_to_current_frame``). ``noise`` (T, B, N, 2) replaces the sampler's random draws.
@@ -314,7 +317,10 @@ class Planner:
         t_start = time.perf_counter()
         if not isinstance(camera, Camera):
             raise InputError("camera", f"camera must be a canonnav.runtime.Camera, got {type(camera).__name__}")
-        goal, prev, noise = self._check_inputs(goal_xy, previous_path, noise)
+        goal_base, prev_base, noise = self._check_inputs(goal_xy, previous_path, noise)
+        at = (camera.x_m, camera.y_m)  # the camera's ground frame: plan there, answer in the base frame
+        goal = to_camera_ground(goal_base, at)
+        prev = None if prev_base is None else to_camera_ground(prev_base, at)
         timings: dict[str, float] = {}
         tick = time.perf_counter()
 
@@ -343,11 +349,12 @@ class Planner:
         sel = select_path(candidates, q.astype(np.float64), goal, self.selection, previous_path=prev)
         lap("selection")
         timings["total"] = (time.perf_counter() - t_start) * 1e3
+        base = from_camera_ground(candidates, at)  # (B, N, 2) in the base frame
         return Plan(
-            path=candidates[sel.index], selected=sel.index, candidates=candidates, traversability=q,
-            reach_points=sel.reach_points, reach_length=sel.reach_length, scores=sel.scores,
+            path=base[sel.index], selected=sel.index, candidates=base, traversability=q,
+            reach_points=from_camera_ground(sel.reach_points, at), reach_length=sel.reach_length, scores=sel.scores,
             s_goal=sel.s_goal, s_disp=sel.s_disp, s_temp=sel.s_temp,
-            sor_mean=sor_mean[0].astype(np.float64) * h, sor_std=sor_std[0].astype(np.float64) * h,
-            goal=goal, canonical_image=canon, canonical_valid=valid, goal_beyond_horizon=sel.goal_beyond_horizon,
-            num_tied=sel.num_tied, timings_ms=timings,
+            sor_mean=from_camera_ground(sor_mean[0].astype(np.float64) * h, at),
+            sor_std=sor_std[0].astype(np.float64) * h, goal=goal_base, canonical_image=canon, canonical_valid=valid,
+            goal_beyond_horizon=sel.goal_beyond_horizon, num_tied=sel.num_tied, timings_ms=timings,
         )

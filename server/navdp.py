@@ -30,6 +30,7 @@ from pydantic.json_schema import SkipJsonSchema
 
 from canonnav.runtime import Camera, Plan, Planner, path_to_current_frame
 from canonnav.runtime.camera import (
+    MAX_ABS_OFFSET_M,
     MAX_ABS_PITCH_DEG,
     MAX_ABS_ROLL_DEG,
     MAX_ABS_YAW_DEG,
@@ -52,7 +53,8 @@ YAW_EPS_M = 1e-6  # steps shorter than this keep the previous yaw
 
 NAVDP_RESPONSES = {**ERROR_RESPONSES, 409: {"model": ErrorResponse, "description": "no /navigator_reset yet"}}
 RESET_FIELDS = {"K": "intrinsic", **{name: "intrinsic" for name in ("fx", "fy", "cx", "cy")},
-                "pitch_deg": "pitch_deg", "height_m": "height_m", "roll_deg": "roll_deg", "yaw_deg": "yaw_deg"}
+                "pitch_deg": "pitch_deg", "height_m": "height_m", "roll_deg": "roll_deg", "yaw_deg": "yaw_deg",
+                "x_m": "x_m", "y_m": "y_m"}
 """``InputError.field`` of ``Camera.from_matrix`` -> the ``/navigator_reset`` field at fault."""
 STEP_FIELDS = {"image": "image", "image_size": "image", "goal_xy": "goal_data"}
 """``InputError.field`` of ``Planner.plan`` -> the ``/pointgoal_step`` field at fault (anything else: unplannable)."""
@@ -66,6 +68,7 @@ One = json_float(ge=1, le=1)
 Pitch = json_float(gt=-MAX_ABS_PITCH_DEG, lt=MAX_ABS_PITCH_DEG)
 Roll = json_float(gt=-MAX_ABS_ROLL_DEG, lt=MAX_ABS_ROLL_DEG)
 Yaw = json_float(ge=-MAX_ABS_YAW_DEG, le=MAX_ABS_YAW_DEG)
+Offset = json_float(ge=-MAX_ABS_OFFSET_M, le=MAX_ABS_OFFSET_M)
 Height = json_float(ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M)
 Seed = json_int(ge=0, le=MAX_SEED)
 Bounded = Annotated[StrictFinite, Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M)]
@@ -91,6 +94,11 @@ class NavdpReset(BaseModel):
                                                     "(default CANONNAV_NAVDP_ROLL_DEG)")
     yaw_deg: Yaw | None = Field(None, description="camera mount yaw, degrees, left positive "
                                                   "(default CANONNAV_NAVDP_YAW_DEG)")
+    x_m: Offset | None = Field(None, description="camera position ahead of the base frame's origin, m (default "
+                                                 "CANONNAV_NAVDP_CAMERA_X_M); goals and trajectories stay in the base "
+                                                 "frame")
+    y_m: Offset | None = Field(None, description="camera position left of the base frame's origin, m (default "
+                                                 "CANONNAV_NAVDP_CAMERA_Y_M)")
     seed: Seed | None = Field(None, description="seeds the sampler noise of the episode")
 
 
@@ -191,11 +199,12 @@ def with_yaw(paths: np.ndarray) -> np.ndarray:
 
 
 def camera_from_intrinsic(body: NavdpReset, pitch_deg: float, height_m: float, roll_deg: float = 0.0,
-                          yaw_deg: float = 0.0) -> Camera:
+                          yaw_deg: float = 0.0, position: tuple[float, float] = (0.0, 0.0)) -> Camera:
     """The pinhole camera of one frame (``Camera.from_matrix``); 422 naming ``intrinsic`` for a matrix with
     skew or a last row other than (0, 0, 1), or intrinsics the runtime rejects."""
     try:
-        return Camera.from_matrix(body.intrinsic, pitch_deg, height_m, roll_deg=roll_deg, yaw_deg=yaw_deg)
+        return Camera.from_matrix(body.intrinsic, pitch_deg, height_m, roll_deg=roll_deg, yaw_deg=yaw_deg,
+                                  x_m=position[0], y_m=position[1])
     except ValueError as exc:  # InputError names the argument; anything else is unplannable
         raise input_error(exc, RESET_FIELDS) from None
 
@@ -208,13 +217,15 @@ async def navigator_reset(body: NavdpReset, service: ServiceDep, state: NavdpDep
     height = s.navdp_height_m if body.height_m is None else body.height_m
     roll = s.navdp_roll_deg if body.roll_deg is None else body.roll_deg
     yaw = s.navdp_yaw_deg if body.yaw_deg is None else body.yaw_deg
+    position = (s.navdp_camera_x_m if body.x_m is None else body.x_m,
+                s.navdp_camera_y_m if body.y_m is None else body.y_m)
     limit = min(s.navdp_max_batch, service.limiter.capacity)
     if body.batch_size > limit:  # a step plans every frame: k frames cost k plan slots
         why = ("CANONNAV_NAVDP_MAX_BATCH" if limit == s.navdp_max_batch else
                "the plan slots + queue, CANONNAV_MAX_CONCURRENCY + CANONNAV_MAX_QUEUE")
         raise ApiError(422, "invalid_field", f"batch_size {body.batch_size}: a step plans every frame, and this "
                        f"service takes at most {limit} per step ({why})", "batch_size")
-    camera = camera_from_intrinsic(body, pitch, height, roll, yaw)
+    camera = camera_from_intrinsic(body, pitch, height, roll, yaw, position)
     rng = None if body.seed is None else np.random.default_rng(body.seed)
     state.session = NavdpSession(camera, body.batch_size, body.stop_threshold, rng)
     return NavdpAlgo()

@@ -13,6 +13,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter,
 from pydantic.json_schema import SkipJsonSchema
 
 from canonnav.runtime.camera import (
+    MAX_ABS_OFFSET_M,
     MAX_ABS_PITCH_DEG,
     MAX_ABS_ROLL_DEG,
     MAX_ABS_YAW_DEG,
@@ -101,6 +102,11 @@ class CameraForm(BaseModel):
                              description="camera mount roll, degrees (REP-103: right side down positive)")
     yaw_deg: Finite = Field(0.0, ge=-MAX_ABS_YAW_DEG, le=MAX_ABS_YAW_DEG,
                             description="camera mount yaw, degrees (REP-103: turned left positive)")
+    x_m: Finite = Field(0.0, ge=-MAX_ABS_OFFSET_M, le=MAX_ABS_OFFSET_M,
+                        description="camera position ahead of the robot base frame's origin, m (goal and paths "
+                                    "stay in the base frame)")
+    y_m: Finite = Field(0.0, ge=-MAX_ABS_OFFSET_M, le=MAX_ABS_OFFSET_M,
+                        description="camera position left of the robot base frame's origin, m")
     dist: str | SkipJsonSchema[None] = Field(None, max_length=1024,
                              description="JSON list of OpenCV distortion coefficients (4, 5, 8, 12 or 14)")
 

@@ -12,7 +12,14 @@ from typing import Literal
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, MAX_ABS_ROLL_DEG, MAX_ABS_YAW_DEG, MAX_HEIGHT_M, MIN_HEIGHT_M
+from canonnav.runtime.camera import (
+    MAX_ABS_OFFSET_M,
+    MAX_ABS_PITCH_DEG,
+    MAX_ABS_ROLL_DEG,
+    MAX_ABS_YAW_DEG,
+    MAX_HEIGHT_M,
+    MIN_HEIGHT_M,
+)
 
 __all__ = ["LOOPBACK_HOSTS", "Settings"]
 
@@ -81,6 +88,10 @@ class Settings(BaseSettings):
                                   description="NavDP camera mount roll, degrees (REP-103: right side down positive)")
     navdp_yaw_deg: float = Field(0.0, ge=-MAX_ABS_YAW_DEG, le=MAX_ABS_YAW_DEG,
                                  description="NavDP camera mount yaw, degrees (left positive)")
+    navdp_camera_x_m: float = Field(0.0, ge=-MAX_ABS_OFFSET_M, le=MAX_ABS_OFFSET_M,
+                                    description="NavDP camera position ahead of the base frame's origin, m")
+    navdp_camera_y_m: float = Field(0.0, ge=-MAX_ABS_OFFSET_M, le=MAX_ABS_OFFSET_M,
+                                    description="NavDP camera position left of the base frame's origin, m")
     navdp_max_batch: int = Field(8, ge=1, le=64, description="NavDP frames per step (batch_size); each frame "
                                  "costs one plan slot in admission")
 

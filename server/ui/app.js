@@ -48,7 +48,7 @@
   }
 
   function canonicalCam(cam) {
-    return state.model ? G.canonicalCamera(state.model.canonical_camera, cam.height_m) : null;
+    return state.model ? G.canonicalCamera(state.model.canonical_camera, cam.height_m, [cam.x_m, cam.y_m]) : null;
   }
 
   function unknownQ() {

@@ -1,13 +1,13 @@
 /* The camera fields of the page and the camera JSON: the format of `canonnav plan --camera FILE.json`
- * (runtime/cli.py camera_from_args: fx, fy, cx, cy, pitch_deg, height_m, optional roll_deg, yaw_deg, dist,
- * image_size, goal)
+ * (runtime/cli.py camera_from_args: fx, fy, cx, cy, pitch_deg, height_m, optional roll_deg, yaw_deg, x_m, y_m,
+ * dist, image_size, goal)
  * plus `intrinsic`, the 3x3 matrix the NavDP reset takes with pitch_deg and height_m (NavDP has no
  * distortion). Browser: window.CanonCamera. */
 (function (root) {
   "use strict";
   const $ = (id) => document.getElementById(id);
-  const FIELDS = ["fx", "fy", "cx", "cy", "pitch_deg", "height_m", "roll_deg", "yaw_deg"];
-  const DEFAULTS = { roll_deg: 0, yaw_deg: 0 }; // a camera JSON without them is a level, forward mount
+  const FIELDS = ["fx", "fy", "cx", "cy", "pitch_deg", "height_m", "roll_deg", "yaw_deg", "x_m", "y_m"];
+  const DEFAULTS = { roll_deg: 0, yaw_deg: 0, x_m: 0, y_m: 0 }; // without them: level, forward, at the origin
 
   /* The camera of the fields, with the frame's size when there is one: {cam} or {error, field}. */
   function read(size) {

@@ -10,8 +10,9 @@
  * (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4]]]; the tilted-sensor terms tx, ty of a 14-vector are ignored).
  * The canonical view is the same projection with pitch 0, no distortion and the model's K~ (Eq. 5).
  *
- * A camera here: {fx, fy, cx, cy, pitch_deg, height_m, roll_deg, yaw_deg (0 when absent), dist (array or null),
- * width, height}.
+ * A camera here: {fx, fy, cx, cy, pitch_deg, height_m, roll_deg, yaw_deg, x_m, y_m (0 when absent), dist (array
+ * or null), width, height}; (x_m, y_m) is its position in the robot's base frame, where every ground point here
+ * lives (runtime geometry.to_camera_ground: the camera's ground frame is the base frame moved under it).
  * Browser: window.CanonGeometry; node: require("./geometry.js").
  */
 (function (root) {
@@ -111,9 +112,12 @@
     return [cam.fx * xd + cam.cx, cam.fy * yd + cam.cy];
   }
 
-  /* Robot-frame ground point [x, y] (metres) -> pixel [u, v] of the camera, or null. */
+  const offset = (cam) => [cam.x_m || 0, cam.y_m || 0];
+
+  /* Base-frame ground point [x, y] (metres) -> pixel [u, v] of the camera, or null. */
   function projectGround(point, cam) {
-    return projectLevel(-point[1], cam.height_m, point[0], cam);
+    const [ox, oy] = offset(cam);
+    return projectLevel(-(point[1] - oy), cam.height_m, point[0] - ox, cam);
   }
 
   /* Pixel [u, v] -> robot-frame ground point [x, y], or null at or above the horizon (the inverse). */
@@ -124,8 +128,8 @@
     const Y = R[1][0] * xn + R[1][1] * yn + R[1][2];
     const Z = R[2][0] * xn + R[2][1] * yn + R[2][2];
     if (!(Y > 1e-9 * Math.hypot(X, Y, Z))) return null;
-    const t = cam.height_m / Y;
-    return Z * t > 0 ? [Z * t, -X * t] : null;
+    const t = cam.height_m / Y, [ox, oy] = offset(cam);
+    return Z * t > 0 ? [Z * t + ox, -X * t + oy] : null;
   }
 
   /* The level horizon, pixels: directions (X, 0, 1) for X across the view; a straight row without distortion. */
@@ -135,10 +139,11 @@
     return pts;
   }
 
-  /* The camera of the canonical view: the model's K~ (from GET /v1/model), level, no distortion. */
-  function canonicalCamera(canonical, heightM) {
+  /* The camera of the canonical view: the model's K~ (from GET /v1/model), level, no distortion, where the
+   * source camera is ([x_m, y_m]). */
+  function canonicalCamera(canonical, heightM, position = [0, 0]) {
     return { fx: canonical.fx, fy: canonical.fy, cx: canonical.cx, cy: canonical.cy, pitch_deg: 0, roll_deg: 0,
-             yaw_deg: 0, height_m: heightM, dist: null, width: canonical.width, height: canonical.height };
+             yaw_deg: 0, x_m: position[0] || 0, y_m: position[1] || 0, height_m: heightM, dist: null, width: canonical.width, height: canonical.height };
   }
 
   /* The metre grid: polylines of ground points, lines x = 1..maxX (then every 5 m to farX) and y = -maxY..maxY,
@@ -158,9 +163,10 @@
     return [a[0] < xNear ? cut(a, b) : a, b[0] < xNear ? cut(b, a) : b];
   }
 
-  /* Near plane of a camera in metres: its ground row lies four image heights below the view (viz._near_plane). */
+  /* Near plane of a camera, base-frame x in metres: its ground row lies four image heights below the view
+   * (viz._near_plane), ahead of the camera's position. */
   function nearPlane(cam) {
-    return cam.height_m * cam.fy / (4 * cam.height);
+    return cam.height_m * cam.fy / (4 * cam.height) + (cam.x_m || 0);
   }
 
   const api = { clipNear, nearPlane, distort, undistort, inLensView, projectLevel, projectGround, pixelToGround, horizon,

@@ -112,9 +112,9 @@ def _sim_frames(count: int = 24):
                 if k % 2:
                     cam = Camera(cam.fx, cam.fy, cam.cx, cam.cy, cam.pitch_deg, cam.height_m,
                                  dist=tuple(lenses[k // 2 % len(lenses)]))
-                if k % 3 == 2:  # a rolled, yawed mount (the content need not match either)
+                if k % 3 == 2:  # a rolled, yawed mount ahead of the origin (the content need not match either)
                     cam = dataclasses.replace(cam, roll_deg=float(rng.uniform(-12, 12)),
-                                              yaw_deg=float(rng.uniform(-20, 20)))
+                                              yaw_deg=float(rng.uniform(-20, 20)), x_m=0.3, y_m=-0.1)
                 goal = (float(rng.uniform(1.0, 12.0)), float(rng.uniform(-4.0, 4.0)))
                 yield f"{family}{k}", frame.rgb, cam, goal
 
@@ -155,7 +155,8 @@ def test_fused_manifest_entry_and_refusals(fused_default) -> None:
     entry = m.graphs["planner"]
     assert entry.file == "planner.onnx" and len(entry.sha256) == 64
     assert [t.name for t in entry.inputs] == ["image", "intrinsics", "distortion", "pitch_deg", "height_m",
-                                             "roll_deg", "yaw_deg", "goal", "noise", "previous_path", "has_previous"]
+                                             "roll_deg", "yaw_deg", "camera_xy", "goal", "noise", "previous_path",
+                                             "has_previous"]
     assert entry.inputs[0].shape == ("height", "width", 3) and entry.inputs[0].dtype == "uint8"
     assert m.fused["composed_of"]["encoder"] == m.graphs["encoder"].sha256
     with pytest.raises(ValueError, match="noise"):

@@ -3,6 +3,7 @@ runtime's canonical view (Eq. 3 warp maps and Eq. 5), REP-103 signs, validation,
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -120,8 +121,39 @@ def test_cli_camera_file_takes_roll_and_yaw(tmp_path) -> None:
 
     path = tmp_path / "cam.json"
     path.write_text(json.dumps({"fx": 320, "fy": 320, "cx": 319.5, "cy": 239.5, "pitch_deg": 10, "height_m": 0.6,
-                                "roll_deg": 4.5, "yaw_deg": -3}))
+                                "roll_deg": 4.5, "yaw_deg": -3, "x_m": 0.25}))
     args = plan.build_parser(argparse.ArgumentParser()).parse_args(["--image", "x.png", "--camera", str(path),
                                                                     "--roll-deg", "5"])
     cam, _ = camera_from_args(args)
-    assert (cam.roll_deg, cam.yaw_deg) == (5.0, -3.0)  # the flag overrides the file
+    assert (cam.roll_deg, cam.yaw_deg, cam.x_m, cam.y_m) == (5.0, -3.0, 0.25, 0.0)  # the flag overrides the file
+
+
+def test_an_offset_camera_plans_the_origin_plan_moved_by_its_position(default_planner, example_image) -> None:
+    """Extrinsics: a camera at (x_m, y_m) in the base frame plans, under the same noise, what the same camera at
+    the origin plans for the goal and previous path moved into its ground frame, moved back."""
+    origin = Camera(381.36, 381.36, 319.5, 239.5, 12.0, 0.6, roll_deg=3.0)
+    ahead = dataclasses.replace(origin, x_m=0.35, y_m=-0.12)
+    at = np.array([0.35, -0.12])
+    noise = default_planner.sampler.draw_noise(np.random.default_rng(5), default_planner.num_candidates,
+                                               default_planner.num_waypoints)
+    goal = np.array([6.0, 1.0])
+    a = default_planner.plan(example_image, ahead, goal, noise=noise, warn=False)
+    b = default_planner.plan(example_image, origin, goal - at, noise=noise, warn=False)
+    assert a.selected == b.selected
+    np.testing.assert_allclose(a.candidates, b.candidates + at, atol=1e-9)
+    np.testing.assert_allclose(a.path, b.path + at, atol=1e-9)
+    np.testing.assert_allclose(a.reach_points, b.reach_points + at, atol=1e-9)
+    np.testing.assert_allclose(a.sor_mean, b.sor_mean + at, atol=1e-9)
+    np.testing.assert_array_equal(a.goal, goal)  # the goal it was given, in the base frame
+    np.testing.assert_allclose(a.scores, b.scores, atol=1e-12)
+    c = default_planner.plan(example_image, ahead, goal, previous_path=a.path, noise=noise, warn=False)
+    d = default_planner.plan(example_image, origin, goal - at, previous_path=b.path, noise=noise, warn=False)
+    np.testing.assert_allclose(c.s_temp, d.s_temp, atol=1e-12)  # the previous path crossed the same boundary
+    assert c.selected == d.selected
+
+
+def test_camera_position_is_validated_naming_the_field() -> None:
+    for field, value in (("x_m", 11.0), ("y_m", float("inf")), ("x_m", "ahead")):
+        with pytest.raises(InputError) as info:
+            Camera(320.0, 320.0, 319.5, 239.5, 10.0, 0.6, **{field: value})
+        assert info.value.field == field

@@ -133,8 +133,9 @@ def test_reset_pose_and_seed(nav: TestClient) -> None:
     reset(nav, 1, pitch_deg=12.0, height_m=0.8, seed=7)
     b = nav.post("/pointgoal_step", **step_request(frames(1), goals)).json()
     assert a == b  # the episode seed makes it reproducible
-    reset(nav, 1, pitch_deg=12.0, height_m=0.8, roll_deg=6.0, yaw_deg=-4.0, seed=7)
-    assert (nav.app.state.navdp.session.camera.roll_deg, nav.app.state.navdp.session.camera.yaw_deg) == (6.0, -4.0)
+    reset(nav, 1, pitch_deg=12.0, height_m=0.8, roll_deg=6.0, yaw_deg=-4.0, x_m=0.2, y_m=0.05, seed=7)
+    cam = nav.app.state.navdp.session.camera
+    assert (cam.roll_deg, cam.yaw_deg, cam.x_m, cam.y_m) == (6.0, -4.0, 0.2, 0.05)
     c = nav.post("/pointgoal_step", **step_request(frames(1), goals)).json()
     assert c != a  # the mount is used, not dropped
     reset(nav, 1)
@@ -151,6 +152,7 @@ def test_reset_pose_and_seed(nav: TestClient) -> None:
     ({"intrinsic": INTRINSIC.tolist(), "batch_size": 1, "height_m": -1}, "height_m"),
     ({"intrinsic": INTRINSIC.tolist(), "batch_size": 1, "roll_deg": 50}, "roll_deg"),
     ({"intrinsic": INTRINSIC.tolist(), "batch_size": 1, "yaw_deg": "left"}, "yaw_deg"),
+    ({"intrinsic": INTRINSIC.tolist(), "batch_size": 1, "x_m": 12}, "x_m"),
     ({"batch_size": 1}, "intrinsic"),
 ])
 def test_bad_reset(nav: TestClient, body: dict, field: str) -> None:

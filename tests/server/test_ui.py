@@ -161,7 +161,8 @@ def run_js(cameras: dict[str, dict], canonical: dict) -> dict:
           const px = pts.map((p) => g.projectGround(p, cam));
           out[name] = {{ px, back: px.map((p) => p && g.pixelToGround(p[0], p[1], cam)),
                         horizon: g.projectLevel(0, 0, 1, cam),
-                        canon: pts.map((p) => g.projectGround(p, g.canonicalCamera(canonical, cam.height_m))) }};
+                        canon: pts.map((p) => g.projectGround(
+                          p, g.canonicalCamera(canonical, cam.height_m, [cam.x_m, cam.y_m]))) }};
         }}
         console.log(JSON.stringify(out));"""
     done = subprocess.run([node, "-e", script], capture_output=True, text=True, timeout=30, check=True)
@@ -170,8 +171,8 @@ def run_js(cameras: dict[str, dict], canonical: dict) -> dict:
 
 def js_camera(camera: dict) -> dict:
     keys = ("fx", "fy", "cx", "cy", "pitch_deg", "height_m", "dist")
-    return {**{k: camera[k] for k in keys}, "roll_deg": camera.get("roll_deg", 0.0),
-            "yaw_deg": camera.get("yaw_deg", 0.0), "width": camera["image_size"][0], "height": camera["image_size"][1]}
+    return {**{k: camera[k] for k in keys}, **{k: camera.get(k, 0.0) for k in ("roll_deg", "yaw_deg", "x_m", "y_m")},
+            "width": camera["image_size"][0], "height": camera["image_size"][1]}
 
 
 def bilinear(a: np.ndarray, u: float, v: float) -> float:
@@ -183,16 +184,19 @@ def bilinear(a: np.ndarray, u: float, v: float) -> float:
 
 def test_js_projection_matches_opencv_and_the_runtime(default_planner) -> None:
     pitched_up = {**load_camera("outdoor_path"), "pitch_deg": -5.0, "height_m": 1.2}
-    mounted = {**load_camera("low_wide_distorted"), "pitch_deg": 8.0, "roll_deg": 9.0, "yaw_deg": -12.0}
+    mounted = {**load_camera("low_wide_distorted"), "pitch_deg": 8.0, "roll_deg": 9.0, "yaw_deg": -12.0, "x_m": 0.4,
+               "y_m": -0.15}
     cameras = {"pinhole": load_camera("outdoor_path"), "distorted": load_camera("low_wide_distorted"),
                "pitched_up": pitched_up, "rolled_yawed": mounted}
     canonical = default_planner.canonical
     got = run_js({k: js_camera(v) for k, v in cameras.items()}, default_planner.manifest.summary()["canonical_camera"])
     for name, c in cameras.items():
         cam = Camera(*(c[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")), dist=c["dist"],
-                     image_size=tuple(c["image_size"]), roll_deg=c.get("roll_deg", 0.0), yaw_deg=c.get("yaw_deg", 0.0))
+                     image_size=tuple(c["image_size"]), roll_deg=c.get("roll_deg", 0.0), yaw_deg=c.get("yaw_deg", 0.0),
+                     x_m=c.get("x_m", 0.0), y_m=c.get("y_m", 0.0))
         h, ground = cam.height_m, np.array(GROUND)
-        level = np.stack([-ground[:, 1], np.full(len(ground), h), ground[:, 0]], axis=-1)  # (M, 3) X right, Y down
+        rel = ground - [cam.x_m, cam.y_m]  # the camera's ground frame
+        level = np.stack([-rel[:, 1], np.full(len(rel), h), rel[:, 0]], axis=-1)  # (M, 3) X right, Y down
         rotation = rotation_level_from_camera(cam.pitch_deg, 0.0, cam.roll_deg, cam.yaw_deg)
         rvec, _ = cv2.Rodrigues(rotation.T)  # level -> source camera
         want, _ = cv2.projectPoints(level, rvec, np.zeros(3), cam.K(), cam.dist_array())
@@ -200,7 +204,7 @@ def test_js_projection_matches_opencv_and_the_runtime(default_planner) -> None:
         np.testing.assert_allclose(np.array(got[name]["back"]), ground, atol=1e-6, err_msg=name)
         if cam.roll_deg == cam.yaw_deg == 0.0:
             assert got[name]["horizon"][1] == pytest.approx(cam.cy - cam.fy * math.tan(math.radians(cam.pitch_deg)))
-        uv, _ = project_canonical(normalize_by_height(ground, h), canonical)  # Eq. 5
+        uv, _ = project_canonical(normalize_by_height(rel, h), canonical)  # Eq. 5
         np.testing.assert_allclose(np.array(got[name]["canon"]), uv, atol=1e-9, err_msg=name)
         # The runtime's Eq. 3 warp takes each canonical pixel to the source pixel geometry.js draws it at.
         map_x, map_y, valid = canonical_maps(cam, canonical)

@@ -64,12 +64,17 @@ export class FusedPlanner {
   }
 
   // image: {data: Uint8Array (H*W*3 RGB), width, height}; camera: {fx, fy, cx, cy, pitch_deg, height_m, dist,
-  // roll_deg, yaw_deg} (roll and yaw default 0; a graph fused before they were inputs refuses them);
+  // roll_deg, yaw_deg, x_m, y_m} (default 0: level, forward, at the base frame's origin; a graph fused before
+  // they were inputs refuses them); goal and previous path in the base frame, as every output;
   // goal: [x, y] metres, robot frame; noise: Float32Array (T*B*N*2); previousPath: [[x, y] x N] or null.
   mountFeeds(camera, scalar) {
-    const roll = camera.roll_deg ?? 0, yaw = camera.yaw_deg ?? 0;
-    if (this.session.inputNames.includes("roll_deg")) return { roll_deg: scalar(roll), yaw_deg: scalar(yaw) };
-    if (roll !== 0 || yaw !== 0) throw new Error("this planner.onnx was fused without roll_deg / yaw_deg inputs: fuse it again");
+    const roll = camera.roll_deg ?? 0, yaw = camera.yaw_deg ?? 0, x = camera.x_m ?? 0, y = camera.y_m ?? 0;
+    if (this.session.inputNames.includes("camera_xy")) {
+      return { roll_deg: scalar(roll), yaw_deg: scalar(yaw), camera_xy: new ort.Tensor("float32", Float32Array.of(x, y), [2]) };
+    }
+    if (roll !== 0 || yaw !== 0 || x !== 0 || y !== 0) {
+      throw new Error("this planner.onnx was fused without the camera mount inputs: fuse it again");
+    }
     return {};
   }
 
