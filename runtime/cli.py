@@ -219,6 +219,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     model = model_block(planner)
     if args.viz is not None:
         write_image(args.viz, draw_plan(plan, camera.height_m, planner.canonical, trained=planner.trained,
+                                        camera_xy=(camera.x_m, camera.y_m),
                                         unknown_q=planner.manifest.traversability["out_of_view_value"]))
     if args.json is None:
         print(json.dumps({**plan.to_dict(include_candidates=False), "model": model}))

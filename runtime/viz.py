@@ -14,6 +14,7 @@ converts to BGR for ``cv2.imwrite``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -25,7 +26,7 @@ import numpy.typing as npt
 from .canonicalize import CanonicalCamera
 from .checks import finite_float
 from .errors import InputError
-from .geometry import normalize_by_height, project_canonical
+from .geometry import normalize_by_height, project_canonical, to_camera_ground
 from .planner import Plan
 
 __all__ = ["HATCH", "SCALE", "UNKNOWN", "Inset", "draw_inset", "draw_plan", "format_header", "ground_footprint",
@@ -374,8 +375,21 @@ def _legend(canvas: np.ndarray, plan: Plan, trained: bool) -> None:
     _key(canvas, 20 + 20 * len(lines))
 
 
+def _in_camera_ground(plan: Plan, camera_xy: tuple[float, float]) -> Plan:
+    """The plan's base-frame points moved into the camera's ground frame, where the canonical view sees them."""
+    if tuple(camera_xy) == (0.0, 0.0):
+        return plan
+
+    def move(p: np.ndarray) -> np.ndarray:
+        return to_camera_ground(p, camera_xy)
+
+    return dataclasses.replace(plan, path=move(plan.path), candidates=move(plan.candidates),
+                               reach_points=move(plan.reach_points), sor_mean=move(plan.sor_mean),
+                               goal=move(plan.goal))
+
+
 def draw_plan(plan: Plan, camera_height_m: float, canonical: CanonicalCamera, trained: bool = True, *,
-              unknown_q: float) -> np.ndarray:
+              unknown_q: float, camera_xy: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """Plan over its canonical image: (SCALE H~, SCALE W~, 3) uint8 RGB.
 
     ``camera_height_m`` is the source camera height h the plan was made with (metric -> height-normalized,
@@ -383,8 +397,11 @@ def draw_plan(plan: Plan, camera_height_m: float, canonical: CanonicalCamera, tr
     model's q for waypoints out of the canonical view (manifest ``traversability.out_of_view_value``, the
     L_trav target for out-of-view waypoints, paper Sec. 3.3): segments with that q are drawn grey and
     dashed, not on the red-green risk scale. Keyword-only and required: no value is assumed for a model.
+    ``camera_xy``: the camera's position in the base frame (``Camera.x_m``, ``y_m``), the plan's points are
+    drawn from where the camera is.
     """
     unknown_q = _check_unknown_q(unknown_q)
+    plan = _in_camera_ground(plan, camera_xy)
     view = _View(camera_height_m, canonical)
     canvas = upscale(plan.canonical_image)
     unseen = ~np.asarray(plan.canonical_valid, bool)

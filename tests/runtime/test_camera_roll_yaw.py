@@ -157,3 +157,18 @@ def test_camera_position_is_validated_naming_the_field() -> None:
         with pytest.raises(InputError) as info:
             Camera(320.0, 320.0, 319.5, 239.5, 10.0, 0.6, **{field: value})
         assert info.value.field == field
+
+
+def test_the_picture_of_an_offset_camera_is_drawn_from_the_camera(default_planner, example_image) -> None:
+    from canonnav.runtime.viz import draw_plan
+
+    origin = Camera(381.36, 381.36, 319.5, 239.5, 12.0, 0.6)
+    ahead = dataclasses.replace(origin, x_m=0.5, y_m=0.2)
+    noise = default_planner.sampler.draw_noise(np.random.default_rng(2), default_planner.num_candidates,
+                                               default_planner.num_waypoints)
+    a = default_planner.plan(example_image, ahead, (6.5, 1.2), noise=noise, warn=False)
+    b = default_planner.plan(example_image, origin, (6.0, 1.0), noise=noise, warn=False)
+    unknown = default_planner.manifest.traversability["out_of_view_value"]
+    pa = draw_plan(a, 0.6, default_planner.canonical, unknown_q=unknown, camera_xy=(0.5, 0.2))
+    pb = draw_plan(b, 0.6, default_planner.canonical, unknown_q=unknown)
+    assert np.abs(pa.astype(int) - pb.astype(int)).max() <= 1  # the same picture (1-level rounding at most)
