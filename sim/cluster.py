@@ -113,14 +113,14 @@ def run_benchmark_ray(cfg, specs: list[PlannerSpec], models: dict[str, Any], res
 
     _, paths = setup(cfg, need_images=False)
     cases = bench_cases(cfg, [s.row for s in specs], paths)
-    done = _load_resume(resume, cfg) if resume is not None else {}
+    done = _load_resume(resume, cfg, specs) if resume is not None else {}
     todo = [i for i, c in enumerate(cases) if c.key() not in done]
     if done:
         log.warning("resuming: %d of %d cases already finished in %s", len(cases) - len(todo), len(cases), resume)
     by_row = {s.row: s for s in specs}
     jobs = [(cfg, by_row[cases[i].planner], models, cases[i]) for i in todo]
     t0 = time.perf_counter()
-    sink = _resume_sink(resume, cfg)
+    sink = _resume_sink(resume, cfg, specs)
     for j, rows in ray_map(_run_case, jobs, f"{cfg.family} eval (ray)", "case", progress=progress):
         case = cases[todo[j]]
         done[case.key()] = rows
@@ -130,12 +130,16 @@ def run_benchmark_ray(cfg, specs: list[PlannerSpec], models: dict[str, Any], res
             "resumed": len(cases) - len(todo)}
 
 
-def _config_key(cfg) -> str:
-    return hashlib.sha256(json.dumps(cfg.to_json(), sort_keys=True).encode()).hexdigest()[:16]
+def _resume_path(folder: Path, cfg, specs: list[PlannerSpec]) -> Path:
+    """The resume file of one benchmark: keyed by its config and by its planners (their rows, the sha256 of
+    their model files, their threads), so a changed model or setting never resumes another's cases."""
+    key = {"config": cfg.to_json(), "planners": [[s.kind, s.row, s.model_key, s.threads] for s in specs]}
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    return folder / f"cases-{cfg.family}-{digest}.jsonl"
 
 
-def _load_resume(folder: Path, cfg) -> dict[str, list[dict[str, Any]]]:
-    path = folder / f"cases-{cfg.family}-{_config_key(cfg)}.jsonl"
+def _load_resume(folder: Path, cfg, specs: list[PlannerSpec]) -> dict[str, list[dict[str, Any]]]:
+    path = _resume_path(folder, cfg, specs)
     out: dict[str, list[dict[str, Any]]] = {}
     if path.exists():
         for line in path.read_text().splitlines():
@@ -147,11 +151,11 @@ def _load_resume(folder: Path, cfg) -> dict[str, list[dict[str, Any]]]:
     return out
 
 
-def _resume_sink(folder: Path | None, cfg) -> Callable[[str, list], None]:
+def _resume_sink(folder: Path | None, cfg, specs: list[PlannerSpec]) -> Callable[[str, list], None]:
     if folder is None:
         return lambda key, rows: None
     folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"cases-{cfg.family}-{_config_key(cfg)}.jsonl"
+    path = _resume_path(folder, cfg, specs)
 
     def write(key: str, rows: list) -> None:
         with path.open("a") as f:

@@ -49,6 +49,9 @@ def test_ray_eval_survives_a_killed_worker_and_resumes(tmp_path, monkeypatch) ->
     saved.write_text("\n".join(lines[:5]) + "\n" + lines[5][: len(lines[5]) // 2])  # interrupted mid-write
     resumed = _eval(tmp_path, "resumed", "--planner", "straight", "oracle", "--ray", "--resume", str(resume))
     assert resumed["ray"]["resumed"] == 5 and resumed["results"] == serial["results"]
+    other = _eval(tmp_path, "other", "--planner", "straight", "--ray", "--resume", str(resume))
+    assert other["ray"]["resumed"] == 0  # other planners: their own file, nothing of the first run's reused
+    assert len(list(resume.glob("cases-indoor-*.jsonl"))) == 2
 
 
 def test_ray_generate_and_labels_write_the_serial_files(tmp_path) -> None:
