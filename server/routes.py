@@ -75,6 +75,17 @@ async def metrics(request: Request) -> Response:
     return Response(body, media_type=content_type)
 
 
+async def read_frame_upload(form: CameraForm, settings: Any) -> tuple[bytes, ImageHeader, list[float] | None]:
+    """The checks every frame upload gets on the event loop, cheapest first: content type, size, image header
+    (format, pixel count), then the ``dist`` JSON. Returns the bytes, their header and the distortion."""
+    check_upload_type(form.image, "image")
+    data = await read_upload(form.image, "image", settings.max_upload_bytes)
+    header = read_header(data, "image")
+    check_pixels(header, settings.max_pixels, "image")
+    dist = None if form.dist is None else parse_json_field(DIST_ADAPTER, "dist", form.dist)
+    return data, header, dist
+
+
 def camera_from_form(form: CameraForm, dist: list[float] | None, header: ImageHeader) -> Camera:
     """The request's Camera, validated against the image size from its header (422 naming the field)."""
     try:
@@ -101,11 +112,7 @@ def decode_and_plan(planner: Planner, data: bytes, header: ImageHeader, max_pixe
 async def plan(form: Annotated[PlanForm, Form(media_type="multipart/form-data")],
                service: ServiceDep, request: Request) -> dict[str, Any]:
     settings = service.settings
-    check_upload_type(form.image, "image")
-    data = await read_upload(form.image, "image", settings.max_upload_bytes)
-    header = read_header(data, "image")
-    check_pixels(header, settings.max_pixels, "image")
-    dist = None if form.dist is None else parse_json_field(DIST_ADAPTER, "dist", form.dist)
+    data, header, dist = await read_frame_upload(form, settings)
     previous = None if form.previous_path is None else np.asarray(
         parse_json_field(PATH_ADAPTER, "previous_path", form.previous_path), dtype=np.float64)
     camera = camera_from_form(form, dist, header)
@@ -155,11 +162,7 @@ async def canonicalize(form: Annotated[CameraForm, Form(media_type="multipart/fo
     K~ from the manifest). With the right camera the level horizon lies on row ``horizon_row`` (c~y) and the
     ground of a point (x, y) metres ahead on Eq. 5's pixel. Checked like ``/v1/plan`` and run in a plan slot."""
     settings = service.settings
-    check_upload_type(form.image, "image")
-    data = await read_upload(form.image, "image", settings.max_upload_bytes)
-    header = read_header(data, "image")
-    check_pixels(header, settings.max_pixels, "image")
-    dist = None if form.dist is None else parse_json_field(DIST_ADAPTER, "dist", form.dist)
+    data, header, dist = await read_frame_upload(form, settings)
     camera = camera_from_form(form, dist, header)
     p = service.planner
     out, waited_s = await service.limiter.run(decode_and_canonicalize, p, data, header, settings.max_pixels,
