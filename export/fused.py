@@ -54,6 +54,7 @@ def fused_inputs(m: Manifest) -> list[onnx.ValueInfoProto]:
             helper.make_tensor_value_info("yaw_deg", f, []),
             helper.make_tensor_value_info("camera_xy", f, [2]),
             helper.make_tensor_value_info("goal", f, [2]),
+            helper.make_tensor_value_info("fisheye", TensorProto.BOOL, []),
             helper.make_tensor_value_info("noise", f, [t, b, n, 2]),
             helper.make_tensor_value_info("previous_path", f, [n, 2]),
             helper.make_tensor_value_info("has_previous", TensorProto.BOOL, [])]
@@ -65,9 +66,9 @@ def _glue_specs(m: Manifest) -> list[GraphSpec]:
     pre = GraphSpec("pre", Preprocess(c).eval(),
                     (image, torch.tensor([40.0, 40.0, 26.0, 18.0]), torch.zeros(DIST_COEFFS), torch.tensor(10.0),
                      torch.tensor(0.5), torch.tensor(3.0), torch.tensor(-2.0), torch.tensor([0.3, -0.1]),
-                     torch.tensor([4.0, 1.0])),
+                     torch.tensor([4.0, 1.0]), torch.tensor(False)),
                     ("image", "intrinsics", "distortion", "pitch_deg", "height_m", "roll_deg", "yaw_deg", "camera_xy",
-                     "goal"),
+                     "goal", "fisheye"),
                     ("canonical", "canonical_valid", "goal_tilde", "scale", "goal_m", "canonical_image"),
                     {"image": {0: "height", 1: "width"}})
     to_tau = GraphSpec("to_waypoints", SamplerToWaypoints(m.trajectory_normalization).eval(), (torch.randn(b, n, 2),),
@@ -149,7 +150,7 @@ def build_fused(m: Manifest, path: Path) -> list[str]:
         sampler = _sampler_graph(m)
     parts = [
         ("pre/", glue["pre"], {k: k for k in ("image", "intrinsics", "distortion", "pitch_deg", "height_m", "roll_deg",
-                                              "yaw_deg", "camera_xy", "goal")}),
+                                              "yaw_deg", "camera_xy", "goal", "fisheye")}),
         ("encoder/", net["encoder"], {"image": "pre/canonical", "goal": "pre/goal_tilde"}),
         ("sor/", net["sor_head"], {"f_cond": "encoder/f_cond"}),
         ("sampler/", sampler, {"f_cond": "encoder/f_cond", "noise": "noise"}),

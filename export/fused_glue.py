@@ -12,6 +12,9 @@ OpenCV's full distortion model (k1 k2 p1 p2 k3 k4 k5 k6 s1 s2 s3 s4 tauX tauY, t
 ``cv2.initUndistortRectifyMap`` uses; shorter vectors are zero-padded, as OpenCV does) and K, then sampled as
 ``cv2.remap`` samples uint8 images with float maps
 (``_remap_linear``: bilinear at the exact position, rounded; gathers, no GridSample).
+A fisheye camera (input ``fisheye`` true) takes the first 4 distortion entries as OpenCV's fisheye k1..k4
+(``fisheye_glue.fisheye_distort``) and its lens view is the ray's angle below the fold angle
+(``fisheye_glue.fold_angle``); the pinhole branch then runs with zero distortion and is discarded.
 Validity is the runtime's: the ray is in front of the camera, inside the lens's view and lands in
 [0, W-1] x [0, H-1]. The lens view (the image border traced in undistorted coordinates,
 ``canonicalize.within_lens_view``) is the border's 4 x 64 points undistorted with OpenCV's fixed-point
@@ -33,6 +36,8 @@ from torch import nn
 from canonnav.runtime.canonicalize import BEHIND_EPS, BORDER_SAMPLES_PER_SIDE, CanonicalCamera
 from canonnav.runtime.sampler import TrajectoryNormalization
 from canonnav.runtime.selection import TIE_TOL, SelectionParams
+
+from .fisheye_glue import fisheye_distort, fold_angle
 
 __all__ = ["DIST_COEFFS", "LENS_BINS", "UNDISTORT_ITERATIONS", "Postprocess", "Preprocess", "SamplerToWaypoints",
            "distort", "undistort"]
@@ -209,7 +214,8 @@ def _level_from_camera(pitch_deg: torch.Tensor, roll_deg: torch.Tensor, yaw_deg:
 
 class Preprocess(nn.Module):
     """image (H, W, 3) uint8 RGB, intrinsics (4,) [fx, fy, cx, cy], distortion (14,), pitch_deg (), height_m (),
-    roll_deg (), yaw_deg (), camera_xy (2,) m in the base frame, goal (2,) m in the base frame -> canonical
+    roll_deg (), yaw_deg (), camera_xy (2,) m in the base frame, goal (2,) m in the base frame, fisheye () bool
+    (OpenCV's fisheye model, k1..k4 = distortion[:4]) -> canonical
     (1, H~, W~, 3) uint8, canonical_valid (H~, W~) bool, goal_tilde (1, 2), scale () = height_m, the goal in the
     camera's ground frame (2,), canonical_image (H~, W~, 3)."""
 
@@ -222,7 +228,7 @@ class Preprocess(nn.Module):
 
     def forward(self, image: torch.Tensor, intrinsics: torch.Tensor, distortion: torch.Tensor,
                 pitch_deg: torch.Tensor, height_m: torch.Tensor, roll_deg: torch.Tensor, yaw_deg: torch.Tensor,
-                camera_xy: torch.Tensor, goal: torch.Tensor):
+                camera_xy: torch.Tensor, goal: torch.Tensor, fisheye: torch.Tensor):
         height = torch.ones((), dtype=torch.float32) * image.shape[0]
         width = torch.ones((), dtype=torch.float32) * image.shape[1]
         fx, fy, cx, cy = intrinsics[0], intrinsics[1], intrinsics[2], intrinsics[3]
@@ -234,11 +240,17 @@ class Preprocess(nn.Module):
         usable = sz > BEHIND_EPS
         depth = torch.where(usable, sz, 1.0)
         xn, yn = sx / depth, sy / depth
-        xd, yd = distort(xn, yn, distortion)
+        kb = distortion[:4]
+        polynomial = torch.where(fisheye, torch.zeros_like(distortion), distortion)
+        xd, yd = distort(xn, yn, polynomial)
+        xf, yf, theta = fisheye_distort(xn, yn, kb)
+        xd, yd = torch.where(fisheye, xf, xd), torch.where(fisheye, yf, yd)
         u, v = fx * xd + cx, fy * yd + cy
         bu, bv = _border_pixels(width, height)
-        bx, by = undistort((bu - cx) / fx, (bv - cy) / fy, distortion)
-        usable = usable & _inside_lens(xn, yn, bx, by, _edge_table(bx, by))
+        bx, by = undistort((bu - cx) / fx, (bv - cy) / fy, polynomial)
+        in_lens = ((fisheye & (theta < fold_angle(kb)))  # logical ops: onnxruntime has no Where for bools
+                   | (~fisheye & _inside_lens(xn, yn, bx, by, _edge_table(bx, by))))
+        usable = usable & in_lens
         valid = usable & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)  # (P,)
         warped = torch.where(valid, _remap_linear(image, u, v, width, height), 0.0)  # (3, P)
         canonical = warped.to(torch.uint8).transpose(0, 1).reshape(1, *self.size, 3)  # (1, H~, W~, 3)

@@ -13,7 +13,12 @@ Conventions (fixed across the package):
   three away: the canonical view is level and looks along robot +x;
 - image coordinates are OpenCV's (u right, v down, pixel centres at integers), camera frame
   X right, Y down, Z forward;
-- distortion uses OpenCV's polynomial model ``(k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]])``.
+- ``camera_model`` names the lens model the distortion coefficients belong to: ``"pinhole"`` (default) is
+  OpenCV's standard model, polynomial distortion ``(k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]])``
+  or none (ROS ``plumb_bob`` / ``rational_polynomial``); ``"fisheye"`` is OpenCV's ``cv2.fisheye``
+  Kannala-Brandt model, exactly ``(k1, k2, k3, k4)`` (ROS ``equidistant``; zeros = the ideal equidistant
+  lens). A fisheye lens sees rays up to its usable half field of view (``fisheye.fold_angle``, at most 90 deg:
+  OpenCV's fisheye functions cover the front hemisphere only).
 
 Nothing is silently clamped: every bad value raises ``ValueError`` naming the field and quoting it.
 """
@@ -55,16 +60,40 @@ camera sits near the image centre, and one at the edge means intrinsics of anoth
 
 DIST_LENGTHS = (4, 5, 8, 12, 14)
 """Distortion vector lengths OpenCV accepts."""
+CAMERA_MODELS = ("pinhole", "fisheye")
+"""Lens models: OpenCV's standard (polynomial distortion) and ``cv2.fisheye`` (Kannala-Brandt, 4 coefficients)."""
+FISHEYE_COEFFS = 4
+MAX_FISHEYE_FOV_DEG = 360.0
+"""With a known image size, the equidistant field of view a fisheye focal length gives across the image, size / f
+(radians), must lie within [MIN_FOV_DEG, this]: a circular fisheye image spans more than its lens sees."""
 
 
-def _as_dist(dist: object) -> tuple[float, ...] | None:
-    """Validate an OpenCV distortion vector; returns a tuple of floats or None."""
+def _as_model(model: object) -> str:
+    if not isinstance(model, str) or model not in CAMERA_MODELS:
+        raise InputError("camera_model", f"camera_model must be one of {', '.join(CAMERA_MODELS)}, got {model!r}")
+    return model
+
+
+def check_distortion(dist: object, camera_model: str = "pinhole") -> tuple[float, ...] | None:
+    """Validate a distortion vector of the camera model (InputError naming ``dist`` or ``camera_model``);
+    returns a tuple of floats or None (the check ``Camera`` makes, for settings read before any camera)."""
+    return _as_dist(dist, _as_model(camera_model))
+
+
+def _as_dist(dist: object, model: str = "pinhole") -> tuple[float, ...] | None:
+    """Validate a distortion vector of the camera model; returns a tuple of floats or None."""
     if dist is None:
+        if model == "fisheye":
+            raise InputError("dist", "camera_model fisheye needs dist = [k1, k2, k3, k4] (cv2.fisheye; zeros for "
+                                     "the ideal equidistant lens), got None")
         return None
     try:
         values = tuple(np.asarray(dist, dtype=np.float64).ravel().tolist())
     except (TypeError, ValueError) as exc:
         raise InputError("dist", f"dist must be a sequence of numbers, got {dist!r}") from exc
+    if model == "fisheye" and len(values) != FISHEYE_COEFFS:
+        raise InputError("dist", f"camera_model fisheye takes exactly 4 coefficients [k1, k2, k3, k4] "
+                                 f"(cv2.fisheye), got {len(values)} entries: {dist!r}")
     if len(values) not in DIST_LENGTHS:
         raise InputError("dist", f"dist must have length 4, 5, 8, 12 or 14, got {len(values)} entries: {dist!r}")
     if not all(math.isfinite(v) for v in values):
@@ -86,13 +115,16 @@ def _as_image_size(image_size: object) -> tuple[int, int] | None:
     return int(width), int(height)
 
 
-def _check_fits_image(values: dict[str, float], image_size: tuple[int, int]) -> None:
+def _check_fits_image(values: dict[str, float], image_size: tuple[int, int], model: str = "pinhole") -> None:
     """The intrinsics describe an image of ``image_size``: field of view and principal point (InputError)."""
     for f, c, size, axis in (("fx", "cx", image_size[0], "width"), ("fy", "cy", image_size[1], "height")):
-        fov = math.degrees(2.0 * math.atan(size / (2.0 * values[f])))
-        if not MIN_FOV_DEG <= fov <= MAX_FOV_DEG:
+        if model == "fisheye":  # equidistant: theta = r / f
+            fov, top = math.degrees(size / values[f]), MAX_FISHEYE_FOV_DEG
+        else:
+            fov, top = math.degrees(2.0 * math.atan(size / (2.0 * values[f]))), MAX_FOV_DEG
+        if not MIN_FOV_DEG <= fov <= top:
             raise InputError(f, f"{f} {values[f]!r} gives a field of view of {fov:.4g} deg across the image "
-                                f"{axis} {size}; a pinhole camera has {MIN_FOV_DEG:g}-{MAX_FOV_DEG:g} deg")
+                                f"{axis} {size}; a {model} camera has {MIN_FOV_DEG:g}-{top:g} deg")
         centre, limit = (size - 1) / 2.0, MAX_PRINCIPAL_OFFSET * size
         if not abs(values[c] - centre) <= limit:
             raise InputError(c, f"{c} must lie within {limit:g} px of the image centre {centre:g} (image {axis} "
@@ -111,7 +143,8 @@ class Camera:
     # Extrinsics reduced to pitch (degrees, positive = tilted down) and height above ground (m).
     pitch_deg: float
     height_m: float
-    # Optional OpenCV distortion coefficients (4, 5, 8, 12 or 14 entries).
+    # Optional distortion coefficients of ``camera_model``: OpenCV's (4, 5, 8, 12 or 14 entries) for a pinhole,
+    # exactly (k1, k2, k3, k4) for a fisheye.
     dist: tuple[float, ...] | None = None
     # Optional (width, height) of the source image in pixels; filled from the first image if None.
     image_size: tuple[int, int] | None = None
@@ -121,6 +154,8 @@ class Camera:
     # Position of the camera in the robot's base frame (metres, x forward, y left); 0 = at the origin.
     x_m: float = 0.0
     y_m: float = 0.0
+    # The lens model ``dist`` belongs to: "pinhole" (OpenCV's standard) or "fisheye" (cv2.fisheye).
+    camera_model: str = "pinhole"
 
     def __post_init__(self) -> None:
         values = {name: finite_float(name, getattr(self, name)) for name in ("fx", "fy", "cx", "cy")}
@@ -149,10 +184,11 @@ class Camera:
             if abs(values[name]) > MAX_ABS_OFFSET_M:
                 raise InputError(name, f"{name} (camera position in the base frame) must satisfy |{name}| <= "
                                        f"{MAX_ABS_OFFSET_M:g} m, got {getattr(self, name)!r}")
-        dist = _as_dist(self.dist)
+        model = _as_model(self.camera_model)
+        dist = _as_dist(self.dist, model)
         image_size = _as_image_size(self.image_size)
         if image_size is not None:
-            _check_fits_image(values, image_size)
+            _check_fits_image(values, image_size, model)
         for name, value in values.items():
             object.__setattr__(self, name, value)
         object.__setattr__(self, "dist", dist)
@@ -184,7 +220,7 @@ class Camera:
     @classmethod
     def from_matrix(cls, K: object, pitch_deg: float, height_m: float, dist: object = None,
                     image_size: tuple[int, int] | None = None, roll_deg: float = 0.0, yaw_deg: float = 0.0,
-                    x_m: float = 0.0, y_m: float = 0.0) -> Camera:
+                    x_m: float = 0.0, y_m: float = 0.0, camera_model: str = "pinhole") -> Camera:
         """Camera from a (3, 3) intrinsic matrix ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]`` (pixels).
 
         A skew ``s`` other than 0 or a last row other than (0, 0, 1) is refused (field ``K``), never dropped.
@@ -199,14 +235,19 @@ class Camera:
             raise InputError("K", f"K must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew), got {k.tolist()!r}")
         return cls(fx=float(k[0, 0]), fy=float(k[1, 1]), cx=float(k[0, 2]), cy=float(k[1, 2]), pitch_deg=pitch_deg,
                    height_m=height_m, dist=dist, image_size=image_size, roll_deg=roll_deg, yaw_deg=yaw_deg, x_m=x_m,
-                   y_m=y_m)
+                   y_m=y_m, camera_model=camera_model)
 
     def K(self) -> np.ndarray:
         """Intrinsic matrix, (3, 3) float64."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]], dtype=np.float64)
 
+    @property
+    def fisheye(self) -> bool:
+        """True for OpenCV's fisheye (Kannala-Brandt) model."""
+        return self.camera_model == "fisheye"
+
     def dist_array(self) -> np.ndarray | None:
-        """Distortion coefficients as a (D,) float64 array, or None for an ideal pinhole."""
+        """Distortion coefficients as a (D,) float64 array ((4,) for a fisheye), or None for an ideal pinhole."""
         if self.dist is None:
             return None
         return np.asarray(self.dist, dtype=np.float64)

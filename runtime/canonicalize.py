@@ -8,8 +8,12 @@ exactly this warp: for each canonical pixel it forms the ray K~^{-1} (u~, v~, 1)
 (taking it from the canonical frame into the source camera frame), distorts and projects with K.
 So R must map source-camera coordinates to canonical coordinates, as here.
 
+A fisheye camera (``Camera.camera_model == "fisheye"``) takes ``cv2.fisheye.initUndistortRectifyMap`` with the
+same R and K~: the same warp through OpenCV's Kannala-Brandt model.
+
 OpenCV divides by the ray's z without checking its sign, and the polynomial distortion folds back
-outside the calibrated area, so both cases land on real source pixels; they are masked out here.
+outside the calibrated area (a fisheye's beyond its fold angle), so both cases land on real source pixels; they
+are masked out here.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ import numpy as np
 from .camera import Camera
 from .checks import check_image, finite_float, positive_int
 from .errors import InputError
+from .fisheye import fold_angle
 
 logger = logging.getLogger(__name__)
 
@@ -157,9 +162,12 @@ def within_lens_view(normalized: np.ndarray, camera: Camera) -> np.ndarray:
     """Which undistorted normalized rays (..., 2) the camera really images -> (...) bool.
 
     A pinhole sees every ray in front of it (all True). With distortion the polynomial folds far-off rays
-    back into the image, so a ray counts only inside the image border traced in undistorted coordinates.
+    back into the image, so a ray counts only inside the image border traced in undistorted coordinates. A
+    fisheye sees a ray less than its fold angle (``fisheye.fold_angle``) off the optical axis.
     Used by the canonical warp and by the training labels, so both call the same pixels seen.
     """
+    if camera.fisheye:
+        return np.arctan(np.hypot(normalized[..., 0], normalized[..., 1])) < fold_angle(camera.dist)
     if camera.dist is None:
         return np.ones(normalized.shape[:-1], dtype=bool)
     return _inside_polygon(normalized, _undistorted_border(camera))
@@ -171,9 +179,14 @@ def _cached_maps(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     r = rotation_level_from_camera(camera.pitch_deg, yaw_deg, camera.roll_deg, camera.yaw_deg)
     size = (canonical.width, canonical.height)
-    map_x, map_y = cv2.initUndistortRectifyMap(
-        camera.K(), camera.dist_array(), r, canonical.K(), size, cv2.CV_32FC1
-    )  # (H~, W~) float32 each
+    if camera.fisheye:
+        map_x, map_y = cv2.fisheye.initUndistortRectifyMap(
+            camera.K(), camera.dist_array(), r, canonical.K(), size, cv2.CV_32FC1
+        )  # (H~, W~) float32 each
+    else:
+        map_x, map_y = cv2.initUndistortRectifyMap(
+            camera.K(), camera.dist_array(), r, canonical.K(), size, cv2.CV_32FC1
+        )  # (H~, W~) float32 each
     rays_src = _canonical_rays(canonical) @ r  # R^{-1} = R^T applied to each ray, (H~, W~, 3)
     z = rays_src[..., 2]
     usable = z > BEHIND_EPS

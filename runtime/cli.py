@@ -22,7 +22,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from .bench import compare_fused, enable_profiling, format_fused, format_report, run_bench, system_info, write_profile
-from .camera import Camera
+from .camera import CAMERA_MODELS, Camera
 from .errors import CliError, InputError
 from .imagefile import read_frame
 from .manifest import load_manifest
@@ -34,8 +34,8 @@ __all__ = ["at_least", "bench", "camera_from_args", "info", "plan", "read_camera
 PROG = "canonnav"
 CAMERA_FIELDS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "pitch_deg": "--pitch-deg",
                  "height_m": "--height", "dist": "--dist", "roll_deg": "--roll-deg", "yaw_deg": "--yaw-deg",
-                 "x_m": "--camera-x", "y_m": "--camera-y"}
-OPTIONAL_CAMERA_FIELDS = ("dist", "roll_deg", "yaw_deg", "x_m", "y_m")
+                 "x_m": "--camera-x", "y_m": "--camera-y", "camera_model": "--camera-model"}
+OPTIONAL_CAMERA_FIELDS = ("dist", "roll_deg", "yaw_deg", "x_m", "y_m", "camera_model")
 BENCH_CAMERA = {"width": 640, "height": 480, "hfov_deg": 80.0, "pitch_deg": 12.0, "height_m": 0.6}
 BENCH_GOAL = (4.0, 0.0)
 
@@ -95,8 +95,8 @@ def _camera_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("camera", "intrinsics in pixels, pitch in degrees (down positive), height in m; "
                                        "flags override --camera FILE.json")
     g.add_argument("--camera", type=Path, default=None, metavar="FILE.json",
-                   help="JSON with fx, fy, cx, cy, pitch_deg, height_m and optional dist, image_size, roll_deg, "
-                        "yaw_deg, x_m, y_m, goal")
+                   help="JSON with fx, fy, cx, cy, pitch_deg, height_m and optional camera_model, dist, image_size, "
+                        "roll_deg, yaw_deg, x_m, y_m, goal")
     for name in ("fx", "fy", "cx", "cy"):
         g.add_argument(f"--{name}", type=float, default=None)
     g.add_argument("--pitch-deg", dest="pitch_deg", type=float, default=None)
@@ -109,8 +109,10 @@ def _camera_args(p: argparse.ArgumentParser) -> None:
                    help="camera position ahead of the base frame's origin, m (default 0)")
     g.add_argument("--camera-y", dest="y_m", type=float, default=None,
                    help="camera position left of the base frame's origin, m (default 0)")
+    g.add_argument("--camera-model", dest="camera_model", default=None, choices=CAMERA_MODELS,
+                   help="lens model of --dist: pinhole (OpenCV's standard, default) or fisheye (cv2.fisheye)")
     g.add_argument("--dist", type=float, nargs="+", default=None, metavar="K",
-                   help="OpenCV distortion k1 k2 p1 p2 [k3 ...]")
+                   help="distortion: OpenCV's k1 k2 p1 p2 [k3 ...], or k1 k2 k3 k4 with --camera-model fisheye")
     g.add_argument("--goal", type=float, nargs=2, default=None, metavar=("X", "Y"),
                    help="goal in the robot frame, m (x forward, y left)")
 
@@ -187,7 +189,8 @@ def camera_from_args(args: argparse.Namespace) -> tuple[Camera, tuple[float, flo
         camera = Camera(*(data[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")),
                         dist=data.get("dist"), image_size=tuple(size) if size is not None else None,
                         roll_deg=data.get("roll_deg", 0.0), yaw_deg=data.get("yaw_deg", 0.0),
-                        x_m=data.get("x_m", 0.0), y_m=data.get("y_m", 0.0))
+                        x_m=data.get("x_m", 0.0), y_m=data.get("y_m", 0.0),
+                        camera_model=data.get("camera_model", "pinhole"))
     except InputError as exc:
         raise CliError(f"{exc} (from {source[exc.field]})" if exc.field in source else str(exc)) from exc
     if args.goal is not None:

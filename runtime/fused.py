@@ -24,17 +24,21 @@ __all__ = ["FusedPlanner", "fused_feeds"]
 
 
 def fused_feeds(image_rgb: np.ndarray, camera: Camera, goal_xy: Any, noise: np.ndarray, previous_path: Any,
-                num_coefficients: int, mount: bool = True) -> dict[str, np.ndarray]:
+                num_coefficients: int, mount: bool = True, lens: bool = True) -> dict[str, np.ndarray]:
     """The fused graph's inputs for one plan: image (H, W, 3) uint8, intrinsics (4,), distortion
     (num_coefficients,) zero-padded, pitch_deg (), height_m (), roll_deg (), yaw_deg () and camera_xy (2,)
     (``mount``; a graph fused before they were inputs takes none, and a camera with any is refused), goal (2,),
-    noise (T, B, N, 2), previous_path (N, 2) and has_previous ()."""
+    fisheye () bool (``lens``; an older graph takes none and refuses a fisheye camera), noise (T, B, N, 2),
+    previous_path (N, 2) and has_previous ()."""
     image_rgb = check_image(image_rgb)
     camera = camera.with_image_size(image_rgb.shape[1], image_rgb.shape[0])  # the runtime's calibration check
     for name in ("roll_deg", "yaw_deg", "x_m", "y_m") if not mount else ():  # an older graph: refused, not dropped
         if getattr(camera, name) != 0.0:
             raise InputError(name, f"this planner.onnx was fused without the camera mount inputs, got {name} = "
                                    f"{getattr(camera, name)!r}: fuse it again (canonnav fuse) or plan with Planner")
+    if camera.fisheye and not lens:
+        raise InputError("camera_model", "this planner.onnx was fused without the fisheye input, got camera_model "
+                                         "'fisheye': fuse it again (canonnav fuse) or plan with Planner")
     dist = np.zeros(num_coefficients, np.float32)
     if camera.dist is not None:
         dist[: len(camera.dist)] = camera.dist
@@ -49,6 +53,8 @@ def fused_feeds(image_rgb: np.ndarray, camera: Camera, goal_xy: Any, noise: np.n
     if mount:
         feeds.update(roll_deg=np.array(camera.roll_deg, np.float32), yaw_deg=np.array(camera.yaw_deg, np.float32),
                      camera_xy=np.array([camera.x_m, camera.y_m], np.float32))
+    if lens:
+        feeds["fisheye"] = np.array(camera.fisheye)
     return feeds
 
 
@@ -69,7 +75,8 @@ class FusedPlanner:
                                                           spinning=True)
         check_session_io({"planner": self.session}, manifest)
         self._outputs = [o.name for o in self.session.get_outputs()]
-        self._mount = "camera_xy" in {i.name for i in self.session.get_inputs()}
+        inputs = {i.name for i in self.session.get_inputs()}
+        self._mount, self._lens = "camera_xy" in inputs, "fisheye" in inputs
 
     @classmethod
     def load(cls, model_dir: str | Path, providers: list[str] | None = None, threads: int | None = None
@@ -86,7 +93,8 @@ class FusedPlanner:
             noise = self.sampler.draw_noise(np.random.default_rng(seed), self.num_candidates, self.num_waypoints)
         noise = finite_array("noise", noise, shape).astype(np.float32)
         t0 = time.perf_counter()
-        feeds = fused_feeds(image_rgb, camera, goal_xy, noise, previous_path, self.num_coefficients, self._mount)
+        feeds = fused_feeds(image_rgb, camera, goal_xy, noise, previous_path, self.num_coefficients, self._mount,
+                             self._lens)
         out = dict(zip(self._outputs, self.session.run(None, feeds), strict=True))
         total = (time.perf_counter() - t0) * 1e3
         f64 = {k: np.asarray(out[k], np.float64) for k in ("path", "candidates", "reach_points", "reach_length",

@@ -53,6 +53,8 @@ PROG = "python -m canonnav.server.loadtest"
 EXTRA_HINT = f"{PROG} needs the server extra (missing: httpx): pip install '.[server]' from a clone of canonnav-edge"
 EXAMPLE = Path("examples") / "outdoor_path.png"
 CAMERA_KEYS = ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")
+MOUNT_KEYS = ("roll_deg", "yaw_deg", "x_m", "y_m", "camera_model")
+"""Optional camera JSON keys sent as form fields when present (the Camera defaults otherwise)."""
 MIME = {b"\x89PNG": ("scene.png", "image/png"), b"\xff\xd8": ("scene.jpg", "image/jpeg")}
 
 
@@ -105,12 +107,14 @@ def load_scene(image: Path | None, camera: Path | None, goal: list[float] | None
     if missing or goal is None:
         raise CliError(f"--camera {camera_path}: missing {' '.join(missing + ([] if goal else ['goal']))}")
     try:
+        mount = {k: c[k] for k in MOUNT_KEYS if c.get(k) is not None}
         cam = Camera(*(float(c[k]) for k in CAMERA_KEYS), dist=c.get("dist"),
-                     image_size=(rgb.shape[1], rgb.shape[0]))
+                     image_size=(rgb.shape[1], rgb.shape[0]), **mount)
         gx, gy = (float(v) for v in goal)
     except (TypeError, ValueError) as exc:
         raise CliError(f"--camera {camera_path}: {exc}") from None
-    form = {k: str(c[k]) for k in CAMERA_KEYS} | {"goal_x": str(gx), "goal_y": str(gy), "seed": "0"}
+    form = {k: str(c[k]) for k in CAMERA_KEYS} | {k: str(v) for k, v in mount.items()} | {
+        "goal_x": str(gx), "goal_y": str(gy), "seed": "0"}
     if c.get("dist") is not None:
         form["dist"] = json.dumps(c["dist"])
     return Scene(path, camera_path, data, part, cam, (gx, gy), form)

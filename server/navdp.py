@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Depends, Form, Request, UploadFile
@@ -42,7 +42,7 @@ from canonnav.runtime.camera import (
 
 from .errors import ERROR_RESPONSES, ApiError, ErrorResponse, MediaTypeRoute
 from .imaging import ImageHeader, check_pixels, check_upload_type, decode_image, read_header, read_upload
-from .schemas import MAX_GOAL_M, MAX_SEED, StrictFinite, json_float, json_int, parse_json_field
+from .schemas import MAX_DIST_COEFF, MAX_GOAL_M, MAX_SEED, StrictFinite, json_float, json_int, parse_json_field
 from .service import Service, client_gone, get_service, input_error, plan_or_422
 
 __all__ = ["RESET_FIELDS", "STEP_FIELDS", "NavdpSession", "NavdpState", "get_navdp", "router", "with_yaw"]
@@ -54,7 +54,7 @@ YAW_EPS_M = 1e-6  # steps shorter than this keep the previous yaw
 NAVDP_RESPONSES = {**ERROR_RESPONSES, 409: {"model": ErrorResponse, "description": "no /navigator_reset yet"}}
 RESET_FIELDS = {"K": "intrinsic", **{name: "intrinsic" for name in ("fx", "fy", "cx", "cy")},
                 "pitch_deg": "pitch_deg", "height_m": "height_m", "roll_deg": "roll_deg", "yaw_deg": "yaw_deg",
-                "x_m": "x_m", "y_m": "y_m"}
+                "x_m": "x_m", "y_m": "y_m", "dist": "dist", "camera_model": "camera_model"}
 """``InputError.field`` of ``Camera.from_matrix`` -> the ``/navigator_reset`` field at fault."""
 STEP_FIELDS = {"image": "image", "image_size": "image", "goal_xy": "goal_data"}
 """``InputError.field`` of ``Planner.plan`` -> the ``/pointgoal_step`` field at fault (anything else: unplannable)."""
@@ -73,6 +73,8 @@ Height = json_float(ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M)
 Seed = json_int(ge=0, le=MAX_SEED)
 Bounded = Annotated[StrictFinite, Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M)]
 Batch = Annotated[list[Bounded], Field(max_length=MAX_BATCH)]
+Coefficients = Annotated[list[Annotated[StrictFinite, Field(ge=-MAX_DIST_COEFF, le=MAX_DIST_COEFF)]],
+                         Field(min_length=1, max_length=14)]
 
 
 class NavdpReset(BaseModel):
@@ -99,6 +101,11 @@ class NavdpReset(BaseModel):
                                                  "frame")
     y_m: Offset | None = Field(None, description="camera position left of the base frame's origin, m (default "
                                                  "CANONNAV_NAVDP_CAMERA_Y_M)")
+    camera_model: Literal["pinhole", "fisheye"] | None = Field(
+        None, description="lens model of dist: pinhole or fisheye (cv2.fisheye) (default CANONNAV_NAVDP_CAMERA_MODEL)")
+    dist: Coefficients | None = Field(None, description="distortion coefficients of camera_model: OpenCV's (4, 5, 8, "
+                                                        "12 or 14) or a fisheye's [k1, k2, k3, k4] (default "
+                                                        "CANONNAV_NAVDP_DIST, JSON; unset: none)")
     seed: Seed | None = Field(None, description="seeds the sampler noise of the episode")
 
 
@@ -199,12 +206,13 @@ def with_yaw(paths: np.ndarray) -> np.ndarray:
 
 
 def camera_from_intrinsic(body: NavdpReset, pitch_deg: float, height_m: float, roll_deg: float = 0.0,
-                          yaw_deg: float = 0.0, position: tuple[float, float] = (0.0, 0.0)) -> Camera:
-    """The pinhole camera of one frame (``Camera.from_matrix``); 422 naming ``intrinsic`` for a matrix with
-    skew or a last row other than (0, 0, 1), or intrinsics the runtime rejects."""
+                          yaw_deg: float = 0.0, position: tuple[float, float] = (0.0, 0.0),
+                          camera_model: str = "pinhole", dist: list[float] | None = None) -> Camera:
+    """The camera of one frame (``Camera.from_matrix``); 422 naming ``intrinsic`` for a matrix with
+    skew or a last row other than (0, 0, 1), or the field of any other value the runtime rejects."""
     try:
         return Camera.from_matrix(body.intrinsic, pitch_deg, height_m, roll_deg=roll_deg, yaw_deg=yaw_deg,
-                                  x_m=position[0], y_m=position[1])
+                                  x_m=position[0], y_m=position[1], camera_model=camera_model, dist=dist)
     except ValueError as exc:  # InputError names the argument; anything else is unplannable
         raise input_error(exc, RESET_FIELDS) from None
 
@@ -225,7 +233,9 @@ async def navigator_reset(body: NavdpReset, service: ServiceDep, state: NavdpDep
                "the plan slots + queue, CANONNAV_MAX_CONCURRENCY + CANONNAV_MAX_QUEUE")
         raise ApiError(422, "invalid_field", f"batch_size {body.batch_size}: a step plans every frame, and this "
                        f"service takes at most {limit} per step ({why})", "batch_size")
-    camera = camera_from_intrinsic(body, pitch, height, roll, yaw, position)
+    model = s.navdp_camera_model if body.camera_model is None else body.camera_model
+    dist = s.navdp_dist if body.dist is None else body.dist
+    camera = camera_from_intrinsic(body, pitch, height, roll, yaw, position, model, dist)
     rng = None if body.seed is None else np.random.default_rng(body.seed)
     state.session = NavdpSession(camera, body.batch_size, body.stop_threshold, rng)
     return NavdpAlgo()

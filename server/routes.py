@@ -41,7 +41,7 @@ ServiceDep = Annotated[Service, Depends(get_service)]
 NOT_READY = {401: ERROR_RESPONSES[401], 503: {"model": ErrorResponse, "description": "the model is not loaded yet"}}
 PLAN_FIELDS = {"image": "image", "image_size": "image", "goal_xy": "goal_x", "previous_path": "previous_path",
                **{name: name for name in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m", "dist", "roll_deg",
-                                          "yaw_deg", "x_m", "y_m")}}
+                                          "yaw_deg", "x_m", "y_m", "camera_model")}}
 """``InputError.field`` of the runtime -> the ``/v1/plan`` form field at fault (anything else: unplannable)."""
 
 
@@ -91,7 +91,7 @@ def camera_from_form(form: CameraForm, dist: list[float] | None, header: ImageHe
     try:
         return Camera(form.fx, form.fy, form.cx, form.cy, form.pitch_deg, form.height_m, dist=dist,
                       roll_deg=form.roll_deg, yaw_deg=form.yaw_deg, x_m=form.x_m, y_m=form.y_m,
-                      image_size=(header.width, header.height))
+                      camera_model=form.camera_model, image_size=(header.width, header.height))
     except ValueError as exc:
         raise input_error(exc, PLAN_FIELDS) from None
 

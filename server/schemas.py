@@ -6,7 +6,7 @@ Units: pixels for intrinsics, degrees (positive = tilted down) for pitch, metres
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from fastapi import UploadFile
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, TypeAdapter, ValidationError
@@ -107,8 +107,12 @@ class CameraForm(BaseModel):
                                     "stay in the base frame)")
     y_m: Finite = Field(0.0, ge=-MAX_ABS_OFFSET_M, le=MAX_ABS_OFFSET_M,
                         description="camera position left of the robot base frame's origin, m")
+    camera_model: Literal["pinhole", "fisheye"] = Field(
+        "pinhole", description="lens model of dist: pinhole (OpenCV's standard model) or fisheye (cv2.fisheye, "
+                               "Kannala-Brandt)")
     dist: str | SkipJsonSchema[None] = Field(None, max_length=1024,
-                             description="JSON list of OpenCV distortion coefficients (4, 5, 8, 12 or 14)")
+                             description="JSON list of distortion coefficients: OpenCV's (4, 5, 8, 12 or 14) for "
+                                         "a pinhole, exactly [k1, k2, k3, k4] for a fisheye")
 
 
 class PlanForm(CameraForm):

@@ -9,7 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, SecretStr, field_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from canonnav.runtime.camera import (
@@ -19,6 +19,7 @@ from canonnav.runtime.camera import (
     MAX_ABS_YAW_DEG,
     MAX_HEIGHT_M,
     MIN_HEIGHT_M,
+    check_distortion,
 )
 
 __all__ = ["LOOPBACK_HOSTS", "Settings"]
@@ -92,6 +93,10 @@ class Settings(BaseSettings):
                                     description="NavDP camera position ahead of the base frame's origin, m")
     navdp_camera_y_m: float = Field(0.0, ge=-MAX_ABS_OFFSET_M, le=MAX_ABS_OFFSET_M,
                                     description="NavDP camera position left of the base frame's origin, m")
+    navdp_camera_model: Literal["pinhole", "fisheye"] = Field("pinhole", description="NavDP camera lens model "
+                                                              "(pinhole: OpenCV's standard; fisheye: cv2.fisheye)")
+    navdp_dist: list[float] | None = Field(None, max_length=14, description="NavDP camera distortion coefficients "
+                                           "of navdp_camera_model, a JSON list (unset: none)")
     navdp_max_batch: int = Field(8, ge=1, le=64, description="NavDP frames per step (batch_size); each frame "
                                  "costs one plan slot in admission")
 
@@ -106,6 +111,14 @@ class Settings(BaseSettings):
                 raise ValueError("contains whitespace, which an Authorization header cannot carry: nobody could "
                                  "authenticate")
         return value
+
+    @model_validator(mode="after")
+    def _navdp_lens_is_consistent(self) -> Settings:
+        try:
+            check_distortion(self.navdp_dist, self.navdp_camera_model)
+        except ValueError as exc:
+            raise ValueError(f"navdp_dist / navdp_camera_model: {exc}") from None
+        return self
 
     @field_validator("trusted_hosts")
     @classmethod

@@ -23,7 +23,7 @@ import numpy as np
 from canonnav.runtime import Camera
 
 __all__ = ["CameraConfig", "PIXEL_PITCH_M", "camera_axes", "camera_extrinsics", "mujoco_quat",
-           "mujoco_intrinsics", "project_points", "parse_cameras"]
+           "mujoco_quat_from_axes", "mujoco_intrinsics", "project_points", "parse_cameras"]
 
 PIXEL_PITCH_M = 1e-5
 """Size of one pixel on MuJoCo's virtual sensor (any value works; intrinsics are stored in metres)."""
@@ -31,18 +31,32 @@ PIXEL_PITCH_M = 1e-5
 
 @dataclass(frozen=True)
 class CameraConfig:
-    """A camera mounting as the benchmark and the generator name it: hFoV, pitch (down +), height, and the
-    mount's roll and yaw (REP-103, default 0: level and forward)."""
+    """A camera mounting as the benchmark and the generator name it: hFoV, pitch (down +), height, the
+    mount's roll and yaw (REP-103, default 0: level and forward), and the lens: a pinhole (default) or a
+    fisheye (``camera_model="fisheye"``, OpenCV's model with ``dist`` = k1..k4, default the ideal
+    equidistant lens), whose hFoV is the equidistant angle across the image width (f = width / hfov)."""
 
     hfov_deg: float
     pitch_deg: float
     height_m: float
     roll_deg: float = 0.0
     yaw_deg: float = 0.0
+    camera_model: str = "pinhole"
+    dist: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.hfov_deg < 180.0:
-            raise ValueError(f"hfov_deg must be in (0, 180), got {self.hfov_deg!r}")
+        if self.camera_model not in ("pinhole", "fisheye"):
+            raise ValueError(f"camera_model must be pinhole or fisheye, got {self.camera_model!r}")
+        if self.camera_model == "pinhole" and self.dist is not None:
+            raise ValueError(f"the simulator renders ideal pinholes only, got dist={self.dist!r}")
+        if self.camera_model == "fisheye":
+            dist = (0.0, 0.0, 0.0, 0.0) if self.dist is None else tuple(float(k) for k in self.dist)
+            if len(dist) != 4 or not all(math.isfinite(k) for k in dist):
+                raise ValueError(f"a fisheye's dist must be 4 finite numbers k1..k4, got {self.dist!r}")
+            object.__setattr__(self, "dist", dist)
+        top = 360.0 if self.camera_model == "fisheye" else 180.0
+        if not 0.0 < self.hfov_deg < top:
+            raise ValueError(f"hfov_deg must be in (0, {top:g}) for a {self.camera_model}, got {self.hfov_deg!r}")
         if not abs(self.pitch_deg) < 80.0:
             raise ValueError(f"pitch_deg must satisfy |pitch_deg| < 80, got {self.pitch_deg!r}")
         if not self.height_m > 0.0:
@@ -51,41 +65,61 @@ class CameraConfig:
             raise ValueError(f"roll_deg and yaw_deg must be finite, got {self.roll_deg!r}, {self.yaw_deg!r}")
 
     def camera(self, width: int, height: int) -> Camera:
-        """The runtime pinhole camera for an image of ``width`` x ``height`` pixels (the runtime checks the
-        roll and yaw bounds)."""
+        """The runtime camera for an image of ``width`` x ``height`` pixels (the runtime checks the roll and yaw
+        bounds)."""
+        if self.fisheye:
+            f = width / math.radians(self.hfov_deg)
+            return Camera(f, f, (width - 1) / 2.0, (height - 1) / 2.0, self.pitch_deg, self.height_m,
+                          dist=self.dist, image_size=(width, height), roll_deg=self.roll_deg, yaw_deg=self.yaw_deg,
+                          camera_model="fisheye")
         cam = Camera.from_hfov(width, height, self.hfov_deg, self.pitch_deg, self.height_m)
         return dataclasses.replace(cam, roll_deg=self.roll_deg, yaw_deg=self.yaw_deg) if self.mounted else cam
+
+    @property
+    def fisheye(self) -> bool:
+        return self.camera_model == "fisheye"
 
     @property
     def mounted(self) -> bool:
         """Rolled or yawed (a level forward camera keeps the older JSON and label)."""
         return self.roll_deg != 0.0 or self.yaw_deg != 0.0
 
-    def to_json(self) -> dict[str, float]:
-        out = {"hfov_deg": self.hfov_deg, "pitch_deg": self.pitch_deg, "height_m": self.height_m}
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"hfov_deg": self.hfov_deg, "pitch_deg": self.pitch_deg, "height_m": self.height_m}
         if self.mounted:
             out.update(roll_deg=self.roll_deg, yaw_deg=self.yaw_deg)
+        if self.fisheye:
+            out.update(camera_model="fisheye", dist=list(self.dist or ()))
         return out
 
     @property
     def label(self) -> str:
         level = f"hfov{self.hfov_deg:g}_pitch{self.pitch_deg:g}_h{self.height_m:g}"
-        return f"{level}_roll{self.roll_deg:g}_yaw{self.yaw_deg:g}" if self.mounted else level
+        label = f"{level}_roll{self.roll_deg:g}_yaw{self.yaw_deg:g}" if self.mounted else level
+        if self.fisheye:
+            k = self.dist or ()
+            label += "_fisheye" + ("" if not any(k) else "_k" + "_".join(f"{v:g}" for v in k))
+        return label
 
 
 def parse_cameras(items: Any) -> list[CameraConfig]:
-    """A JSON list of ``{hfov_deg, pitch_deg, height_m[, roll_deg, yaw_deg]}`` -> configs; ValueError names a
-    bad entry."""
+    """A JSON list of ``{hfov_deg, pitch_deg, height_m[, roll_deg, yaw_deg, camera_model, dist]}`` -> configs;
+    ValueError names a bad entry."""
     if not isinstance(items, list) or not items:
         raise ValueError(f"cameras must be a non-empty JSON list of {{hfov_deg, pitch_deg, height_m}}, got {items!r}")
     out = []
     for i, item in enumerate(items):
-        required, optional = {"hfov_deg", "pitch_deg", "height_m"}, {"roll_deg", "yaw_deg"}
+        required, optional = {"hfov_deg", "pitch_deg", "height_m"}, {"roll_deg", "yaw_deg", "camera_model", "dist"}
         if not isinstance(item, dict) or not required <= set(item) <= required | optional:
             raise ValueError(f"cameras[{i}] must have hfov_deg, pitch_deg, height_m and optionally roll_deg, "
-                             f"yaw_deg, got {item!r}")
+                             f"yaw_deg, camera_model, dist, got {item!r}")
         try:
-            out.append(CameraConfig(**{k: float(v) for k, v in item.items()}))
+            fields = {k: float(v) for k, v in item.items() if k not in ("camera_model", "dist")}
+            if "camera_model" in item:
+                fields["camera_model"] = item["camera_model"]
+            if item.get("dist") is not None:
+                fields["dist"] = tuple(float(k) for k in item["dist"])
+            out.append(CameraConfig(**fields))
         except (TypeError, ValueError) as exc:
             raise ValueError(f"cameras[{i}]: {exc}") from None
     return out
@@ -116,9 +150,13 @@ def camera_extrinsics(pose: tuple[float, float, float], camera: Camera) -> tuple
 
 def mujoco_quat(yaw: float, pitch_deg: float, roll_deg: float = 0.0, mount_yaw_deg: float = 0.0) -> np.ndarray:
     """Quaternion (w, x, y, z) of a MuJoCo camera frame whose axes are (X, -Y, -Z) of the OpenCV camera."""
+    return mujoco_quat_from_axes(camera_axes(yaw, pitch_deg, roll_deg, mount_yaw_deg))
+
+
+def mujoco_quat_from_axes(axes: np.ndarray) -> np.ndarray:
+    """Quaternion (w, x, y, z) of a MuJoCo camera whose OpenCV axes in the world are the rows of ``axes`` (3, 3)."""
     import mujoco  # here, so camera configs (benchmark reports, generator settings) need no MuJoCo
 
-    axes = camera_axes(yaw, pitch_deg, roll_deg, mount_yaw_deg)
     mat = np.stack([axes[0], -axes[1], -axes[2]], axis=1)  # columns: MuJoCo camera x, y, z in the world
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, mat.ravel())
@@ -149,7 +187,10 @@ def project_points(points_xyz: np.ndarray, pose: tuple[float, float, float], cam
     pts = np.asarray(points_xyz, np.float64).reshape(-1, 3)
     rot, t = camera_extrinsics(pose, camera)
     rvec, _ = cv2.Rodrigues(rot)
-    pix, _ = cv2.projectPoints(pts, rvec, t, camera.K(), camera.dist_array())
+    if camera.fisheye:
+        pix, _ = cv2.fisheye.projectPoints(pts.reshape(-1, 1, 3), rvec, t, camera.K(), camera.dist_array())
+    else:
+        pix, _ = cv2.projectPoints(pts, rvec, t, camera.K(), camera.dist_array())
     pix = pix.reshape(-1, 2)
     pix[(pts @ rot.T + t)[:, 2] <= 1e-6] = np.nan
     return pix

@@ -98,6 +98,10 @@ class GenerateConfig:
         if mounted:  # dataset format v1 keeps K, pitch and height per sample: a roll would be lost
             raise ValueError(f"rigs {mounted}: the dataset format stores no camera roll or yaw yet; generate "
                              "demonstrations with level, forward rigs (the runtime rotates a mount away)")
+        fisheyes = [r.label for r in self.rigs if r.fisheye]
+        if fisheyes:  # the same: v1 samples are pinholes (K, no distortion model)
+            raise ValueError(f"rigs {fisheyes}: the dataset format stores no lens model yet; generate "
+                             "demonstrations with pinhole rigs (the runtime warps a fisheye into the canonical view)")
         for name in ("worlds", "cameras_per_world", "samples_per_camera", "goals_per_world"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")

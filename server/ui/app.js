@@ -116,6 +116,7 @@
     form.append("image", state.imageBlob, state.imageName);
     for (const key of CAMERA) form.append(key, String(cam[key]));
     if (cam.dist) form.append("dist", JSON.stringify(cam.dist));
+    form.append("camera_model", cam.camera_model);
     return form;
   }
 
@@ -247,7 +248,7 @@
       redraw();
       schedule();
     });
-    for (const key of CAMERA.concat(["dist", "goal_x", "goal_y", "seed"])) {
+    for (const key of CAMERA.concat(["camera_model", "dist", "goal_x", "goal_y", "seed"])) {
       $(key).addEventListener("input", () => { syncRanges(); redraw(); schedule(); });
     }
     for (const key of ["pitch_deg", "height_m"]) {

@@ -1,6 +1,6 @@
 /* The camera fields of the page and the camera JSON: the format of `canonnav plan --camera FILE.json`
  * (runtime/cli.py camera_from_args: fx, fy, cx, cy, pitch_deg, height_m, optional roll_deg, yaw_deg, x_m, y_m,
- * dist, image_size, goal)
+ * camera_model, dist, image_size, goal)
  * plus `intrinsic`, the 3x3 matrix the NavDP reset takes with pitch_deg and height_m (NavDP has no
  * distortion). Browser: window.CanonCamera. */
 (function (root) {
@@ -25,6 +25,10 @@
     if (cam.dist !== null && !(Array.isArray(cam.dist) && cam.dist.every(Number.isFinite))) {
       return { error: "dist: a JSON list of numbers", field: "dist" };
     }
+    cam.camera_model = $("camera_model").value;
+    if (cam.camera_model === "fisheye" && (cam.dist === null || cam.dist.length !== 4)) {
+      return { error: "dist: a fisheye takes exactly 4 coefficients [k1, k2, k3, k4]", field: "dist" };
+    }
     if (size) Object.assign(cam, { width: size[0], height: size[1] });
     return { cam };
   }
@@ -37,6 +41,7 @@
       if (value !== undefined && value !== null) $(key).value = value;
     }
     $("dist").value = data.dist ? JSON.stringify(data.dist) : "";
+    $("camera_model").value = data.camera_model === "fisheye" ? "fisheye" : "pinhole";
     if (Array.isArray(data.goal)) [$("goal_x").value, $("goal_y").value] = data.goal;
     const want = data.image_size;
     if (want && size && (want[0] !== size[0] || want[1] !== size[1])) {
@@ -52,7 +57,7 @@
     if (error) throw new Error(error);
     const out = {};
     for (const key of FIELDS) out[key] = cam[key];
-    Object.assign(out, { dist: cam.dist, image_size: size || null, goal,
+    Object.assign(out, { camera_model: cam.camera_model, dist: cam.dist, image_size: size || null, goal,
                          intrinsic: [[cam.fx, 0, cam.cx], [0, cam.fy, cam.cy], [0, 0, 1]] });
     return out;
   }

@@ -8,10 +8,12 @@
  * canonicalize.rotation_level_from_camera), so source = R^T level.
  * Pixels: OpenCV's (u right, v down, pixel centres at integers), with OpenCV's polynomial distortion
  * (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4]]]; the tilted-sensor terms tx, ty of a 14-vector are ignored).
+ * A camera with camera_model "fisheye" uses OpenCV's cv2.fisheye model instead (dist = k1..k4, Kannala-Brandt;
+ * runtime/fisheye.py): seen while less than the lens's fold angle off its axis.
  * The canonical view is the same projection with pitch 0, no distortion and the model's K~ (Eq. 5).
  *
  * A camera here: {fx, fy, cx, cy, pitch_deg, height_m, roll_deg, yaw_deg, x_m, y_m (0 when absent), dist (array
- * or null), width, height}; (x_m, y_m) is its position in the robot's base frame, where every ground point here
+ * or null), camera_model ("pinhole" when absent), width, height}; (x_m, y_m) is its position in the robot's base frame, where every ground point here
  * lives (runtime geometry.to_camera_ground: the camera's ground frame is the base frame moved under it).
  * Browser: window.CanonGeometry; node: require("./geometry.js").
  */
@@ -52,6 +54,51 @@
     }
     return [x, y];
   }
+
+  /* OpenCV's fisheye model (cv2.fisheye): theta_d = theta (1 + k1 theta^2 + k2 theta^4 + k3 theta^6 + k4 theta^8). */
+  const FOLD_GRID = 1024, FOLD_BISECTIONS = 40; // runtime/fisheye.py
+  const thetaD = (t, k) => { const t2 = t * t; return t * (1 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3])))); };
+  const slope = (t, k) => { const t2 = t * t; return 1 + t2 * (3 * k[0] + t2 * (5 * k[1] + t2 * (7 * k[2] + t2 * 9 * k[3]))); };
+
+  /* The lens's usable half field of view, radians (runtime fisheye.fold_angle, the same grid and bisections). */
+  function foldAngle(k) {
+    const step = Math.PI / 2 / FOLD_GRID;
+    for (let i = 1; i <= FOLD_GRID; i++) {
+      if (slope(i * step, k) > 0) continue;
+      let lo = (i - 1) * step, hi = i * step;
+      for (let j = 0; j < FOLD_BISECTIONS; j++) {
+        const mid = 0.5 * (lo + hi);
+        if (slope(mid, k) > 0) lo = mid; else hi = mid;
+      }
+      return lo;
+    }
+    return Math.PI / 2;
+  }
+
+  function fisheyeDistort(x, y, k) {
+    const r = Math.hypot(x, y);
+    if (r === 0) return [x, y];
+    const s = thetaD(Math.atan(r), k) / r;
+    return [x * s, y * s];
+  }
+
+  /* Distorted normalized -> undistorted: Newton on theta_d(theta) = |(xd, yd)|, as cv2.fisheye.undistortPoints. */
+  function fisheyeUndistort(xd, yd, k) {
+    const rd = Math.hypot(xd, yd);
+    if (rd === 0) return [xd, yd];
+    let t = rd;
+    for (let i = 0; i < 20; i++) {
+      const step = (thetaD(t, k) - rd) / slope(t, k);
+      t -= step;
+      if (Math.abs(step) < 1e-14) break;
+    }
+    const s = Math.tan(t) / rd;
+    return [xd * s, yd * s];
+  }
+
+  const isFisheye = (cam) => cam.camera_model === "fisheye";
+  const lensDistort = (x, y, cam) => (isFisheye(cam) ? fisheyeDistort(x, y, cam.dist) : distort(x, y, cam.dist));
+  const lensUndistort = (x, y, cam) => (isFisheye(cam) ? fisheyeUndistort(x, y, cam.dist) : undistort(x, y, cam.dist));
 
   const mul = (a, b) => a.map((row) => [0, 1, 2].map((j) => row[0] * b[0][j] + row[1] * b[1][j] + row[2] * b[2][j]));
 
@@ -94,6 +141,7 @@
 
   /* A ray seen by the camera (within the lens view, runtime canonicalize.within_lens_view). */
   function inLensView(xn, yn, cam) {
+    if (isFisheye(cam)) return Math.atan(Math.hypot(xn, yn)) < foldAngle(cam.dist);
     if (!cam.dist || cam.dist.length === 0 || !cam.width) return true;
     return insidePolygon(xn, yn, lensBorder(cam));
   }
@@ -108,7 +156,7 @@
     if (!(Zs > BEHIND_EPS * norm)) return null;
     const xn = Xs / Zs, yn = Ys / Zs;
     if (!inLensView(xn, yn, cam)) return null;
-    const [xd, yd] = distort(xn, yn, cam.dist);
+    const [xd, yd] = lensDistort(xn, yn, cam);
     return [cam.fx * xd + cam.cx, cam.fy * yd + cam.cy];
   }
 
@@ -122,7 +170,7 @@
 
   /* Pixel [u, v] -> robot-frame ground point [x, y], or null at or above the horizon (the inverse). */
   function pixelToGround(u, v, cam) {
-    const [xn, yn] = undistort((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, cam.dist);
+    const [xn, yn] = lensUndistort((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, cam);
     const R = levelFromCamera(cam); // level = R (xn, yn, 1)
     const X = R[0][0] * xn + R[0][1] * yn + R[0][2];
     const Y = R[1][0] * xn + R[1][1] * yn + R[1][2];
@@ -169,7 +217,7 @@
     return cam.height_m * cam.fy / (4 * cam.height) + (cam.x_m || 0);
   }
 
-  const api = { clipNear, nearPlane, distort, undistort, inLensView, projectLevel, projectGround, pixelToGround, horizon,
+  const api = { clipNear, nearPlane, distort, undistort, foldAngle, fisheyeDistort, fisheyeUndistort, inLensView, projectLevel, projectGround, pixelToGround, horizon,
                 canonicalCamera, groundGrid, coeffs, levelFromCamera };
   if (typeof module !== "undefined" && module.exports) module.exports = api;
   else root.CanonGeometry = api;

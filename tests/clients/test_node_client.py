@@ -37,12 +37,13 @@ def node_client():
     return node
 
 
-@pytest.mark.parametrize("stem", ["outdoor_path", "low_wide_distorted"])
+@pytest.mark.parametrize("stem", ["outdoor_path", "low_wide_distorted", "rolled_fisheye"])
 def test_node_client_reproduces_the_python_plan(node_client, fused_default_dir, tmp_path, stem) -> None:
     from canonnav.runtime.fused import FusedPlanner
 
     meta = json.loads((EXAMPLES / f"{stem}.json").read_text())
-    cam = Camera(meta["fx"], meta["fy"], meta["cx"], meta["cy"], meta["pitch_deg"], meta["height_m"], dist=meta["dist"])
+    cam = Camera(meta["fx"], meta["fy"], meta["cx"], meta["cy"], meta["pitch_deg"], meta["height_m"], dist=meta["dist"],
+                 roll_deg=meta.get("roll_deg", 0.0), camera_model=meta.get("camera_model", "pinhole"))
     fused = FusedPlanner.load(fused_default_dir, threads=1)
     noise = fused.sampler.draw_noise(np.random.default_rng(5), fused.num_candidates, fused.num_waypoints)
     np.save(tmp_path / "noise.npy", noise)
@@ -69,3 +70,13 @@ def test_node_client_refuses_a_bad_noise_file(node_client, fused_default_dir, tm
                            str(EXAMPLES / "outdoor_path.json"), "--noise", str(tmp_path / "noise.npy")],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 2 and "noise must hold" in done.stderr
+
+
+def test_node_client_refuses_a_fisheye_without_four_coefficients(node_client, fused_default_dir, tmp_path) -> None:
+    meta = json.loads((EXAMPLES / "rolled_fisheye.json").read_text())
+    camera = tmp_path / "camera.json"
+    camera.write_text(json.dumps({**meta, "dist": [0.1, 0.0, 0.0, 0.0, 0.0]}))
+    done = subprocess.run([node_client, str(CLIENT / "bin" / "plan.mjs"), "--model", str(fused_default_dir),
+                           "--image", str(EXAMPLES / "rolled_fisheye.png"), "--camera", str(camera)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2 and "exactly 4 coefficients" in done.stderr, done.stderr

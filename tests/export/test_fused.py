@@ -1,7 +1,8 @@
 """planner.onnx: its torch glue against OpenCV and the runtime, and the whole fused plan against the Python planner.
 
-Parity under the same injected noise on the examples (one distorted) and on 24 simulator frames with varied
-cameras (half of them given a distortion vector, a third a rolled and yawed mount): same selected index, path
+Parity under the same injected noise on the examples (one distorted, one a rolled fisheye) and on 24 simulator frames with varied
+cameras (half of them given a distortion vector, a third a rolled and yawed mount, a quarter a fisheye lens,
+one folding inside the view): same selected index, path
 within 1e-4 m, canonical image within one grey level on >= 99 % of valid pixels (measured: <= 12 of 86,016
 pixels differ, by one level), validity masks equal on >= 99.99 % of pixels (measured: all equal).
 """
@@ -20,6 +21,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from canonnav.export.fisheye_glue import fisheye_distort, fold_angle  # noqa: E402
 from canonnav.export.fused_glue import (  # noqa: E402
     LENS_BINS,
     _border_pixels,
@@ -31,6 +33,7 @@ from canonnav.export.fused_glue import (  # noqa: E402
 from canonnav.runtime import Camera, Planner  # noqa: E402
 from canonnav.runtime.canonicalize import within_lens_view  # noqa: E402
 from canonnav.runtime.errors import InputError  # noqa: E402
+from canonnav.runtime.fisheye import fold_angle as runtime_fold_angle  # noqa: E402
 from canonnav.runtime.fused import FusedPlanner  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -41,6 +44,9 @@ LENSES = {
     "rational": np.r_[0.1, -0.05, 0.001, -0.002, 0.01, 0.02, 0.003, 0.001, np.zeros(6)],
     "full": np.r_[0.1, -0.05, 0.001, -0.002, 0.01, 0.02, 0.003, 0.001, 0.001, -0.001, 0.002, 0.0005, 0.02, -0.03],
 }
+
+FISHEYES = {"equidistant": (0.0, 0.0, 0.0, 0.0), "wide": (0.02, -0.01, 0.003, -0.001),
+            "folding": (-0.3, 0.0, 0.0, 0.0), "strong": (-0.05, 0.01, -0.004, 0.0005)}
 
 
 def _t(a) -> torch.Tensor:
@@ -58,6 +64,19 @@ def test_distortion_matches_opencv(lens) -> None:
     ref = cv2.undistortPoints(uv.reshape(-1, 1, 2), np.eye(3), k, criteria=(3, 100, 1e-10)).reshape(-1, 2)
     xu, yu = undistort(_t(uv[:, 0, 0]), _t(uv[:, 0, 1]), _t(k))
     np.testing.assert_allclose(np.c_[xu, yu], ref, atol=2e-6)
+
+
+@pytest.mark.parametrize("lens", sorted(FISHEYES))
+def test_fisheye_distortion_and_fold_match_opencv_and_the_runtime(lens) -> None:
+    k = np.array(FISHEYES[lens])
+    pts = np.random.default_rng(0).uniform(-3.0, 3.0, (400, 3))
+    pts[:, 2] = 1.0
+    pts[0, :2] = 0.0  # the optical axis itself
+    uv, _ = cv2.fisheye.projectPoints(pts.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), np.eye(3), k)
+    xd, yd, theta = fisheye_distort(_t(pts[:, 0]), _t(pts[:, 1]), _t(k))
+    np.testing.assert_allclose(np.c_[xd, yd], uv.reshape(-1, 2), atol=2e-6 * np.abs(uv).max())
+    np.testing.assert_allclose(theta, np.arctan(np.hypot(pts[:, 0], pts[:, 1])), atol=1e-6)
+    assert float(fold_angle(_t(k))) == pytest.approx(runtime_fold_angle(k), abs=2e-6)
 
 
 @pytest.mark.parametrize("lens", ["barrel", "pincushion", "full"])
@@ -82,11 +101,12 @@ def fused_default(fused_default_dir):
 
 
 def _examples():
-    for stem in ("outdoor_path", "low_wide_distorted"):
+    for stem in ("outdoor_path", "low_wide_distorted", "rolled_fisheye"):
         meta = json.loads((EXAMPLES / f"{stem}.json").read_text())
         image = cv2.cvtColor(cv2.imread(str(EXAMPLES / f"{stem}.png")), cv2.COLOR_BGR2RGB)
         cam = Camera(meta["fx"], meta["fy"], meta["cx"], meta["cy"], meta["pitch_deg"], meta["height_m"],
-                     dist=meta["dist"])
+                     dist=meta["dist"], roll_deg=meta.get("roll_deg", 0.0),
+                     camera_model=meta.get("camera_model", "pinhole"))
         yield stem, image, cam, meta["goal"]
 
 
@@ -115,6 +135,9 @@ def _sim_frames(count: int = 24):
                 if k % 3 == 2:  # a rolled, yawed mount ahead of the origin (the content need not match either)
                     cam = dataclasses.replace(cam, roll_deg=float(rng.uniform(-12, 12)),
                                               yaw_deg=float(rng.uniform(-20, 20)), x_m=0.3, y_m=-0.1)
+                if k % 4 == 3:  # a fisheye lens (the content need not match)
+                    name = sorted(FISHEYES)[k // 4 % len(FISHEYES) + (family == "indoor")]
+                    cam = dataclasses.replace(cam, camera_model="fisheye", dist=FISHEYES[name])
                 goal = (float(rng.uniform(1.0, 12.0)), float(rng.uniform(-4.0, 4.0)))
                 yield f"{family}{k}", frame.rgb, cam, goal
 
@@ -142,10 +165,10 @@ def _compare(name, fused, planner, image, cam, goal, seed, previous=None) -> dic
 def test_fused_plan_matches_the_python_planner(fused_default) -> None:
     fused, planner = fused_default
     cases = list(_examples()) + list(_sim_frames())
-    assert len(cases) >= 26
+    assert len(cases) >= 27
     for k, (name, image, cam, goal) in enumerate(cases):
         out = _compare(name, fused, planner, image, cam, goal, seed=k)
-        if k < 2:  # with the plan's own path as the previous one: s_temp in play
+        if k < 3:  # with the plan's own path as the previous one: s_temp in play
             _compare(name + "+prev", fused, planner, image, cam, goal, seed=k + 100, previous=out["plan"].path)
 
 
@@ -155,8 +178,8 @@ def test_fused_manifest_entry_and_refusals(fused_default) -> None:
     entry = m.graphs["planner"]
     assert entry.file == "planner.onnx" and len(entry.sha256) == 64
     assert [t.name for t in entry.inputs] == ["image", "intrinsics", "distortion", "pitch_deg", "height_m",
-                                             "roll_deg", "yaw_deg", "camera_xy", "goal", "noise", "previous_path",
-                                             "has_previous"]
+                                             "roll_deg", "yaw_deg", "camera_xy", "goal", "fisheye", "noise",
+                                             "previous_path", "has_previous"]
     assert entry.inputs[0].shape == ("height", "width", 3) and entry.inputs[0].dtype == "uint8"
     assert m.fused["composed_of"]["encoder"] == m.graphs["encoder"].sha256
     with pytest.raises(ValueError, match="noise"):

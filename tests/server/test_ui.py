@@ -29,7 +29,7 @@ import pytest
 from fastapi.testclient import TestClient
 
 from canonnav.runtime import Camera
-from canonnav.runtime.canonicalize import canonical_maps, rotation_level_from_camera
+from canonnav.runtime.canonicalize import canonical_maps, rotation_level_from_camera, within_lens_view
 from canonnav.runtime.cli import CAMERA_FIELDS, camera_from_args
 from canonnav.runtime.geometry import normalize_by_height, project_canonical
 from canonnav.server.app import create_app
@@ -50,6 +50,7 @@ def camera_fields(camera: dict) -> dict[str, str]:
     form = {k: str(camera[k]) for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")}
     if camera.get("dist"):
         form["dist"] = json.dumps(camera["dist"])
+    form.update({k: str(camera[k]) for k in ("roll_deg", "yaw_deg", "x_m", "y_m", "camera_model") if k in camera})
     return form
 
 
@@ -64,14 +65,15 @@ def decode_png(text: str, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
 # --- POST /v1/canonicalize -----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["outdoor_path", "low_wide_distorted"])
+@pytest.mark.parametrize("name", ["outdoor_path", "low_wide_distorted", "rolled_fisheye"])
 def test_canonicalize_returns_the_runtime_warp(client: TestClient, default_planner, name: str) -> None:
     camera, png = load_camera(name), (EXAMPLES / f"{name}.png").read_bytes()
     r = client.post("/v1/canonicalize", files={"image": ("f.png", png, "image/png")}, data=camera_fields(camera))
     assert r.status_code == 200, r.text
     body = r.json()
     image = cv2.cvtColor(cv2.imread(str(EXAMPLES / f"{name}.png")), cv2.COLOR_BGR2RGB)
-    cam = Camera(*(camera[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")), dist=camera["dist"])
+    cam = Camera(*(camera[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")), dist=camera["dist"],
+                 roll_deg=camera.get("roll_deg", 0.0), camera_model=camera.get("camera_model", "pinhole"))
     want, valid = default_planner.canonicalize(image, cam)
     np.testing.assert_array_equal(cv2.cvtColor(decode_png(body["image_png"]), cv2.COLOR_BGR2RGB), want)
     np.testing.assert_array_equal(decode_png(body["valid_png"]), valid.astype(np.uint8) * 255)
@@ -172,6 +174,7 @@ def run_js(cameras: dict[str, dict], canonical: dict) -> dict:
 def js_camera(camera: dict) -> dict:
     keys = ("fx", "fy", "cx", "cy", "pitch_deg", "height_m", "dist")
     return {**{k: camera[k] for k in keys}, **{k: camera.get(k, 0.0) for k in ("roll_deg", "yaw_deg", "x_m", "y_m")},
+            "camera_model": camera.get("camera_model", "pinhole"),
             "width": camera["image_size"][0], "height": camera["image_size"][1]}
 
 
@@ -187,21 +190,32 @@ def test_js_projection_matches_opencv_and_the_runtime(default_planner) -> None:
     mounted = {**load_camera("low_wide_distorted"), "pitch_deg": 8.0, "roll_deg": 9.0, "yaw_deg": -12.0, "x_m": 0.4,
                "y_m": -0.15}
     cameras = {"pinhole": load_camera("outdoor_path"), "distorted": load_camera("low_wide_distorted"),
-               "pitched_up": pitched_up, "rolled_yawed": mounted}
+               "pitched_up": pitched_up, "rolled_yawed": mounted, "rolled_fisheye": load_camera("rolled_fisheye"),
+               "folding_fisheye": {**load_camera("rolled_fisheye"), "dist": [-0.3, 0.0, 0.0, 0.0], "yaw_deg": 45.0}}
     canonical = default_planner.canonical
     got = run_js({k: js_camera(v) for k, v in cameras.items()}, default_planner.manifest.summary()["canonical_camera"])
     for name, c in cameras.items():
         cam = Camera(*(c[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")), dist=c["dist"],
                      image_size=tuple(c["image_size"]), roll_deg=c.get("roll_deg", 0.0), yaw_deg=c.get("yaw_deg", 0.0),
-                     x_m=c.get("x_m", 0.0), y_m=c.get("y_m", 0.0))
+                     x_m=c.get("x_m", 0.0), y_m=c.get("y_m", 0.0), camera_model=c.get("camera_model", "pinhole"))
         h, ground = cam.height_m, np.array(GROUND)
         rel = ground - [cam.x_m, cam.y_m]  # the camera's ground frame
         level = np.stack([-rel[:, 1], np.full(len(rel), h), rel[:, 0]], axis=-1)  # (M, 3) X right, Y down
         rotation = rotation_level_from_camera(cam.pitch_deg, 0.0, cam.roll_deg, cam.yaw_deg)
         rvec, _ = cv2.Rodrigues(rotation.T)  # level -> source camera
-        want, _ = cv2.projectPoints(level, rvec, np.zeros(3), cam.K(), cam.dist_array())
-        np.testing.assert_allclose(np.array(got[name]["px"]), want.reshape(-1, 2), atol=1e-6, err_msg=name)
-        np.testing.assert_allclose(np.array(got[name]["back"]), ground, atol=1e-6, err_msg=name)
+        if cam.fisheye:  # OpenCV's fisheye projection; the page draws only what the lens sees
+            want, _ = cv2.fisheye.projectPoints(level.reshape(-1, 1, 3), rvec, np.zeros(3), cam.K(), cam.dist_array())
+            src = level @ rotation  # source-camera rays (R^T applied to each row)
+            seen = within_lens_view(src[:, :2] / src[:, 2:], cam) & (src[:, 2] > 0)
+            assert [p is not None for p in got[name]["px"]] == seen.tolist(), name
+            assert 3 <= seen.sum() < len(seen) or name == "rolled_fisheye", (name, seen)
+        else:
+            want, _ = cv2.projectPoints(level, rvec, np.zeros(3), cam.K(), cam.dist_array())
+            seen = np.ones(len(ground), bool)
+        px = np.array([p for p in got[name]["px"] if p is not None])
+        np.testing.assert_allclose(px, want.reshape(-1, 2)[seen], atol=1e-6, err_msg=name)
+        back = np.array([b for b in got[name]["back"] if b is not None])
+        np.testing.assert_allclose(back, ground[seen], atol=1e-6, err_msg=name)
         if cam.roll_deg == cam.yaw_deg == 0.0:
             assert got[name]["horizon"][1] == pytest.approx(cam.cy - cam.fy * math.tan(math.radians(cam.pitch_deg)))
         uv, _ = project_canonical(normalize_by_height(rel, h), canonical)  # Eq. 5
@@ -209,7 +223,8 @@ def test_js_projection_matches_opencv_and_the_runtime(default_planner) -> None:
         # The runtime's Eq. 3 warp takes each canonical pixel to the source pixel geometry.js draws it at.
         map_x, map_y, valid = canonical_maps(cam, canonical)
         seen = [(u, v, src) for (u, v), src in zip(uv, got[name]["px"])
-                if 0 <= u < canonical.width - 1 and 0 <= v < canonical.height - 1 and valid[int(v), int(u)]]
+                if 0 <= u < canonical.width - 1 and 0 <= v < canonical.height - 1 and valid[int(v), int(u)]
+                and src is not None]
         assert len(seen) >= 3, (name, seen)
         for u, v, src in seen:
             assert (bilinear(map_x, u, v), bilinear(map_y, u, v)) == pytest.approx(tuple(src), abs=0.05), name
@@ -326,3 +341,29 @@ def test_browser_plans_like_the_api(browser, ui_url: str, default_planner, tmp_p
         assert cv2.imwrite(str(DOCS_SCREENSHOT), shot, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     assert not errors and not foreign, (errors, foreign)
     page.close()
+
+
+def test_browser_plans_a_rolled_fisheye_like_the_api(browser, ui_url: str, tmp_path: Path) -> None:
+    """The camera file's lens model reaches the page's fields, its requests and its download."""
+    camera, errors = load_camera("rolled_fisheye"), []
+    page = browser.new_page(viewport={"width": 1400, "height": 820}, accept_downloads=True)
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.goto(f"{ui_url}/ui/")
+    page.fill("#token", TOKEN)
+    page.dispatch_event("#token", "change")
+    page.set_input_files("#camera-file", str(EXAMPLES / "rolled_fisheye.json"))
+    page.set_input_files("#image-file", str(EXAMPLES / "rolled_fisheye.png"))
+    wait_plan(page, 0)
+    assert page.input_value("#camera_model") == "fisheye"
+    form = {**camera_fields(camera), "goal_x": str(camera["goal"][0]), "goal_y": str(camera["goal"][1]), "seed": "0"}
+    answer = httpx.post(f"{ui_url}/v1/plan", headers=AUTH, data=form, timeout=60,
+                        files={"image": ("f.png", (EXAMPLES / "rolled_fisheye.png").read_bytes(), "image/png")}).json()
+    assert json.loads(dataset(page, "#canonical", "pathEnd")) == pytest.approx(answer["path"][-1], abs=1e-12)
+    with page.expect_download() as download:
+        page.click("#download")
+    saved = tmp_path / "camera.json"
+    download.value.save_as(saved)
+    data = json.loads(saved.read_text())
+    assert (data["camera_model"], data["dist"], data["roll_deg"]) == ("fisheye", camera["dist"], camera["roll_deg"])
+    assert "error" not in page.get_attribute("#status", "class"), page.text_content("#status")
+    assert not errors, errors

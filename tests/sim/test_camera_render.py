@@ -117,3 +117,53 @@ def test_rolled_camera_canonicalizes_to_the_level_view(renderer) -> None:
     assert both.mean() > 0.3
     diff = np.abs(views[0][0] - views[1][0]).max(-1)[both]
     assert np.median(diff) <= 2 and np.mean(diff > 40) < 0.02, (np.median(diff), np.mean(diff > 40))
+
+
+FISHEYES = [
+    Camera(fx=120.0, fy=120.0, cx=159.5, cy=119.5, pitch_deg=15.0, height_m=0.6, image_size=(W, H),
+           camera_model="fisheye", dist=(0.0, 0.0, 0.0, 0.0)),
+    Camera(fx=130.0, fy=130.0, cx=161.0, cy=118.0, pitch_deg=10.0, height_m=0.55, image_size=(W, H),
+           camera_model="fisheye", dist=(0.03, -0.01, 0.002, -0.0005), roll_deg=8.0, yaw_deg=-6.0),
+]
+
+
+@pytest.mark.parametrize("camera", FISHEYES, ids=["equidistant", "kb_rolled"])
+def test_fisheye_marker_lands_where_opencv_fisheye_projects_it(renderer, camera: Camera) -> None:
+    """The cube-face fisheye render: each marker's pixels are centred where cv2.fisheye.projectPoints puts the
+    marker's outline (the outline's centroid; the fisheye bends a small disc only slightly)."""
+    frame = renderer.render((0.0, 0.0, 0.0), camera)
+    checked = 0
+    for i, (mx, my, r) in enumerate(MARKERS):
+        a = np.linspace(0.0, 2 * math.pi, 720, endpoint=False)
+        ring = np.stack([mx + r * np.cos(a), my + r * np.sin(a), np.full_like(a, 0.001)], -1).reshape(-1, 1, 3)
+        rot, t = reference_extrinsics((0.0, 0.0, 0.0), camera)
+        pix, _ = cv2.fisheye.projectPoints(ring, cv2.Rodrigues(rot)[0], t, camera.K(), camera.dist_array())
+        m = cv2.moments(pix.reshape(-1, 2).astype(np.float32))
+        if m["m00"] < 10:  # too small for a centroid to the pixel
+            continue
+        centroid = np.array([m["m10"] / m["m00"], m["m01"] / m["m00"]])
+        ys, xs = np.nonzero(frame.geom == renderer.geom_id(f"marker{i}"))
+        assert len(xs) > 0.6 * m["m00"]
+        np.testing.assert_allclose([xs.mean(), ys.mean()], centroid, atol=1.0)
+        checked += 1
+    assert checked >= 2
+    assert frame.rgb.shape == (H, W, 3) and frame.mask.shape == (H, W)
+
+
+def test_rolled_fisheye_canonicalizes_to_the_level_pinhole_view(renderer) -> None:
+    """A level pinhole and a rolled, yawed fisheye of the same scene agree after canonicalization (the
+    simulator's cube-face fisheye and the runtime's cv2.fisheye warp are two independent paths)."""
+    from canonnav.runtime.canonicalize import CanonicalCamera, canonicalize
+
+    canonical = CanonicalCamera(fx=168.0, fy=168.0, cx=168.0, cy=128.0, width=336, height=256)
+    level = Camera.from_hfov(W, H, 100.0, 12.0, 0.6)
+    fish = Camera(fx=100.0, fy=100.0, cx=161.0, cy=118.0, pitch_deg=12.0, height_m=0.6, image_size=(W, H),
+                  camera_model="fisheye", dist=(0.03, -0.01, 0.002, -0.0005), roll_deg=10.0, yaw_deg=-8.0)
+    views = []
+    for cam in (level, fish):
+        image, valid = canonicalize(renderer.render((0.3, -0.2, 0.1), cam, mask=False).rgb, cam, canonical)
+        views.append((image.astype(int), valid))
+    both = views[0][1] & views[1][1]
+    assert both.mean() > 0.3
+    diff = np.abs(views[0][0] - views[1][0]).max(-1)[both]
+    assert np.median(diff) <= 3 and np.mean(diff > 40) < 0.03, (np.median(diff), np.mean(diff > 40))

@@ -64,8 +64,9 @@ export class FusedPlanner {
   }
 
   // image: {data: Uint8Array (H*W*3 RGB), width, height}; camera: {fx, fy, cx, cy, pitch_deg, height_m, dist,
-  // roll_deg, yaw_deg, x_m, y_m} (default 0: level, forward, at the base frame's origin; a graph fused before
-  // they were inputs refuses them); goal and previous path in the base frame, as every output;
+  // roll_deg, yaw_deg, x_m, y_m, camera_model} (default 0: level, forward, at the base frame's origin; a graph
+  // fused before they were inputs refuses them; camera_model "pinhole" (default) or "fisheye", whose dist is
+  // exactly [k1, k2, k3, k4]); goal and previous path in the base frame, as every output;
   // goal: [x, y] metres, robot frame; noise: Float32Array (T*B*N*2); previousPath: [[x, y] x N] or null.
   mountFeeds(camera, scalar) {
     const roll = camera.roll_deg ?? 0, yaw = camera.yaw_deg ?? 0, x = camera.x_m ?? 0, y = camera.y_m ?? 0;
@@ -75,6 +76,17 @@ export class FusedPlanner {
     if (roll !== 0 || yaw !== 0 || x !== 0 || y !== 0) {
       throw new Error("this planner.onnx was fused without the camera mount inputs: fuse it again");
     }
+    return {};
+  }
+
+  lensFeeds(camera) {
+    const model = camera.camera_model ?? "pinhole";
+    if (model !== "pinhole" && model !== "fisheye") throw new Error(`camera_model must be pinhole or fisheye, got ${model}`);
+    if (model === "fisheye" && (camera.dist ?? []).length !== 4) {
+      throw new Error(`camera_model fisheye takes exactly 4 coefficients [k1, k2, k3, k4], got ${JSON.stringify(camera.dist ?? null)}`);
+    }
+    if (this.session.inputNames.includes("fisheye")) return { fisheye: new ort.Tensor("bool", [model === "fisheye"], []) };
+    if (model === "fisheye") throw new Error("this planner.onnx was fused without the fisheye input: fuse it again");
     return {};
   }
 
@@ -98,6 +110,7 @@ export class FusedPlanner {
       height_m: scalar(camera.height_m),
       ...this.mountFeeds(camera, scalar),
       goal: new ort.Tensor("float32", Float32Array.of(goal[0], goal[1]), [2]),
+      ...this.lensFeeds(camera),
       noise: new ort.Tensor("float32", noise, [t, b, n, 2]),
       previous_path: new ort.Tensor("float32", prev, [n, 2]),
       has_previous: new ort.Tensor("bool", Uint8Array.of(previousPath ? 1 : 0), []),
