@@ -1,10 +1,10 @@
 """planner.onnx: its torch glue against OpenCV and the runtime, and the whole fused plan against the Python planner.
 
-Parity under the same injected noise on the examples (one distorted, one a rolled fisheye) and on 24 simulator frames with varied
-cameras (half of them given a distortion vector, a third a rolled and yawed mount, a quarter a fisheye lens,
-one folding inside the view): same selected index, path
-within 1e-4 m, canonical image within one grey level on >= 99 % of valid pixels (measured: <= 12 of 86,016
-pixels differ, by one level), validity masks equal on >= 99.99 % of pixels (measured: all equal).
+Parity under the same injected noise on the examples (one distorted, one a rolled fisheye) and on 24 simulator
+frames with varied cameras (half of them given a distortion vector, a third a rolled and yawed mount, a quarter a
+fisheye lens, one folding inside the view): same selected index, path within 1e-4 m, canonical image within one
+grey level on >= 99 % of valid pixels (measured: <= 12 of 86,016 pixels differ, by one level), validity masks
+equal on >= 99.99 % of pixels (measured: all equal).
 """
 
 from __future__ import annotations
