@@ -1,4 +1,4 @@
-"""The ``canonnav-dataset`` v1 format: image-goal-trajectory demonstrations from many platforms, no torch.
+"""The ``canonnav-dataset`` v2 format (v1 still reads): image-goal-trajectory demonstrations, no torch.
 
 Written by ``canonnav sim generate`` (or a converter of real logs), checked by ``canonnav validate`` and read by
 ``canonnav labels`` / ``train`` / ``evaluate``. numpy, OpenCV and ``canonnav.runtime`` only, so the simulator
@@ -9,15 +9,17 @@ and any data tooling can use it without the training extra. The layout is docume
 from .format import (
     FORMAT_NAME,
     FORMAT_VERSION,
+    READABLE_VERSIONS,
     DatasetIndex,
     Footprint,
     Sample,
     Shard,
+    camera_from_fields,
     camera_from_sample,
     open_dataset,
     write_index,
     write_shard,
 )
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "DatasetIndex", "Footprint", "Sample", "Shard", "camera_from_sample",
-           "open_dataset", "write_index", "write_shard"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "DatasetIndex", "Footprint", "Sample", "Shard",
+           "camera_from_fields", "camera_from_sample", "open_dataset", "write_index", "write_shard"]

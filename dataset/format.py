@@ -1,9 +1,9 @@
-"""On-disk dataset format ``canonnav-dataset`` v1: image-goal-trajectory samples from many platforms.
+"""On-disk dataset format ``canonnav-dataset`` v2: image-goal-trajectory samples from many platforms.
 
 Layout::
 
     DATASET/
-      dataset.json            {"format": "canonnav-dataset", "version": 1, "shards": [...], "description": ...}
+      dataset.json            {"format": "canonnav-dataset", "version": 2, "shards": [...], "description": ...}
       shards/NAME.npz         one episode or chunk per file (numpy .npz, no pickles)
       labels/NAME.npz         pseudo-labels written by ``canonnav labels`` (see canonnav.training.labels)
 
@@ -17,13 +17,21 @@ A shard holds S samples recorded by one platform (one robot footprint). Arrays i
     mask_offsets   (S+1,) int64
     image_size     (S, 2) int32 (width, height) of image and mask
     K              (S, 3, 3)    pinhole intrinsics (pixels)
-    dist           (S, D)       OpenCV distortion coefficients (D = 0 when undistorted)
+    dist           (S, D)       distortion coefficients of camera_model (D = 0 when undistorted; a fisheye's
+                                k1..k4 in its first 4 entries)
     pitch_deg      (S,)         camera pitch, positive = down
     height_m       (S,)         camera height above the ground
-    traj           (S, M, 2)    expert trajectory in the robot frame at the sample time (x fwd, y left,
+    roll_deg       (S,)         v2: camera mount roll, REP-103, right side down positive (``Camera.roll_deg``)
+    yaw_deg        (S,)         v2: camera mount yaw, left positive
+    camera_xy      (S, 2)       v2: camera position in the robot's base frame, metres
+    camera_model   (S,) uint8   v2: 0 pinhole (OpenCV's standard model), 1 fisheye (cv2.fisheye)
+    traj           (S, M, 2)    expert trajectory in the robot's base frame at the sample time (x fwd, y left,
                                 metres), dense enough to resample; NaN rows after traj_len[i]
     traj_len       (S,) int32
-    goal           (S, 2)       goal in the robot frame, metres
+    goal           (S, 2)       goal in the robot's base frame, metres
+
+Version 1 shards (no v2 arrays) still read: a level, forward pinhole at the base frame's origin. Training and
+the labels work in the camera's ground frame (``Sample.to_camera_ground``), as the planner does.
 
 Numbers only: numpy, OpenCV and ``canonnav.runtime`` (for the ``Camera`` of a sample), no torch, so datasets
 can be written (``canonnav sim generate``) and checked (``canonnav validate``) on any machine.
@@ -40,12 +48,16 @@ import cv2
 import numpy as np
 
 from canonnav.runtime import Camera
+from canonnav.runtime.geometry import to_camera_ground
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "Footprint", "Sample", "Shard", "write_shard", "write_index",
-           "open_dataset", "DatasetIndex", "camera_from_sample"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "Footprint", "Sample", "Shard", "write_shard",
+           "write_index", "open_dataset", "DatasetIndex", "camera_from_fields", "camera_from_sample", "read_arrays"]
 
 FORMAT_NAME = "canonnav-dataset"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
+CAMERA_MODEL_CODES = ("pinhole", "fisheye")
+"""camera_model array codes: index = code."""
 
 
 @dataclass(frozen=True)
@@ -106,17 +118,42 @@ class Sample:
     trajectory: np.ndarray  # (M, 2) metres, robot frame
     goal: np.ndarray  # (2,)
     dist: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (D,)
+    roll_deg: float = 0.0
+    yaw_deg: float = 0.0
+    camera_xy: tuple[float, float] = (0.0, 0.0)
+    camera_model: str = "pinhole"
+
+    def to_camera_ground(self, points: np.ndarray) -> np.ndarray:
+        """Base-frame points (..., 2) of this sample (its goal, waypoints resampled from its trajectory, which
+        starts at the robot) -> the camera's ground frame (``geometry.to_camera_ground``), where the labels and
+        the training targets live: the planner's own boundary, so training matches inference."""
+        return to_camera_ground(points, self.camera_xy)
+
+
+def camera_from_fields(K: np.ndarray, pitch_deg: float, height_m: float, dist: np.ndarray,
+                       image_size: tuple[int, int], roll_deg: float = 0.0, yaw_deg: float = 0.0,
+                       camera_xy: tuple[float, float] = (0.0, 0.0), camera_model: str = "pinhole") -> Camera:
+    """A sample's ``Camera`` from its stored fields: distortion none when D = 0 (or all zeros for a pinhole), a
+    fisheye's first 4 entries. A skewed K is refused (``Camera.from_matrix``), never silently dropped."""
+    d = np.asarray(dist, np.float64).ravel()
+    if camera_model == "fisheye":
+        coeffs: tuple[float, ...] | None = tuple(np.r_[d, np.zeros(4)][:4]) if not np.any(d[4:]) else tuple(d)
+    else:
+        coeffs = tuple(d) if np.any(d) else None
+    return Camera.from_matrix(K, pitch_deg, height_m, dist=coeffs, image_size=image_size, roll_deg=roll_deg,
+                              yaw_deg=yaw_deg, x_m=float(camera_xy[0]), y_m=float(camera_xy[1]),
+                              camera_model=camera_model)
 
 
 def camera_from_sample(sample: Sample) -> Camera:
-    """The sample's source camera: K, pitch, height, distortion (none when D = 0), image_size from the image.
+    """The sample's source camera: K, pitch, height, mount, lens model and distortion, image_size from the image.
 
     The one place a dataset sample becomes a ``canonnav.runtime.Camera`` (training inputs, labels, the
-    labels picture, evaluation). A skewed K is refused (``Camera.from_matrix``), never silently dropped.
+    labels picture, evaluation).
     """
-    dist = tuple(np.asarray(sample.dist, np.float64).ravel()) if len(sample.dist) else None
-    return Camera.from_matrix(sample.K, sample.pitch_deg, sample.height_m, dist=dist,
-                              image_size=(sample.image.shape[1], sample.image.shape[0]))
+    return camera_from_fields(sample.K, sample.pitch_deg, sample.height_m, sample.dist,
+                              (sample.image.shape[1], sample.image.shape[0]), sample.roll_deg, sample.yaw_deg,
+                              sample.camera_xy, sample.camera_model)
 
 
 def _encode(images: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -155,6 +192,10 @@ def write_shard(path: str | Path, samples: list[Sample], footprint: Footprint, *
         height_m=np.array([s.height_m for s in samples], np.float64),
         traj=traj, traj_len=np.array([len(s.trajectory) for s in samples], np.int32),
         goal=np.stack([np.asarray(s.goal, np.float32) for s in samples]),
+        roll_deg=np.array([s.roll_deg for s in samples], np.float64),
+        yaw_deg=np.array([s.yaw_deg for s in samples], np.float64),
+        camera_xy=np.array([s.camera_xy for s in samples], np.float64).reshape(len(samples), 2),
+        camera_model=np.array([CAMERA_MODEL_CODES.index(s.camera_model) for s in samples], np.uint8),
     )
     return path
 
@@ -164,18 +205,12 @@ class Shard:
 
     ARRAYS = ("image_bytes", "image_offsets", "mask_bytes", "mask_offsets", "image_size", "K", "dist",
               "pitch_deg", "height_m", "traj", "traj_len", "goal")
+    V2_ARRAYS = ("roll_deg", "yaw_deg", "camera_xy", "camera_model")
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         with np.load(self.path, allow_pickle=False) as z:
-            missing = [k for k in ("meta", *self.ARRAYS) if k not in z.files]
-            if missing:
-                raise ValueError(f"{self.path}: not a {FORMAT_NAME} shard, missing arrays {missing}")
-            self.meta: dict[str, Any] = json.loads(str(z["meta"]))
-            self.arrays = {k: z[k] for k in self.ARRAYS}
-        if self.meta.get("format") != FORMAT_NAME or self.meta.get("version") != FORMAT_VERSION:
-            raise ValueError(f"{self.path}: format {self.meta.get('format')!r} v{self.meta.get('version')!r}, "
-                             f"expected {FORMAT_NAME} v{FORMAT_VERSION}")
+            self.meta, self.arrays = read_arrays(z, self.path)
         self.footprint = Footprint.from_json(self.meta["footprint"])
 
     def __len__(self) -> int:
@@ -195,9 +230,39 @@ class Shard:
         mask = self._decode("mask", i, cv2.IMREAD_GRAYSCALE) > 127
         n = int(a["traj_len"][i])
         dist = a["dist"][i]
+        model = CAMERA_MODEL_CODES[int(a["camera_model"][i])]
         return Sample(image=image, mask=mask, K=a["K"][i], pitch_deg=float(a["pitch_deg"][i]),
                       height_m=float(a["height_m"][i]), trajectory=a["traj"][i, :n].astype(np.float64),
-                      goal=a["goal"][i].astype(np.float64), dist=dist if np.any(dist) else np.zeros(0))
+                      goal=a["goal"][i].astype(np.float64),
+                      dist=dist if np.any(dist) or model == "fisheye" else np.zeros(0),
+                      roll_deg=float(a["roll_deg"][i]), yaw_deg=float(a["yaw_deg"][i]),
+                      camera_xy=(float(a["camera_xy"][i, 0]), float(a["camera_xy"][i, 1])), camera_model=model)
+
+
+def read_arrays(z: Any, path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """A shard's meta and arrays from an open ``np.load`` (ValueError naming what is missing or which version);
+    a v1 shard gets the v2 camera arrays at their defaults (level, forward pinhole at the origin)."""
+    missing = [k for k in ("meta", *Shard.ARRAYS) if k not in z.files]
+    if missing:
+        raise ValueError(f"{path}: not a {FORMAT_NAME} shard, missing arrays {missing}")
+    meta: dict[str, Any] = json.loads(str(z["meta"]))
+    if meta.get("format") != FORMAT_NAME or meta.get("version") not in READABLE_VERSIONS:
+        raise ValueError(f"{path}: format {meta.get('format')!r} v{meta.get('version')!r}, expected "
+                         f"{FORMAT_NAME} v{' or v'.join(map(str, READABLE_VERSIONS))}")
+    arrays = {k: z[k] for k in Shard.ARRAYS}
+    s = len(arrays["traj_len"])
+    if meta["version"] >= 2:
+        missing = [k for k in Shard.V2_ARRAYS if k not in z.files]
+        if missing:
+            raise ValueError(f"{path}: a v2 shard without arrays {missing}")
+        arrays.update({k: z[k] for k in Shard.V2_ARRAYS})
+        bad = arrays["camera_model"][arrays["camera_model"] >= len(CAMERA_MODEL_CODES)]
+        if bad.size:
+            raise ValueError(f"{path}: camera_model codes must be 0 (pinhole) or 1 (fisheye), got {bad.tolist()}")
+    else:
+        arrays.update(roll_deg=np.zeros(s), yaw_deg=np.zeros(s), camera_xy=np.zeros((s, 2)),
+                      camera_model=np.zeros(s, np.uint8))
+    return meta, arrays
 
 
 def write_index(root: str | Path, description: str = "", **extra: Any) -> Path:
@@ -229,7 +294,7 @@ def open_dataset(root: str | Path) -> DatasetIndex:
     if not path.is_file():
         raise FileNotFoundError(f"{root}: no dataset.json (not a {FORMAT_NAME} dataset)")
     info = json.loads(path.read_text())
-    if info.get("format") != FORMAT_NAME or info.get("version") != FORMAT_VERSION:
+    if info.get("format") != FORMAT_NAME or info.get("version") not in READABLE_VERSIONS:
         raise ValueError(f"{path}: format {info.get('format')!r} v{info.get('version')!r} is not "
-                         f"{FORMAT_NAME} v{FORMAT_VERSION}")
+                         f"{FORMAT_NAME} v{' or v'.join(map(str, READABLE_VERSIONS))}")
     return DatasetIndex(root=root, shards=[root / s for s in info["shards"]], info=info)

@@ -22,7 +22,7 @@ import numpy as np
 
 from canonnav.runtime import Camera
 
-__all__ = ["CameraConfig", "PIXEL_PITCH_M", "camera_axes", "camera_extrinsics", "mujoco_quat",
+__all__ = ["CameraConfig", "PIXEL_PITCH_M", "camera_axes", "camera_extrinsics", "camera_position", "mujoco_quat",
            "mujoco_quat_from_axes", "mujoco_intrinsics", "project_points", "parse_cameras"]
 
 PIXEL_PITCH_M = 1e-5
@@ -43,6 +43,8 @@ class CameraConfig:
     yaw_deg: float = 0.0
     camera_model: str = "pinhole"
     dist: tuple[float, ...] | None = None
+    x_m: float = 0.0  # the camera's position in the robot's base frame (default: at its origin)
+    y_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.camera_model not in ("pinhole", "fisheye"):
@@ -61,8 +63,9 @@ class CameraConfig:
             raise ValueError(f"pitch_deg must satisfy |pitch_deg| < 80, got {self.pitch_deg!r}")
         if not self.height_m > 0.0:
             raise ValueError(f"height_m must be > 0, got {self.height_m!r}")
-        if not (math.isfinite(self.roll_deg) and math.isfinite(self.yaw_deg)):
-            raise ValueError(f"roll_deg and yaw_deg must be finite, got {self.roll_deg!r}, {self.yaw_deg!r}")
+        if not all(math.isfinite(v) for v in (self.roll_deg, self.yaw_deg, self.x_m, self.y_m)):
+            raise ValueError(f"roll_deg, yaw_deg, x_m and y_m must be finite, got {self.roll_deg!r}, "
+                             f"{self.yaw_deg!r}, {self.x_m!r}, {self.y_m!r}")
 
     def camera(self, width: int, height: int) -> Camera:
         """The runtime camera for an image of ``width`` x ``height`` pixels (the runtime checks the roll and yaw
@@ -71,9 +74,16 @@ class CameraConfig:
             f = width / math.radians(self.hfov_deg)
             return Camera(f, f, (width - 1) / 2.0, (height - 1) / 2.0, self.pitch_deg, self.height_m,
                           dist=self.dist, image_size=(width, height), roll_deg=self.roll_deg, yaw_deg=self.yaw_deg,
-                          camera_model="fisheye")
+                          camera_model="fisheye", x_m=self.x_m, y_m=self.y_m)
         cam = Camera.from_hfov(width, height, self.hfov_deg, self.pitch_deg, self.height_m)
-        return dataclasses.replace(cam, roll_deg=self.roll_deg, yaw_deg=self.yaw_deg) if self.mounted else cam
+        if self.mounted or self.offset:
+            cam = dataclasses.replace(cam, roll_deg=self.roll_deg, yaw_deg=self.yaw_deg, x_m=self.x_m, y_m=self.y_m)
+        return cam
+
+    @property
+    def offset(self) -> bool:
+        """Not at the base frame's origin."""
+        return self.x_m != 0.0 or self.y_m != 0.0
 
     @property
     def fisheye(self) -> bool:
@@ -90,6 +100,8 @@ class CameraConfig:
             out.update(roll_deg=self.roll_deg, yaw_deg=self.yaw_deg)
         if self.fisheye:
             out.update(camera_model="fisheye", dist=list(self.dist or ()))
+        if self.offset:
+            out.update(x_m=self.x_m, y_m=self.y_m)
         return out
 
     @property
@@ -99,20 +111,24 @@ class CameraConfig:
         if self.fisheye:
             k = self.dist or ()
             label += "_fisheye" + ("" if not any(k) else "_k" + "_".join(f"{v:g}" for v in k))
+        if self.offset:
+            label += f"_at{self.x_m:g}_{self.y_m:g}"
         return label
 
 
 def parse_cameras(items: Any) -> list[CameraConfig]:
-    """A JSON list of ``{hfov_deg, pitch_deg, height_m[, roll_deg, yaw_deg, camera_model, dist]}`` -> configs;
+    """A JSON list of ``{hfov_deg, pitch_deg, height_m[, roll_deg, yaw_deg, camera_model, dist, x_m, y_m]}`` ->
+    configs;
     ValueError names a bad entry."""
     if not isinstance(items, list) or not items:
         raise ValueError(f"cameras must be a non-empty JSON list of {{hfov_deg, pitch_deg, height_m}}, got {items!r}")
     out = []
     for i, item in enumerate(items):
-        required, optional = {"hfov_deg", "pitch_deg", "height_m"}, {"roll_deg", "yaw_deg", "camera_model", "dist"}
+        required = {"hfov_deg", "pitch_deg", "height_m"}
+        optional = {"roll_deg", "yaw_deg", "camera_model", "dist", "x_m", "y_m"}
         if not isinstance(item, dict) or not required <= set(item) <= required | optional:
             raise ValueError(f"cameras[{i}] must have hfov_deg, pitch_deg, height_m and optionally roll_deg, "
-                             f"yaw_deg, camera_model, dist, got {item!r}")
+                             f"yaw_deg, camera_model, dist, x_m, y_m, got {item!r}")
         try:
             fields = {k: float(v) for k, v in item.items() if k not in ("camera_model", "dist")}
             if "camera_model" in item:
@@ -141,11 +157,18 @@ def camera_axes(yaw: float, pitch_deg: float, roll_deg: float = 0.0, mount_yaw_d
     return np.stack([-left, -up, forward])
 
 
+def camera_position(pose: tuple[float, float, float], camera: Camera) -> np.ndarray:
+    """The camera's centre (3,) in the world for a robot at ``pose`` = (x, y, yaw): the base frame's origin moved by
+    the camera's (x_m, y_m) turned by the robot's yaw, ``height_m`` up."""
+    x, y, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([x + c * camera.x_m - s * camera.y_m, y + s * camera.x_m + c * camera.y_m, camera.height_m])
+
+
 def camera_extrinsics(pose: tuple[float, float, float], camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     """R (3, 3), t (3,) with X_cam = R X_world + t, for a robot at ``pose`` = (x, y, yaw) in the world."""
-    x, y, yaw = pose
-    rot = camera_axes(yaw, camera.pitch_deg, camera.roll_deg, camera.yaw_deg)
-    return rot, -rot @ np.array([x, y, camera.height_m])
+    rot = camera_axes(pose[2], camera.pitch_deg, camera.roll_deg, camera.yaw_deg)
+    return rot, -rot @ camera_position(pose, camera)
 
 
 def mujoco_quat(yaw: float, pitch_deg: float, roll_deg: float = 0.0, mount_yaw_deg: float = 0.0) -> np.ndarray:

@@ -94,14 +94,6 @@ class GenerateConfig:
         bad = [f for f in self.families if f not in FAMILIES]
         if bad or not self.families:
             raise ValueError(f"families must be among {FAMILIES}, got {self.families!r}")
-        mounted = [r.label for r in self.rigs if r.mounted]
-        if mounted:  # dataset format v1 keeps K, pitch and height per sample: a roll would be lost
-            raise ValueError(f"rigs {mounted}: the dataset format stores no camera roll or yaw yet; generate "
-                             "demonstrations with level, forward rigs (the runtime rotates a mount away)")
-        fisheyes = [r.label for r in self.rigs if r.fisheye]
-        if fisheyes:  # the same: v1 samples are pinholes (K, no distortion model)
-            raise ValueError(f"rigs {fisheyes}: the dataset format stores no lens model yet; generate "
-                             "demonstrations with pinhole rigs (the runtime warps a fisheye into the canonical view)")
         for name in ("worlds", "cameras_per_world", "samples_per_camera", "goals_per_world"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
@@ -209,7 +201,9 @@ def generate_world(cfg: GenerateConfig, family: str, index: int, out: Path, prog
                 frame = renderer.render(pose, cam)
                 samples.append(Sample(image=frame.rgb, mask=frame.mask, K=cam.K(), pitch_deg=mount.pitch_deg,
                                       height_m=mount.height_m, trajectory=to_robot_frame(path, pose),
-                                      goal=to_robot_frame(goal, pose)))
+                                      goal=to_robot_frame(goal, pose), dist=np.asarray(cam.dist or (), float),
+                                      roll_deg=cam.roll_deg, yaw_deg=cam.yaw_deg, camera_xy=(cam.x_m, cam.y_m),
+                                      camera_model=cam.camera_model))
                 if progress is not None:
                     progress(1)
             if not samples:

@@ -11,6 +11,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import dataclasses  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
 
 import mujoco  # noqa: E402
@@ -18,7 +19,13 @@ import numpy as np  # noqa: E402
 
 from canonnav.runtime import Camera  # noqa: E402
 
-from .camera import camera_axes, mujoco_intrinsics, mujoco_quat, mujoco_quat_from_axes  # noqa: E402
+from .camera import (  # noqa: E402
+    camera_axes,
+    camera_position,
+    mujoco_intrinsics,
+    mujoco_quat,
+    mujoco_quat_from_axes,
+)
 from .fisheye import FACES, face_maps  # noqa: E402
 from .scene import CAMERA_NAME, build_mjcf, traversable_geom_names  # noqa: E402
 from .worlds import World  # noqa: E402
@@ -65,9 +72,8 @@ class WorldRenderer:
         res, sensor, intrinsic = mujoco_intrinsics(camera)
         c = self.camera_id
         self.model.cam_resolution[c], self.model.cam_sensorsize[c], self.model.cam_intrinsic[c] = res, sensor, intrinsic
-        x, y, yaw = pose
-        self.data.mocap_pos[self.mocap_id] = (x, y, camera.height_m)
-        self.data.mocap_quat[self.mocap_id] = (mujoco_quat(yaw, camera.pitch_deg, camera.roll_deg, camera.yaw_deg)
+        self.data.mocap_pos[self.mocap_id] = camera_position(pose, camera)
+        self.data.mocap_quat[self.mocap_id] = (mujoco_quat(pose[2], camera.pitch_deg, camera.roll_deg, camera.yaw_deg)
                                                if axes is None else mujoco_quat_from_axes(axes))
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_camlight(self.model, self.data)
@@ -98,7 +104,8 @@ class WorldRenderer:
         maps = face_maps(camera)
         if maps.size not in self._faces:
             self._faces[maps.size] = WorldRenderer(self.world, maps.size, maps.size)
-        face_renderer, face_cam = self._faces[maps.size], maps.face_camera(camera)
+        face_renderer = self._faces[maps.size]
+        face_cam = dataclasses.replace(maps.face_camera(camera), x_m=camera.x_m, y_m=camera.y_m)
         source = camera_axes(pose[2], camera.pitch_deg, camera.roll_deg, camera.yaw_deg)  # rows in the world
         faces = {}
         for name, r in FACES.items():

@@ -92,7 +92,11 @@ def _pixel_lookup(camera: Camera, extent: Extent) -> np.ndarray:
     out = np.full(len(pts), -1, np.int64)
     front = np.flatnonzero(pts[:, 2] / np.linalg.norm(pts, axis=1) > BEHIND_EPS)  # same test as the warp
     normalized = pts[front, :2] / pts[front, 2:]  # (F, 2)
-    if camera.dist is None:
+    if camera.fisheye:  # OpenCV's fisheye model (the warp's cv2.fisheye maps)
+        uv, _ = cv2.fisheye.projectPoints(pts[front].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera.K(),
+                                          camera.dist_array())
+        uv = uv.reshape(-1, 2)
+    elif camera.dist is None:
         uv = normalized * [camera.fx, camera.fy] + [camera.cx, camera.cy]
     else:
         uv, _ = cv2.projectPoints(pts[front].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera.K(),
@@ -101,7 +105,7 @@ def _pixel_lookup(camera: Camera, extent: Extent) -> np.ndarray:
     uv = np.where(np.isfinite(uv), uv, -1.0)
     u, v = np.floor(uv[:, 0] + 0.5).astype(np.int64), np.floor(uv[:, 1] + 0.5).astype(np.int64)
     inside = (u >= 0) & (u < width) & (v >= 0) & (v < height)
-    if camera.dist is not None:  # the polynomial folds far-off rays back into the image: drop them
+    if camera.dist is not None:  # the polynomial (a fisheye's beyond its fold) images far-off rays: drop them
         inside[inside] &= within_lens_view(normalized[inside], camera)
     out[front[inside]] = v[inside] * width + u[inside]
     out.flags.writeable = False  # shared through the cache

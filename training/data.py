@@ -92,11 +92,12 @@ class TrainingDataset(Dataset):
         return len(self.items)
 
     def expert_waypoints(self, index: int) -> np.ndarray:
-        """Item ``index``'s expert waypoints (N, 2), metres, robot frame, un-augmented (no image is decoded)."""
+        """Item ``index``'s expert waypoints (N, 2), metres, in the camera's ground frame (as the training targets),
+        un-augmented (no image is decoded)."""
         shard_path, i = self.items[index]
         a = _shard(shard_path).arrays
         path = a["traj"][i, : int(a["traj_len"][i])].astype(np.float64)
-        return resample_waypoints(path, self.cfg.num_waypoints, self.cfg.waypoint_spacing_m)
+        return resample_waypoints(path, self.cfg.num_waypoints, self.cfg.waypoint_spacing_m) - a["camera_xy"][i]
 
     def set_epoch(self, epoch: int) -> None:
         """Different augmentation draws every epoch, reproducible for a given seed."""
@@ -125,8 +126,10 @@ class TrainingDataset(Dataset):
             aug = Augmentation(0.0, aug.flip)  # yaw needs the rotation of Eq. 3; a flip of a resize is exact
         image, valid, scale = self._image(sample.image, camera_from_sample(sample), aug)
         cfg = self.cfg
-        waypoints = resample_waypoints(sample.trajectory, cfg.num_waypoints, cfg.waypoint_spacing_m)
-        goal = augment_points(sample.goal, aug)
+        # resampled in the base frame (the path starts at the robot), then into the camera's ground frame
+        waypoints = sample.to_camera_ground(resample_waypoints(sample.trajectory, cfg.num_waypoints,
+                                                               cfg.waypoint_spacing_m))
+        goal = augment_points(sample.to_camera_ground(sample.goal), aug)
         sor = augment_points(labels.sor_target[i].astype(np.float64), aug)
         return {
             "image": torch.from_numpy(np.ascontiguousarray(image)),

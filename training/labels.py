@@ -103,7 +103,8 @@ def label_sample(sample: Sample, footprint: Footprint, config: LabelConfig) -> d
     coll_full = bev_collision_map(sample.mask, camera, full)
     coll_work = crop(coll_full, full, work, UNKNOWN)
     sdf_work = signed_distance(coll_work, config.resolution_m, config.sdf_no_obstacle_m)
-    poses, headings = resample_path(sample.trajectory, config.resample_m)
+    poses, headings = resample_path(sample.trajectory, config.resample_m)  # base frame, from the robot
+    poses = sample.to_camera_ground(poses)  # the maps are in the camera's ground frame (headings unchanged)
     sor = sor_target(poses, headings, coll_full, full, footprint, config.collision_fraction,
                      blind_poses(poses, camera, full))
     return {"coll": crop(coll_work, work, crop_ext, UNKNOWN),

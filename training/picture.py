@@ -71,7 +71,7 @@ def draw_labels(sample: Sample, labels_row: Mapping[str, np.ndarray], config: La
     (c0, r0), (c1, r1) = _to_px(corners, view, scale)
     cv2.rectangle(panel, (int(c0), int(r0)), (int(c1), int(r1)), CROP_RGB, 1)
     poses, _ = resample_path(sample.trajectory, path_step_m)
-    path = _to_px(np.vstack([sample.trajectory[:1], poses]), view, scale)  # (K + 1, 2)
+    path = _to_px(sample.to_camera_ground(np.vstack([sample.trajectory[:1], poses])), view, scale)  # (K + 1, 2)
     if len(path) >= 2:
         cv2.polylines(panel, [path.reshape(-1, 1, 2)], False, PATH_RGB, 1, cv2.LINE_AA)
     for point in path[1:]:

@@ -63,7 +63,9 @@ def in_blind_region(points: np.ndarray, camera: Camera) -> np.ndarray:
     front = pts[:, 2] / np.linalg.norm(pts, axis=1) > BEHIND_EPS
     xn, yn = (pts[:, :2] / np.where(front, pts[:, 2], 1.0)[:, None]).T
     bottom = np.stack([np.linspace(-0.5, width - 0.5, 64), np.full(64, height - 0.5)], axis=-1)  # (64, 2) pixels
-    if camera.dist is None:
+    if camera.fisheye:
+        edge = cv2.fisheye.undistortPoints(bottom.reshape(-1, 1, 2), camera.K(), camera.dist_array()).reshape(-1, 2)
+    elif camera.dist is None:
         edge = (bottom - [camera.cx, camera.cy]) / [camera.fx, camera.fy]
     else:
         edge = cv2.undistortPoints(bottom.reshape(-1, 1, 2), camera.K(), camera.dist_array()).reshape(-1, 2)

@@ -18,8 +18,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from canonnav.dataset import FORMAT_NAME, FORMAT_VERSION, Footprint, Shard, open_dataset
-from canonnav.runtime.camera import MAX_ABS_PITCH_DEG, Camera
+from canonnav.dataset import FORMAT_NAME, READABLE_VERSIONS, Footprint, Shard, camera_from_fields, open_dataset
+from canonnav.dataset.format import CAMERA_MODEL_CODES, read_arrays
+from canonnav.runtime.camera import MAX_ABS_PITCH_DEG
 
 __all__ = ["Problem", "validate_dataset", "validate_shard", "build_parser", "run", "main"]
 
@@ -44,7 +45,8 @@ def _expected_shapes(a: dict[str, np.ndarray]) -> dict[str, tuple[int | None, ..
     s = len(a["traj_len"])
     return {"image_bytes": (None,), "image_offsets": (s + 1,), "mask_bytes": (None,), "mask_offsets": (s + 1,),
             "image_size": (s, 2), "K": (s, 3, 3), "dist": (s, None), "pitch_deg": (s,), "height_m": (s,),
-            "traj": (s, None, 2), "traj_len": (s,), "goal": (s, 2)}
+            "traj": (s, None, 2), "traj_len": (s,), "goal": (s, 2), "roll_deg": (s,), "yaw_deg": (s,),
+            "camera_xy": (s, 2), "camera_model": (s,)}
 
 
 def _shape_problems(a: dict[str, np.ndarray]) -> Iterator[str]:
@@ -98,10 +100,11 @@ def _camera_problems(a: dict[str, np.ndarray], i: int) -> Iterator[str]:
     if not np.all(np.isfinite(dist)):
         before.append(f"dist has non-finite entries: {dist.tolist()}")
     yield from before
-    if not before:  # the remaining checks of the runtime's Camera (principal point inside the image, ...)
+    if not before:  # the remaining checks of the runtime's Camera (principal point, mount, lens model, ...)
         try:
-            Camera.from_matrix(k, pitch, height, dist=tuple(dist) if np.any(dist) else None,
-                               image_size=tuple(int(v) for v in a["image_size"][i]))
+            camera_from_fields(k, pitch, height, dist, tuple(int(v) for v in a["image_size"][i]),
+                               float(a["roll_deg"][i]), float(a["yaw_deg"][i]), tuple(a["camera_xy"][i]),
+                               CAMERA_MODEL_CODES[int(a["camera_model"][i])])
         except ValueError as exc:
             yield f"camera: {exc}"
 
@@ -118,15 +121,15 @@ def _path_problems(a: dict[str, np.ndarray], i: int) -> Iterator[str]:
 
 def _load(path: Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     with np.load(path, allow_pickle=False) as z:
-        missing = [k for k in ("meta", *Shard.ARRAYS) if k not in z.files]
-        if missing:
-            raise ValueError(f"not a {FORMAT_NAME} shard, missing arrays {missing}")
-        return json.loads(str(z["meta"])), {k: z[k] for k in Shard.ARRAYS}
+        if "meta" in z.files and json.loads(str(z["meta"])).get("version") not in READABLE_VERSIONS:
+            return json.loads(str(z["meta"])), {k: z[k] for k in Shard.ARRAYS if k in z.files}
+        return read_arrays(z, path)  # the reader's own checks (missing arrays, version, camera_model codes)
 
 
 def _header_problems(meta: dict[str, Any]) -> Iterator[str]:
-    if meta.get("format") != FORMAT_NAME or meta.get("version") != FORMAT_VERSION:
-        yield f"format {meta.get('format')!r} v{meta.get('version')!r}, expected {FORMAT_NAME} v{FORMAT_VERSION}"
+    if meta.get("format") != FORMAT_NAME or meta.get("version") not in READABLE_VERSIONS:
+        yield (f"format {meta.get('format')!r} v{meta.get('version')!r}, expected {FORMAT_NAME} "
+               f"v{' or v'.join(map(str, READABLE_VERSIONS))}")
     try:
         Footprint.from_json(meta["footprint"])
     except (KeyError, TypeError, ValueError) as exc:

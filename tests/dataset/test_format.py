@@ -1,7 +1,9 @@
-"""Dataset format v1 round trip: images, masks, cameras, NaN-padded trajectories, footprints, versions."""
+"""Dataset format v2 round trip: images, masks, cameras (mount, lens model), NaN-padded trajectories, footprints,
+versions; v1 shards still read."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -98,9 +100,15 @@ def test_wrong_versions_and_missing_arrays_are_rejected(tmp_path, samples):
     path = write_shard(tmp_path / "shards" / "ep0.npz", samples[:1], Footprint("disc", radius_m=0.2))
     arrays = dict(np.load(path))
     meta = json.loads(str(arrays["meta"]))
-    np.savez(tmp_path / "v2.npz", **{**arrays, "meta": np.array(json.dumps({**meta, "version": 2}))})
-    with pytest.raises(ValueError, match="v2"):
-        Shard(tmp_path / "v2.npz")
+    np.savez(tmp_path / "v3.npz", **{**arrays, "meta": np.array(json.dumps({**meta, "version": 3}))})
+    with pytest.raises(ValueError, match="v3"):
+        Shard(tmp_path / "v3.npz")
+    np.savez(tmp_path / "v2_partial.npz", **{k: v for k, v in arrays.items() if k != "camera_xy"})
+    with pytest.raises(ValueError, match="camera_xy"):
+        Shard(tmp_path / "v2_partial.npz")
+    np.savez(tmp_path / "v2_code.npz", **{**arrays, "camera_model": np.array([7], np.uint8)})
+    with pytest.raises(ValueError, match="camera_model"):
+        Shard(tmp_path / "v2_code.npz")
     np.savez(tmp_path / "partial.npz", **{k: v for k, v in arrays.items() if k != "goal"})
     with pytest.raises(ValueError, match="goal"):
         Shard(tmp_path / "partial.npz")
@@ -109,9 +117,42 @@ def test_wrong_versions_and_missing_arrays_are_rejected(tmp_path, samples):
     with pytest.raises(FileNotFoundError):
         open_dataset(tmp_path / "nowhere")
     write_index(tmp_path)
-    (tmp_path / "dataset.json").write_text(json.dumps({"format": FORMAT_NAME, "version": 2, "shards": []}))
-    with pytest.raises(ValueError, match="v2"):
+    (tmp_path / "dataset.json").write_text(json.dumps({"format": FORMAT_NAME, "version": 3, "shards": []}))
+    with pytest.raises(ValueError, match="v3"):
         open_dataset(tmp_path)
+
+
+def test_a_v1_shard_reads_as_a_level_forward_pinhole_at_the_origin(tmp_path, samples):
+    """A shard written before v2 (no mount or lens arrays, version 1) still reads, with the Camera defaults."""
+    path = write_shard(tmp_path / "shards" / "ep0.npz", samples, Footprint("disc", radius_m=0.2))
+    arrays = dict(np.load(path))
+    meta = json.loads(str(arrays.pop("meta")))
+    v1 = {k: v for k, v in arrays.items() if k not in Shard.V2_ARRAYS}
+    np.savez(tmp_path / "v1.npz", meta=np.array(json.dumps({**meta, "version": 1})), **v1)
+    old, new = Shard(tmp_path / "v1.npz"), Shard(path)
+    for i in range(len(samples)):
+        a, b = old.sample(i), new.sample(i)
+        assert (a.roll_deg, a.yaw_deg, a.camera_xy, a.camera_model) == (0.0, 0.0, (0.0, 0.0), "pinhole")
+        assert camera_from_sample(a) == camera_from_sample(b)
+        np.testing.assert_array_equal(a.trajectory, b.trajectory)
+    (tmp_path / "dataset.json").write_text(json.dumps({"format": FORMAT_NAME, "version": 1,
+                                                       "shards": ["v1.npz"]}))
+    assert open_dataset(tmp_path).shards == [tmp_path / "v1.npz"]
+
+
+def test_mount_and_fisheye_fields_round_trip_and_move_into_the_camera_ground_frame(tmp_path, samples):
+    base = samples[0]
+    fish = dataclasses.replace(base, dist=np.zeros(4), roll_deg=7.5, yaw_deg=-4.0, camera_xy=(0.3, -0.1),
+                               camera_model="fisheye")
+    pin = dataclasses.replace(base, dist=np.array([-0.05, 0.01, 0.0, 0.0, 0.0]), camera_xy=(0.2, 0.0))
+    shard = Shard(write_shard(tmp_path / "shards" / "m.npz", [fish, pin], Footprint("disc", radius_m=0.2)))
+    a, b = shard.sample(0), shard.sample(1)
+    cam = camera_from_sample(a)
+    assert (cam.camera_model, cam.dist, cam.roll_deg, cam.yaw_deg, cam.x_m, cam.y_m) == (
+        "fisheye", (0.0, 0.0, 0.0, 0.0), 7.5, -4.0, 0.3, -0.1)  # an ideal equidistant lens keeps its zeros
+    assert camera_from_sample(b).camera_model == "pinhole" and camera_from_sample(b).dist == (-0.05, 0.01, 0, 0, 0)
+    np.testing.assert_allclose(a.to_camera_ground(a.trajectory), base.trajectory - [0.3, -0.1], rtol=1e-6)
+    np.testing.assert_allclose(a.to_camera_ground(a.goal), base.goal - [0.3, -0.1], rtol=1e-6)
 
 
 def test_camera_from_sample_reads_every_field_after_a_round_trip(tmp_path, samples):

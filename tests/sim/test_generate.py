@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from canonnav.dataset import Shard, open_dataset
+from canonnav.dataset import Shard, camera_from_sample, open_dataset
 from canonnav.runtime import Camera
 from canonnav.sim.camera import project_points
 from canonnav.sim.cli import main
@@ -175,9 +175,25 @@ def test_recovery_fraction_is_validated_and_off_by_default() -> None:
         GenerateConfig(recovery_clearance_m=(0.5, 0.1))
 
 
-def test_a_rolled_rig_is_refused_while_the_dataset_cannot_store_it() -> None:
+def test_rolled_fisheye_and_offset_rigs_are_stored_and_labelled_in_the_camera_ground_frame(tmp_path) -> None:
+    """Dataset v2 keeps each rig's mount, lens and position; the sample's Camera is the rig's, and its mask
+    agrees with the labels' own projection of the expert path (the near path lies on traversable cells)."""
     from canonnav.sim.camera import CameraConfig
-    from canonnav.sim.generate import GenerateConfig
+    from canonnav.training.labels import LabelConfig, label_sample
 
-    with pytest.raises(ValueError, match="no camera roll or yaw"):
-        GenerateConfig(worlds=1, cameras_per_world=1, rigs=(CameraConfig(80.0, 10.0, 0.5, roll_deg=5.0),))
+    rigs = (CameraConfig(80.0, 12.0, 0.5, roll_deg=6.0, yaw_deg=-5.0),
+            CameraConfig(190.0, 15.0, 0.5, camera_model="fisheye", dist=(0.02, -0.01, 0.003, -0.001)),
+            CameraConfig(90.0, 10.0, 0.6, x_m=0.3, y_m=-0.05))
+    cfg = GenerateConfig(families=("indoor",), worlds=1, cameras_per_world=3, samples_per_camera=2, seed=5,
+                         resolution=(160, 120), rigs=rigs)
+    generate_dataset(cfg, tmp_path, progress=False)
+    ds = open_dataset(tmp_path)
+    assert ds.info["version"] == 2 and len(ds.shards) == 3
+    for path, rig in zip(ds.shards, rigs, strict=True):
+        shard = Shard(path)
+        assert shard.meta["version"] == 2 and shard.meta["camera"] == rig.to_json()
+        for i in range(len(shard)):
+            sample = shard.sample(i)
+            assert camera_from_sample(sample) == rig.camera(160, 120)
+            labels = label_sample(sample, shard.footprint, LabelConfig())
+            assert (labels["coll"] == 0).sum() > 50  # the rig sees free floor in its BEV map

@@ -464,3 +464,63 @@ def test_picture_tool(tmp_path):
     assert picture_main([str(tmp_path), "--shard", "ep000", "--index", "1", "--out", str(out)]) == 0
     assert cv2.imread(str(out)).shape == (120, 320, 3)
     assert picture_main([str(tmp_path), "--shard", "nope", "--out", str(out)]) == 2
+
+
+# --- fisheye cameras and cameras ahead of the base frame's origin ---------------------------------------------
+
+
+def fisheye_camera(dist=(0.02, -0.01, 0.003, -0.001), f: float = 200.0) -> Camera:
+    return Camera(fx=f, fy=f, cx=(W - 1) / 2, cy=(H - 1) / 2, pitch_deg=PITCH, height_m=HEIGHT, dist=dist,
+                  image_size=(W, H), camera_model="fisheye")
+
+
+def fisheye_obstacle_mask(camera: Camera) -> np.ndarray:
+    """As ``obstacle_mask``, each pixel's ray from cv2.fisheye.undistortPoints (rays beyond the fold: free)."""
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    pix = np.stack([u, v], -1).reshape(-1, 1, 2)
+    xn, yn = cv2.fisheye.undistortPoints(pix, camera.K(), camera.dist_array()).reshape(H, W, 2).transpose(2, 0, 1)
+    p = math.radians(camera.pitch_deg)
+    down, fwd = math.cos(p) * yn + math.sin(p), -math.sin(p) * yn + math.cos(p)
+    hit = down > 1e-9
+    t = np.where(hit, camera.height_m / np.where(hit, down, 1.0), np.nan)
+    x, y = t * fwd, -t * xn
+    with np.errstate(invalid="ignore"):
+        return ~(hit & (x >= 4) & (x <= 5) & (np.abs(y) <= 0.5))
+
+
+def test_fisheye_collision_map_sees_the_obstacle_and_the_wide_field():
+    camera = fisheye_camera()
+    coll = bev_collision_map(fisheye_obstacle_mask(camera), camera, FULL)
+    assert cell(coll, FULL, 4.55, 0.05) == 1 and cell(coll, FULL, 3.05, 0.05) == 0
+    assert cell(coll, FULL, 2.05, 3.55) == 0  # 60 deg to the side: beyond any 640 px pinhole at f = 200
+    pinhole = bev_collision_map(np.ones((H, W), bool), make_camera(f=200.0), FULL)
+    assert (coll != -1).sum() > 1.3 * (pinhole != -1).sum()  # measured 1.47 (the map ends at 32 m x +-32 m)
+
+
+def test_fisheye_rays_beyond_the_fold_are_unknown():
+    """k1 = -0.3 folds at 60.4 deg off the axis: ground seen further off it stays unknown though the fold
+    images it inside the frame."""
+    camera = fisheye_camera(dist=(-0.3, 0.0, 0.0, 0.0), f=150.0)
+    coll = bev_collision_map(np.ones((H, W), bool), camera, FULL)
+    xy = FULL.cell_centres().reshape(-1, 2)
+    p = math.radians(PITCH)
+    rays = np.stack([-xy[:, 1], math.cos(p) * HEIGHT - math.sin(p) * xy[:, 0],
+                     math.sin(p) * HEIGHT + math.cos(p) * xy[:, 0]], -1)
+    off_axis = np.degrees(np.arctan2(np.hypot(rays[:, 0], rays[:, 1]), rays[:, 2])).reshape(coll.shape)
+    assert np.all(coll[off_axis > 60.5] == -1)
+    assert (coll[off_axis < 60.3] == 0).sum() > 1000
+
+
+def test_labels_of_an_offset_camera_are_the_origin_camera_labels_of_the_moved_path(scene):
+    """The maps live in the camera's ground frame: a camera 0.4 m ahead, 0.1 m left of the base frame's origin
+    with a base-frame path labels as a camera at the origin with that path moved by -(0.4, 0.1)."""
+    import dataclasses
+
+    camera, mask, _ = scene
+    path = polyline((0.0, 0.0), (3.0, 0.0), (3.0, 2.0))
+    offset = dataclasses.replace(sample_for(camera, mask, path), camera_xy=(0.4, 0.1))
+    moved = sample_for(camera, mask, path - [0.4, 0.1])
+    a, b = label_sample(offset, DISC, CFG), label_sample(moved, DISC, CFG)
+    np.testing.assert_array_equal(a["coll"], b["coll"])
+    np.testing.assert_allclose(a["sor_target"], b["sor_target"], atol=1e-6)
+    assert a["sor_reason"] == b["sor_reason"]
