@@ -64,7 +64,8 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     e.add_argument("--configs", choices=["paper", "wide", "quick"], default="quick",
                    help="camera set and path count: paper (18 cameras, 10 paths) or quick (2 cameras, 1 path)")
     e.add_argument("--cameras", type=Path, default=None,
-                   help="JSON list of {hfov_deg, pitch_deg, height_m} replacing the preset's cameras")
+                   help="JSON list of {hfov_deg, pitch_deg, height_m[, roll_deg, yaw_deg, camera_model, dist, x_m, "
+                        "y_m]} replacing the preset's cameras")
     e.add_argument("--planner", nargs="+", choices=["canonnav", "straight", "oracle"], default=["canonnav"])
     e.add_argument("--seeds", "--repeats", dest="seeds", type=_positive, default=1,
                    help="repeats of every case (the paper: 10); SR is reported as mean +- std over cameras")
