@@ -171,6 +171,9 @@ def write_shard(path: str | Path, samples: list[Sample], footprint: Footprint, *
     """Write ``samples`` (one platform) to ``path`` (.npz). ``meta`` keys (platform, episode, ...) go to meta."""
     if not samples:
         raise ValueError("a shard needs at least one sample")
+    bad = sorted({s.camera_model for s in samples} - set(CAMERA_MODEL_CODES))
+    if bad:
+        raise ValueError(f"camera_model must be one of {', '.join(CAMERA_MODEL_CODES)}, got {bad}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     m = max(len(s.trajectory) for s in samples)
@@ -246,7 +249,8 @@ def read_arrays(z: Any, path: Path) -> tuple[dict[str, Any], dict[str, np.ndarra
     if missing:
         raise ValueError(f"{path}: not a {FORMAT_NAME} shard, missing arrays {missing}")
     meta: dict[str, Any] = json.loads(str(z["meta"]))
-    if meta.get("format") != FORMAT_NAME or meta.get("version") not in READABLE_VERSIONS:
+    version = meta.get("version")
+    if meta.get("format") != FORMAT_NAME or isinstance(version, bool) or version not in READABLE_VERSIONS:
         raise ValueError(f"{path}: format {meta.get('format')!r} v{meta.get('version')!r}, expected "
                          f"{FORMAT_NAME} v{' or v'.join(map(str, READABLE_VERSIONS))}")
     arrays = {k: z[k] for k in Shard.ARRAYS}
@@ -256,9 +260,10 @@ def read_arrays(z: Any, path: Path) -> tuple[dict[str, Any], dict[str, np.ndarra
         if missing:
             raise ValueError(f"{path}: a v2 shard without arrays {missing}")
         arrays.update({k: z[k] for k in Shard.V2_ARRAYS})
-        bad = arrays["camera_model"][arrays["camera_model"] >= len(CAMERA_MODEL_CODES)]
-        if bad.size:
-            raise ValueError(f"{path}: camera_model codes must be 0 (pinhole) or 1 (fisheye), got {bad.tolist()}")
+        codes = arrays["camera_model"]
+        if codes.dtype.kind not in "iu" or np.any((codes < 0) | (codes >= len(CAMERA_MODEL_CODES))):
+            raise ValueError(f"{path}: camera_model must hold integer codes 0 (pinhole) or 1 (fisheye), got "
+                             f"{codes.dtype} {np.unique(codes).tolist()}")
     else:
         arrays.update(roll_deg=np.zeros(s), yaw_deg=np.zeros(s), camera_xy=np.zeros((s, 2)),
                       camera_model=np.zeros(s, np.uint8))
@@ -294,7 +299,8 @@ def open_dataset(root: str | Path) -> DatasetIndex:
     if not path.is_file():
         raise FileNotFoundError(f"{root}: no dataset.json (not a {FORMAT_NAME} dataset)")
     info = json.loads(path.read_text())
-    if info.get("format") != FORMAT_NAME or info.get("version") not in READABLE_VERSIONS:
+    version = info.get("version")
+    if info.get("format") != FORMAT_NAME or isinstance(version, bool) or version not in READABLE_VERSIONS:
         raise ValueError(f"{path}: format {info.get('format')!r} v{info.get('version')!r} is not "
                          f"{FORMAT_NAME} v{' or v'.join(map(str, READABLE_VERSIONS))}")
     return DatasetIndex(root=root, shards=[root / s for s in info["shards"]], info=info)

@@ -234,7 +234,8 @@ async def navigator_reset(body: NavdpReset, service: ServiceDep, state: NavdpDep
         raise ApiError(422, "invalid_field", f"batch_size {body.batch_size}: a step plans every frame, and this "
                        f"service takes at most {limit} per step ({why})", "batch_size")
     model = s.navdp_camera_model if body.camera_model is None else body.camera_model
-    dist = s.navdp_dist if body.dist is None else body.dist
+    # the settings' coefficients belong to the settings' lens model: never read them as another model's
+    dist = body.dist if body.dist is not None else s.navdp_dist if model == s.navdp_camera_model else None
     camera = camera_from_intrinsic(body, pitch, height, roll, yaw, position, model, dist)
     rng = None if body.seed is None else np.random.default_rng(body.seed)
     state.session = NavdpSession(camera, body.batch_size, body.stop_threshold, rng)

@@ -1,8 +1,8 @@
 """Fisheye images in the simulator: five 90-degree pinhole faces of a cube around the camera, resampled through
 OpenCV's fisheye model.
 
-MuJoCo renders pinholes only. For a fisheye ``Camera`` (``camera_model == "fisheye"``) each output pixel is
-undistorted with ``cv2.fisheye.undistortPoints`` into its ray in the camera frame, the ray picks the cube face
+MuJoCo renders pinholes only. For a fisheye ``Camera`` (``camera_model == "fisheye"``) each output pixel's ray in
+the camera frame is found by inverting theta_d (bisection below the fold), the ray picks the cube face
 it points into (front, left, right, up, down: the camera's front hemisphere, all a fisheye model of OpenCV's
 can see), and the face is sampled there (``cv2.remap``; nearest for the mask and geom ids). Pixels whose
 distorted radius lies beyond the lens's fold (``runtime.fisheye.fold_angle``) see nothing: black RGB,
@@ -34,6 +34,23 @@ MAX_FACE_PX = 1024
 """Largest cube face rendered (pixels per side)."""
 
 
+INVERT_BISECTIONS = 60
+"""Bisections of theta_d(theta) = r per pixel (float64 exact)."""
+
+
+def _invert_theta_d(radius: np.ndarray, k: np.ndarray, limit: float) -> np.ndarray:
+    """theta (...) in [0, limit] with theta_d(theta) = radius (...), where theta_d grows (below the fold).
+
+    Bisection, not ``cv2.fisheye.undistortPoints``: OpenCV caps the distorted radius at pi / 2, which gives
+    wrong rays for lenses whose theta_d passes pi / 2 before 90 degrees (k1 > 0)."""
+    lo, hi = np.zeros_like(radius), np.full_like(radius, limit)
+    for _ in range(INVERT_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        below = theta_distorted(mid, k) < radius
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    return 0.5 * (lo + hi)
+
+
 def face_size(camera: Camera) -> int:
     """Pixels per side of a 90-degree face whose focal length (size / 2) matches the fisheye's, even, capped."""
     return min(MAX_FACE_PX, 2 * math.ceil(max(camera.fx, camera.fy)))
@@ -53,10 +70,10 @@ class FaceMaps:
         radius = np.hypot((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)  # theta_d of each pixel
         limit = min(fold_angle(k), math.pi / 2 - 1e-6)  # theta_d grows up to here
         self.seen = radius < theta_distorted(np.array(limit), k)
-        pix = np.stack([u, v], -1).reshape(-1, 1, 2)
-        rays = cv2.fisheye.undistortPoints(pix, camera.K(), k).reshape(height, width, 2)
-        rays = np.concatenate([rays, np.ones((height, width, 1))], -1)
-        rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
+        theta = _invert_theta_d(np.where(self.seen, radius, 0.0), k, limit)  # (H, W) angle off the axis
+        xd, yd = (u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy
+        scale = np.where(radius > 0, np.sin(theta) / np.where(radius > 0, radius, 1.0), 0.0)
+        rays = np.stack([xd * scale, yd * scale, np.cos(theta)], -1)  # unit rays
         depth = np.stack([rays @ r[2] for r in FACES.values()])  # (5, H, W) z in each face
         owner = np.argmax(depth, axis=0)
         f, c = self.size / 2.0, (self.size - 1) / 2.0  # a 90-degree face (Camera.from_hfov): edges at +-45 deg

@@ -10,7 +10,7 @@ import numpy as np
 
 from canonnav.dataset import Footprint
 from canonnav.runtime.camera import Camera
-from canonnav.runtime.canonicalize import BEHIND_EPS
+from canonnav.runtime.canonicalize import BEHIND_EPS, within_lens_view
 
 from .bev_labels import OCCUPIED, UNKNOWN, Extent, ground_in_camera
 
@@ -62,10 +62,14 @@ def in_blind_region(points: np.ndarray, camera: Camera) -> np.ndarray:
     pts = ground_in_camera(np.asarray(points, np.float64).reshape(-1, 2), camera)  # (N, 3)
     front = pts[:, 2] / np.linalg.norm(pts, axis=1) > BEHIND_EPS
     xn, yn = (pts[:, :2] / np.where(front, pts[:, 2], 1.0)[:, None]).T
+    if camera.fisheye:  # forward: the lens sees the ray (below its fold) and images it below the bottom edge
+        seen = front & within_lens_view(np.stack([xn, yn], -1), camera)
+        uv, _ = cv2.fisheye.projectPoints(np.where(seen[:, None], pts, [0.0, 0.0, 1.0]).reshape(-1, 1, 3),
+                                          np.zeros(3), np.zeros(3), camera.K(), camera.dist_array())
+        u, v = uv.reshape(-1, 2).T
+        return seen & (v > height - 0.5) & (u >= -0.5) & (u <= width - 0.5)
     bottom = np.stack([np.linspace(-0.5, width - 0.5, 64), np.full(64, height - 0.5)], axis=-1)  # (64, 2) pixels
-    if camera.fisheye:
-        edge = cv2.fisheye.undistortPoints(bottom.reshape(-1, 1, 2), camera.K(), camera.dist_array()).reshape(-1, 2)
-    elif camera.dist is None:
+    if camera.dist is None:
         edge = (bottom - [camera.cx, camera.cy]) / [camera.fx, camera.fy]
     else:
         edge = cv2.undistortPoints(bottom.reshape(-1, 1, 2), camera.K(), camera.dist_array()).reshape(-1, 2)

@@ -82,17 +82,20 @@
     return [x * s, y * s];
   }
 
-  /* Distorted normalized -> undistorted: Newton on theta_d(theta) = |(xd, yd)|, as cv2.fisheye.undistortPoints. */
+  /* Distorted normalized -> undistorted, or null beyond the lens's fold (no ray is imaged there): bisection of
+   * theta_d(theta) = |(xd, yd)| on [0, fold], where theta_d grows (cv2.fisheye.undistortPoints caps theta_d at
+   * pi / 2 and answers wrong rays past it). */
   function fisheyeUndistort(xd, yd, k) {
     const rd = Math.hypot(xd, yd);
     if (rd === 0) return [xd, yd];
-    let t = rd;
-    for (let i = 0; i < 20; i++) {
-      const step = (thetaD(t, k) - rd) / slope(t, k);
-      t -= step;
-      if (Math.abs(step) < 1e-14) break;
+    const limit = Math.min(foldAngle(k), Math.PI / 2 - 1e-9);
+    if (!(rd < thetaD(limit, k))) return null;
+    let lo = 0, hi = limit;
+    for (let i = 0; i < 60; i++) {
+      const mid = 0.5 * (lo + hi);
+      if (thetaD(mid, k) < rd) lo = mid; else hi = mid;
     }
-    const s = Math.tan(t) / rd;
+    const s = Math.tan(0.5 * (lo + hi)) / rd;
     return [xd * s, yd * s];
   }
 
@@ -168,9 +171,12 @@
     return projectLevel(-(point[1] - oy), cam.height_m, point[0] - ox, cam);
   }
 
-  /* Pixel [u, v] -> robot-frame ground point [x, y], or null at or above the horizon (the inverse). */
+  /* Pixel [u, v] -> robot-frame ground point [x, y], or null at or above the horizon or where the lens sees
+   * nothing (the inverse). */
   function pixelToGround(u, v, cam) {
-    const [xn, yn] = lensUndistort((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, cam);
+    const ray = lensUndistort((u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, cam);
+    if (ray === null) return null; // a fisheye pixel beyond the lens's fold sees nothing
+    const [xn, yn] = ray;
     const R = levelFromCamera(cam); // level = R (xn, yn, 1)
     const X = R[0][0] * xn + R[0][1] * yn + R[0][2];
     const Y = R[1][0] * xn + R[1][1] * yn + R[1][2];

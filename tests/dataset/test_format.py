@@ -106,9 +106,16 @@ def test_wrong_versions_and_missing_arrays_are_rejected(tmp_path, samples):
     np.savez(tmp_path / "v2_partial.npz", **{k: v for k, v in arrays.items() if k != "camera_xy"})
     with pytest.raises(ValueError, match="camera_xy"):
         Shard(tmp_path / "v2_partial.npz")
-    np.savez(tmp_path / "v2_code.npz", **{**arrays, "camera_model": np.array([7], np.uint8)})
-    with pytest.raises(ValueError, match="camera_model"):
-        Shard(tmp_path / "v2_code.npz")
+    for bad in (np.array([7], np.uint8), np.array([-1], np.int64), np.array([0.9])):
+        np.savez(tmp_path / "v2_code.npz", **{**arrays, "camera_model": bad})
+        with pytest.raises(ValueError, match="camera_model"):
+            Shard(tmp_path / "v2_code.npz")
+    np.savez(tmp_path / "vtrue.npz", **{**arrays, "meta": np.array(json.dumps({**meta, "version": True}))})
+    with pytest.raises(ValueError, match="vTrue"):
+        Shard(tmp_path / "vtrue.npz")
+    with pytest.raises(ValueError, match="camera_model must be one of"):
+        write_shard(tmp_path / "bad.npz", [dataclasses.replace(samples[0], camera_model="kb")],
+                    Footprint("disc", radius_m=0.2))
     np.savez(tmp_path / "partial.npz", **{k: v for k, v in arrays.items() if k != "goal"})
     with pytest.raises(ValueError, match="goal"):
         Shard(tmp_path / "partial.npz")

@@ -84,6 +84,14 @@ def test_navdp_reset_takes_a_fisheye_and_its_settings_default(default_planner) -
     with TestClient(create_app(Settings(navdp_camera_model="fisheye", navdp_dist=k), planner=default_planner)) as nav:
         assert nav.post("/navigator_reset", json={"intrinsic": INTRINSIC.tolist(), "batch_size": 1}).status_code == 200
         assert nav.app.state.navdp.session.camera.fisheye
+        # another model in the body does not take the settings' coefficients (k1..k4 are not k1 k2 p1 p2)
+        body = {"intrinsic": INTRINSIC.tolist(), "batch_size": 1, "camera_model": "pinhole"}
+        assert nav.post("/navigator_reset", json=body).status_code == 200
+        assert nav.app.state.navdp.session.camera.dist is None
+    with TestClient(create_app(Settings(navdp_dist=[-0.1, 0.01, 0.0, 0.0, 0.0]), planner=default_planner)) as nav:
+        body = {"intrinsic": INTRINSIC.tolist(), "batch_size": 1, "camera_model": "fisheye"}
+        bad = nav.post("/navigator_reset", json=body)
+        assert bad.status_code == 422 and bad.json()["field"] == "dist", bad.text
 
 
 def test_navdp_settings_refuse_a_fisheye_without_four_coefficients() -> None:

@@ -230,6 +230,29 @@ def test_js_projection_matches_opencv_and_the_runtime(default_planner) -> None:
             assert (bilinear(map_x, u, v), bilinear(map_y, u, v)) == pytest.approx(tuple(src), abs=0.05), name
 
 
+def test_js_fisheye_clicks_round_trip_or_see_nothing() -> None:
+    """Every pixel of the rolled fisheye example either maps to a ground point that projects back onto it, or
+    (above the horizon, beyond the lens's fold in the image's corners) to nothing: never a mirrored point."""
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed (.ci/run installs nodejs)")
+    cam = js_camera(load_camera("rolled_fisheye"))
+    script = f"""
+        const g = require({json.dumps(str(UI_DIR / "geometry.js"))});
+        const cam = {json.dumps(cam)}, out = {{ none: 0, ok: 0, worst: 0 }};
+        for (let v = 0; v < cam.height; v += 6) for (let u = 0; u < cam.width; u += 6) {{
+          const p = g.pixelToGround(u, v, cam);
+          if (p === null) {{ out.none++; continue; }}
+          const back = g.projectGround(p, cam);
+          out.worst = Math.max(out.worst, back ? Math.hypot(back[0] - u, back[1] - v) : Infinity);
+          out.ok++;
+        }}
+        console.log(JSON.stringify(out));"""
+    done = subprocess.run([node, "-e", script], capture_output=True, text=True, timeout=30, check=True)
+    out = json.loads(done.stdout)
+    assert out["ok"] > 2000 and out["none"] > 500 and out["worst"] < 1e-6, out
+
+
 # --- the page in a real browser -------------------------------------------------------------------------------
 
 

@@ -524,3 +524,22 @@ def test_labels_of_an_offset_camera_are_the_origin_camera_labels_of_the_moved_pa
     np.testing.assert_array_equal(a["coll"], b["coll"])
     np.testing.assert_allclose(a["sor_target"], b["sor_target"], atol=1e-6)
     assert a["sor_reason"] == b["sor_reason"]
+
+
+def test_fisheye_blind_region_is_the_ground_below_the_bottom_edge():
+    """Forward-projected through cv2.fisheye: blind = in the lens's view and imaged below v = H - 0.5 within the
+    image's width; nothing beside or behind the camera (the corners of a circular image lie beyond the fold)."""
+    camera = fisheye_camera(dist=(0.02, -0.01, 0.003, -0.001), f=300.0)  # 46 deg below the axis at the edge
+    xs, ys = np.meshgrid(np.linspace(-3.0, 3.0, 61), np.linspace(-3.0, 3.0, 61))
+    pts = np.c_[xs.ravel(), ys.ravel()]
+    blind = in_blind_region(pts, camera)
+    p = math.radians(PITCH)
+    rays = np.stack([-pts[:, 1], math.cos(p) * HEIGHT - math.sin(p) * pts[:, 0],
+                     math.sin(p) * HEIGHT + math.cos(p) * pts[:, 0]], -1)
+    off_axis = np.degrees(np.arctan2(np.hypot(rays[:, 0], rays[:, 1]), rays[:, 2]))
+    assert blind.any() and np.all(off_axis[blind] < 90.0)  # only rays the lens could see
+    assert blind[np.hypot(pts[:, 0], pts[:, 1]) < 0.05].all()  # the ground under the camera
+    assert not blind[np.abs(pts[:, 1]) > 2.5].any()  # far to the side the ground is imaged inside the frame
+    uv, _ = cv2.fisheye.projectPoints(rays[blind].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera.K(),
+                                      camera.dist_array())
+    assert np.all(uv.reshape(-1, 2)[:, 1] > H - 0.5)
