@@ -69,7 +69,7 @@ def _glue_specs(m: Manifest) -> list[GraphSpec]:
                      torch.tensor([4.0, 1.0]), torch.tensor(False)),
                     ("image", "intrinsics", "distortion", "pitch_deg", "height_m", "roll_deg", "yaw_deg", "camera_xy",
                      "goal", "fisheye"),
-                    ("canonical", "canonical_valid", "goal_tilde", "scale", "goal_m", "canonical_image"),
+                    ("canonical", "canonical_valid", "goal_tilde", "scale", "canonical_image"),
                     {"image": {0: "height", 1: "width"}})
     to_tau = GraphSpec("to_waypoints", SamplerToWaypoints(m.trajectory_normalization).eval(), (torch.randn(b, n, 2),),
                        ("z",), ("tau",), {})
@@ -156,7 +156,7 @@ def build_fused(m: Manifest, path: Path) -> list[str]:
         ("sampler/", sampler, {"f_cond": "encoder/f_cond", "noise": "noise"}),
         ("tau/", glue["to_waypoints"], {"z": "sampler/sample"}),
         ("trav/", net["traversability"], {"waypoints": "tau/tau", "f_image": "encoder/f_image"}),
-        ("post/", glue["post"], {"tau": "tau/tau", "q": "trav/q", "scale": "pre/scale", "goal": "pre/goal_m",
+        ("post/", glue["post"], {"tau": "tau/tau", "q": "trav/q", "scale": "pre/scale", "goal": "goal",
                                  "previous_path": "previous_path", "has_previous": "has_previous",
                                  "sor_mean": "sor/sor_mean", "sor_std": "sor/sor_std", "camera_xy": "camera_xy"}),
     ]

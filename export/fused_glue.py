@@ -216,8 +216,8 @@ class Preprocess(nn.Module):
     """image (H, W, 3) uint8 RGB, intrinsics (4,) [fx, fy, cx, cy], distortion (14,), pitch_deg (), height_m (),
     roll_deg (), yaw_deg (), camera_xy (2,) m in the base frame, goal (2,) m in the base frame, fisheye () bool
     (OpenCV's fisheye model, k1..k4 = distortion[:4]) -> canonical
-    (1, H~, W~, 3) uint8, canonical_valid (H~, W~) bool, goal_tilde (1, 2), scale () = height_m, the goal in the
-    camera's ground frame (2,), canonical_image (H~, W~, 3)."""
+    (1, H~, W~, 3) uint8, canonical_valid (H~, W~) bool, goal_tilde (1, 2) (of the goal in the camera's ground
+    frame), scale () = height_m, canonical_image (H~, W~, 3)."""
 
     def __init__(self, canonical: CanonicalCamera) -> None:
         super().__init__()
@@ -257,7 +257,7 @@ class Preprocess(nn.Module):
         goal = goal - camera_xy  # the camera's ground frame (geometry.to_camera_ground)
         r = torch.sqrt(goal[0] * goal[0] + goal[1] * goal[1])
         goal_tilde = torch.stack([r / height_m, torch.atan2(goal[1], goal[0])])[None]
-        return canonical, valid.reshape(self.size), goal_tilde, height_m * 1.0, goal, canonical[0]
+        return canonical, valid.reshape(self.size), goal_tilde, height_m * 1.0, canonical[0]
 
 
 class SamplerToWaypoints(nn.Module):
@@ -282,9 +282,9 @@ def _h(a: torch.Tensor) -> torch.Tensor:
 
 
 class Postprocess(nn.Module):
-    """tau (B, N, 2) height-normalized, q (B, N), scale (), goal (2,) m in the camera's ground frame,
+    """tau (B, N, 2) height-normalized in the camera's ground frame, q (B, N), scale (), goal (2,) m and
     previous_path (N, 2) m in the base frame, has_previous () bool, sor_mean/sor_std (1, 2), camera_xy (2,) ->
-    the plan's metric outputs in the base frame (Supplementary S1.1, computed in the camera's ground frame)."""
+    the plan's metric outputs in the base frame (Supplementary S1.1, selected in the base frame)."""
 
     OUTPUTS = ("path", "selected", "candidates", "traversability", "scores", "s_goal", "s_disp", "s_temp",
                "reach_points", "reach_length", "sor_mean", "sor_std", "goal_beyond_horizon", "num_tied")
@@ -297,8 +297,8 @@ class Postprocess(nn.Module):
                 previous_path: torch.Tensor, has_previous: torch.Tensor, sor_mean: torch.Tensor,
                 sor_std: torch.Tensor, camera_xy: torch.Tensor):
         p = self.p
-        previous_path = previous_path - camera_xy
-        pts = tau * scale  # (B, N, 2) metres
+        pts = tau * scale + camera_xy  # (B, N, 2) metres in the base frame (geometry.from_camera_ground), where
+        # S1 selects from the robot (p_0 = the origin), as Planner.plan does
         starts = torch.cat([torch.zeros_like(pts[:, :1]), pts[:, :-1]], dim=1)
         lengths = torch.linalg.vector_norm(pts - starts, dim=-1)  # (B, N) l_i
         positive = lengths > 0
@@ -319,8 +319,7 @@ class Postprocess(nn.Module):
         s_temp = torch.where(has_previous, s_temp, torch.zeros_like(s_temp))
         scores = p.lambda_goal * s_goal + p.lambda_disp * s_disp + p.lambda_temp * s_temp
         index, tied = self._break_ties(scores, distance, log_r_all[:, -1])
-        base = pts + camera_xy  # (B, N, 2) back in the base frame (geometry.from_camera_ground)
-        return (base[index], index, base, q, scores, s_goal, s_disp, s_temp, point + camera_xy, length,
+        return (pts[index], index, pts, q, scores, s_goal, s_disp, s_temp, point, length,
                 sor_mean[0] * scale + camera_xy, sor_std[0] * scale, goal_norm > p.rho_goal_m, tied)
 
     @staticmethod

@@ -308,7 +308,8 @@ class Planner:
         """Plan toward ``goal_xy`` (robot base frame, m) from one RGB image ``(H, W, 3)`` uint8.
 
         Goal, previous path and every metric output are in the base frame; a camera away from the origin
-        (``camera.x_m``, ``camera.y_m``) plans in its ground frame, and the points cross here and only here.
+        (``camera.x_m``, ``camera.y_m``) sees the goal and plans in its ground frame (the points cross here and
+        only here), and the candidates are selected in the base frame, from the robot (p_0 = its origin).
 
         ``previous_path`` (N, 2): the last selected path in the current robot frame (see
         ``geometry.path_to_current_frame``). ``noise`` (T, B, N, 2) replaces the sampler's random draws.
@@ -318,9 +319,8 @@ class Planner:
         if not isinstance(camera, Camera):
             raise InputError("camera", f"camera must be a canonnav.runtime.Camera, got {type(camera).__name__}")
         goal_base, prev_base, noise = self._check_inputs(goal_xy, previous_path, noise)
-        at = (camera.x_m, camera.y_m)  # the camera's ground frame: plan there, answer in the base frame
+        at = (camera.x_m, camera.y_m)  # the camera's ground frame: the network sees and plans there
         goal = to_camera_ground(goal_base, at)
-        prev = None if prev_base is None else to_camera_ground(prev_base, at)
         timings: dict[str, float] = {}
         tick = time.perf_counter()
 
@@ -345,14 +345,15 @@ class Planner:
         tau = self.normalization.to_height_normalized(z0).astype(np.float32)  # (B, N, 2) height-normalized
         (q,) = self._run("traversability", {"waypoints": tau, "f_image": f_image})
         lap("traversability")
-        candidates = tau.astype(np.float64) * h  # metric, inverse of the height normalization
-        sel = select_path(candidates, q.astype(np.float64), goal, self.selection, previous_path=prev)
+        # metric (the inverse of the height normalization), then in the base frame, where S1 selects: p_0 of
+        # every candidate is the robot (the base frame's origin), wherever the camera sits
+        base = from_camera_ground(tau.astype(np.float64) * h, at)  # (B, N, 2)
+        sel = select_path(base, q.astype(np.float64), goal_base, self.selection, previous_path=prev_base)
         lap("selection")
         timings["total"] = (time.perf_counter() - t_start) * 1e3
-        base = from_camera_ground(candidates, at)  # (B, N, 2) in the base frame
         return Plan(
             path=base[sel.index], selected=sel.index, candidates=base, traversability=q,
-            reach_points=from_camera_ground(sel.reach_points, at), reach_length=sel.reach_length, scores=sel.scores,
+            reach_points=sel.reach_points, reach_length=sel.reach_length, scores=sel.scores,
             s_goal=sel.s_goal, s_disp=sel.s_disp, s_temp=sel.s_temp,
             sor_mean=from_camera_ground(sor_mean[0].astype(np.float64) * h, at),
             sor_std=sor_std[0].astype(np.float64) * h, goal=goal_base, canonical_image=canon, canonical_valid=valid,

@@ -141,6 +141,9 @@ class TrainingDataset(Dataset):
             "height": torch.tensor(sample.height_m, dtype=torch.float32),
             "sdf": torch.from_numpy(labels.sdf[i].astype(np.float32)),
             "coll": torch.from_numpy(labels.coll[i].astype(np.int8)),
+            # the robot in the camera's ground frame, height-normalized and augmented as the waypoints
+            "origin": torch.from_numpy((augment_points(sample.to_camera_ground(np.zeros(2)), aug) / scale
+                                        ).astype(np.float32)),
             "yaw": torch.tensor(math.radians(aug.yaw_deg), dtype=torch.float32),
             "flip": torch.tensor(aug.flip),
         }

@@ -106,7 +106,7 @@ def label_sample(sample: Sample, footprint: Footprint, config: LabelConfig) -> d
     poses, headings = resample_path(sample.trajectory, config.resample_m)  # base frame, from the robot
     poses = sample.to_camera_ground(poses)  # the maps are in the camera's ground frame (headings unchanged)
     sor = sor_target(poses, headings, coll_full, full, footprint, config.collision_fraction,
-                     blind_poses(poses, camera, full))
+                     blind_poses(poses, camera, full), origin=sample.to_camera_ground(np.zeros(2)))
     return {"coll": crop(coll_work, work, crop_ext, UNKNOWN),
             "sdf": crop(sdf_work, work, crop_ext, config.sdf_no_obstacle_m).astype(np.float16),
             "sor_target": sor.target.astype(np.float32), "sor_index": np.int32(sor.index),

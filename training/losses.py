@@ -201,14 +201,16 @@ def sor_consistency_loss(
     return (-rho * torch.logsumexp(-d / rho, dim=-1)).mean()
 
 
-def smoothness_loss(waypoints: torch.Tensor) -> torch.Tensor:
-    """L_smooth: mean over batch and i of ||p_{i+1} - 2 p_i + p_{i-1}||^2, with p_0 = 0 (the robot).
+def smoothness_loss(waypoints: torch.Tensor, origin: torch.Tensor | None = None) -> torch.Tensor:
+    """L_smooth: mean over batch and i of ||p_{i+1} - 2 p_i + p_{i-1}||^2, with p_0 = the robot.
 
-    waypoints (B, N, 2) in any units with the robot at 0; ``Objective`` passes tau0_hat / trajectory_scale
-    (see the module docstring). Zero for a straight constant-speed path
-    from the origin.
+    waypoints (B, N, 2) in any units; origin (B, 2) the robot in the same units (default 0: a camera at the
+    base frame's origin; a camera elsewhere sees the robot at -camera_xy in its ground frame). ``Objective``
+    passes tau0_hat / trajectory_scale (see the module docstring). Zero for a straight constant-speed path
+    from the robot.
     """
-    p = torch.cat([torch.zeros_like(waypoints[:, :1]), waypoints], dim=1)  # (B, N + 1, 2)
+    start = torch.zeros_like(waypoints[:, :1]) if origin is None else origin[:, None, :]
+    p = torch.cat([start, waypoints], dim=1)  # (B, N + 1, 2)
     second = p[:, 2:] - 2.0 * p[:, 1:-1] + p[:, :-2]  # (B, N - 1, 2)
     return (second**2).sum(dim=-1).mean()
 

@@ -94,7 +94,7 @@ class Objective(nn.Module):
         use = abar[k] >= self.cfg.min_abar
         emb, sh = self.cfg.embodiment, self.cfg.sharpness
         img_use = rep[use]  # image of each draw the estimate-based terms keep
-        sub = {key: batch[key][img_use] for key in ("scale", "yaw", "flip", "sdf", "coll", "valid")}
+        sub = {key: batch[key][img_use] for key in ("scale", "yaw", "flip", "sdf", "coll", "valid", "origin")}
         p_use = p_hat[use]
         if p_use.shape[0] == 0:
             zero = p_hat.sum() * 0.0
@@ -114,7 +114,7 @@ class Objective(nn.Module):
             # L_smooth on tau~ / trajectory_scale, the positions' diffusion units whatever the representation
             # (the paper leaves its units open; taken on tau~, up to ~35 units, at lambda 0.05 it outweighed
             # L_diff 12:1 at init and drove L_diff up).
-            terms["smooth"] = L.smoothness_loss(p_use / mcfg.trajectory_scale)
+            terms["smooth"] = L.smoothness_loss(p_use / mcfg.trajectory_scale, sub["origin"] / mcfg.trajectory_scale)
         # --- local progress: Scope-of-Reach ---
         mu, sigma = net.sor_head(f_cond)
         terms["pred"] = L.sor_prediction_loss(mu, sigma, batch["sor_target"])

@@ -10,12 +10,13 @@ import numpy as np
 
 from canonnav.dataset import Footprint
 from canonnav.runtime.camera import Camera
-from canonnav.runtime.canonicalize import BEHIND_EPS, within_lens_view
+from canonnav.runtime.canonicalize import BEHIND_EPS, rotation_level_from_camera, within_lens_view
+from canonnav.runtime.fisheye import fold_angle, theta_distorted
 
 from .bev_labels import OCCUPIED, UNKNOWN, Extent, ground_in_camera
 
 __all__ = ["SOR_END", "SOR_COLLISION", "SOR_OUT_OF_VIEW", "SoR", "resample_path", "footprint_fraction",
-           "in_blind_region", "blind_poses", "sor_target"]
+           "in_blind_region", "near_field_radius", "blind_poses", "sor_target"]
 
 SOR_END, SOR_COLLISION, SOR_OUT_OF_VIEW = 0, 1, 2
 
@@ -55,11 +56,38 @@ def footprint_fraction(poses: np.ndarray, headings: np.ndarray, coll: np.ndarray
     return occupied.sum(axis=1) / max(len(offsets), 1)
 
 
-def in_blind_region(points: np.ndarray, camera: Camera) -> np.ndarray:
-    """True (N,) where ground points (N, 2) are in front of the camera but below the image's bottom edge
-    (v > H - 0.5, between its left and right ends): the near-field blind region."""
+def near_field_radius(camera: Camera) -> float:
+    """Ground distance (m) from the point under the camera to where the ray of the image's bottom-centre pixel
+    (cx, H - 0.5) meets the ground; 0 when that ray does not reach the ground or the lens does not see it."""
     width, height = camera.image_size  # type: ignore[misc]
-    pts = ground_in_camera(np.asarray(points, np.float64).reshape(-1, 2), camera)  # (N, 3)
+    pixel = np.array([[[camera.cx, height - 0.5]]])
+    if camera.fisheye:
+        k = camera.dist_array()
+        radius = (height - 0.5 - camera.cy) / camera.fy  # theta_d of the pixel, straight below the centre
+        limit = min(fold_angle(k), np.pi / 2 - 1e-9)
+        if not radius < float(theta_distorted(np.array(limit), k)):
+            return 0.0
+        ray = cv2.fisheye.undistortPoints(pixel, camera.K(), k).reshape(2)
+    elif camera.dist is None:
+        ray = (pixel.reshape(2) - [camera.cx, camera.cy]) / [camera.fx, camera.fy]
+    else:
+        ray = cv2.undistortPoints(pixel, camera.K(), camera.dist_array()).reshape(2)
+    level = rotation_level_from_camera(camera.pitch_deg, 0.0, camera.roll_deg, camera.yaw_deg) @ [*ray, 1.0]
+    if not level[1] > 1e-9:  # at or above the horizon
+        return 0.0
+    t = camera.height_m / level[1]
+    return float(t * np.hypot(level[0], level[2]))
+
+
+def in_blind_region(points: np.ndarray, camera: Camera) -> np.ndarray:
+    """True (N,) where ground points (N, 2) lie in the near-field blind region the robot drives through before
+    the ground becomes visible: in front of the camera but below the image's bottom edge (v > H - 0.5, between
+    its left and right ends), or within ``near_field_radius`` of the point under the camera (beside or behind
+    it: a camera ahead of the base frame's origin has the robot's first stretch of path there)."""
+    width, height = camera.image_size  # type: ignore[misc]
+    flat = np.asarray(points, np.float64).reshape(-1, 2)
+    near = np.hypot(flat[:, 0], flat[:, 1]) < near_field_radius(camera)
+    pts = ground_in_camera(flat, camera)  # (N, 3)
     front = pts[:, 2] / np.linalg.norm(pts, axis=1) > BEHIND_EPS
     xn, yn = (pts[:, :2] / np.where(front, pts[:, 2], 1.0)[:, None]).T
     if camera.fisheye:  # forward: the lens sees the ray (below its fold) and images it below the bottom edge
@@ -67,7 +95,7 @@ def in_blind_region(points: np.ndarray, camera: Camera) -> np.ndarray:
         uv, _ = cv2.fisheye.projectPoints(np.where(seen[:, None], pts, [0.0, 0.0, 1.0]).reshape(-1, 1, 3),
                                           np.zeros(3), np.zeros(3), camera.K(), camera.dist_array())
         u, v = uv.reshape(-1, 2).T
-        return seen & (v > height - 0.5) & (u >= -0.5) & (u <= width - 0.5)
+        return near | (seen & (v > height - 0.5) & (u >= -0.5) & (u <= width - 0.5))
     bottom = np.stack([np.linspace(-0.5, width - 0.5, 64), np.full(64, height - 0.5)], axis=-1)  # (64, 2) pixels
     if camera.dist is None:
         edge = (bottom - [camera.cx, camera.cy]) / [camera.fx, camera.fy]
@@ -75,7 +103,7 @@ def in_blind_region(points: np.ndarray, camera: Camera) -> np.ndarray:
         edge = cv2.undistortPoints(bottom.reshape(-1, 1, 2), camera.K(), camera.dist_array()).reshape(-1, 2)
     edge = edge[np.argsort(edge[:, 0])]
     within = (xn >= edge[0, 0]) & (xn <= edge[-1, 0])
-    return front & within & (yn > np.interp(xn, edge[:, 0], edge[:, 1]))
+    return near | (front & within & (yn > np.interp(xn, edge[:, 0], edge[:, 1])))
 
 
 def blind_poses(poses: np.ndarray, camera: Camera, extent: Extent) -> np.ndarray:
@@ -94,17 +122,20 @@ class SoR(NamedTuple):
 
 
 def sor_target(poses: np.ndarray, headings: np.ndarray, coll: np.ndarray, extent: Extent, footprint: Footprint,
-               collision_fraction: float = 0.3, blind: np.ndarray | None = None) -> SoR:
+               collision_fraction: float = 0.3, blind: np.ndarray | None = None,
+               origin: np.ndarray | None = None) -> SoR:
     """Scope-of-Reach target (S1.2) of resampled poses (K, 2) with headings (K,) on coll (Hx, Wy).
 
     Walk the poses until one collides (>= collision_fraction of its footprint cells occupied; checked
     first) or leaves the view (its own cell unknown or off the map). The target is the last pose before
-    it, the robot origin (index -1) when the first pose fails, the final pose when none fails. Leading
+    it, the robot (index -1; ``origin`` (2,), default 0, where the maps' frame has it) when the first pose
+    fails, the final pose when none fails. Leading
     poses flagged in ``blind`` (K,) bool, the near-field blind region the robot drives through before the
     ground becomes visible, are excluded from the view test (S1.2), not treated as leaving the view. Compute
     ``blind`` with ``blind_poses`` so both tests judge the same point (the pose's cell centre)."""
+    robot = np.zeros(2) if origin is None else np.asarray(origin, np.float64).reshape(2)
     if not len(poses):
-        return SoR(np.zeros(2), -1, SOR_END)
+        return SoR(robot.copy(), -1, SOR_END)
     collides = footprint_fraction(poses, headings, coll, extent, footprint) >= collision_fraction - 1e-9
     i, j, on = extent.cell_of(poses)
     unseen = ~on | (coll[np.where(on, i, 0), np.where(on, j, 0)] == UNKNOWN)
@@ -114,7 +145,7 @@ def sor_target(poses: np.ndarray, headings: np.ndarray, coll: np.ndarray, extent
     if not fails.any():
         return SoR(poses[-1].copy(), len(poses) - 1, SOR_END)
     k = int(np.argmax(fails))
-    target = poses[k - 1].copy() if k > 0 else np.zeros(2)
+    target = poses[k - 1].copy() if k > 0 else robot.copy()
     return SoR(target, k - 1, SOR_COLLISION if collides[k] else SOR_OUT_OF_VIEW)
 
 

@@ -129,8 +129,12 @@ def test_cli_camera_file_takes_roll_and_yaw(tmp_path) -> None:
 
 
 def test_an_offset_camera_plans_the_origin_plan_moved_by_its_position(default_planner, example_image) -> None:
-    """Extrinsics: a camera at (x_m, y_m) in the base frame plans, under the same noise, what the same camera at
-    the origin plans for the goal and previous path moved into its ground frame, moved back."""
+    """Extrinsics: a camera at (x_m, y_m) in the base frame sees and plans, under the same noise, what the same
+    camera at the origin plans for the goal moved into its ground frame, moved back (candidates, q, SoR); the S1
+    selection is then made in the base frame, from the robot: the first segment starts at the base frame's
+    origin, not under the camera."""
+    from canonnav.runtime.selection import select_path
+
     origin = Camera(381.36, 381.36, 319.5, 239.5, 12.0, 0.6, roll_deg=3.0)
     ahead = dataclasses.replace(origin, x_m=0.35, y_m=-0.12)
     at = np.array([0.35, -0.12])
@@ -139,17 +143,23 @@ def test_an_offset_camera_plans_the_origin_plan_moved_by_its_position(default_pl
     goal = np.array([6.0, 1.0])
     a = default_planner.plan(example_image, ahead, goal, noise=noise, warn=False)
     b = default_planner.plan(example_image, origin, goal - at, noise=noise, warn=False)
-    assert a.selected == b.selected
     np.testing.assert_allclose(a.candidates, b.candidates + at, atol=1e-9)
-    np.testing.assert_allclose(a.path, b.path + at, atol=1e-9)
-    np.testing.assert_allclose(a.reach_points, b.reach_points + at, atol=1e-9)
+    np.testing.assert_allclose(a.traversability, b.traversability, atol=0)
     np.testing.assert_allclose(a.sor_mean, b.sor_mean + at, atol=1e-9)
     np.testing.assert_array_equal(a.goal, goal)  # the goal it was given, in the base frame
-    np.testing.assert_allclose(a.scores, b.scores, atol=1e-12)
+    sel = select_path(a.candidates, a.traversability, goal, default_planner.selection)
+    assert a.selected == sel.index
+    np.testing.assert_allclose(a.path, a.candidates[sel.index], atol=0)
+    np.testing.assert_allclose(a.scores, sel.scores, atol=1e-12)
+    np.testing.assert_allclose(a.reach_points, sel.reach_points, atol=1e-12)
+    # s_disp measures p-bar from the robot: with the camera 0.37 m away it differs from the origin camera's
+    disp = np.minimum(np.linalg.norm(a.reach_points, axis=1) / default_planner.selection.rho_disp_m, 1.0)
+    np.testing.assert_allclose(a.s_disp, disp, atol=1e-12)
+    assert not np.allclose(a.s_disp, b.s_disp)
     c = default_planner.plan(example_image, ahead, goal, previous_path=a.path, noise=noise, warn=False)
-    d = default_planner.plan(example_image, origin, goal - at, previous_path=b.path, noise=noise, warn=False)
-    np.testing.assert_allclose(c.s_temp, d.s_temp, atol=1e-12)  # the previous path crossed the same boundary
-    assert c.selected == d.selected
+    ref = select_path(a.candidates, a.traversability, goal, default_planner.selection, previous_path=a.path)
+    np.testing.assert_allclose(c.s_temp, ref.s_temp, atol=1e-12)  # the previous path stays in the base frame
+    assert c.selected == ref.index
 
 
 def test_camera_position_is_validated_naming_the_field() -> None:
@@ -168,7 +178,12 @@ def test_the_picture_of_an_offset_camera_is_drawn_from_the_camera(default_planne
                                                default_planner.num_waypoints)
     a = default_planner.plan(example_image, ahead, (6.5, 1.2), noise=noise, warn=False)
     b = default_planner.plan(example_image, origin, (6.0, 1.0), noise=noise, warn=False)
+    at = np.array([0.5, 0.2])
     unknown = default_planner.manifest.traversability["out_of_view_value"]
+    # the same picture of the same candidates (the selection, made from the robot, may pick another: draw a's)
+    b = dataclasses.replace(b, selected=a.selected, path=b.candidates[a.selected], reach_points=a.reach_points - at,
+                            scores=a.scores, s_goal=a.s_goal, s_disp=a.s_disp, s_temp=a.s_temp,
+                            reach_length=a.reach_length, num_tied=a.num_tied)
     pa = draw_plan(a, 0.6, default_planner.canonical, unknown_q=unknown, camera_xy=(0.5, 0.2))
     pb = draw_plan(b, 0.6, default_planner.canonical, unknown_q=unknown)
     assert np.abs(pa.astype(int) - pb.astype(int)).max() <= 1  # the same picture (1-level rounding at most)

@@ -29,6 +29,7 @@ from canonnav.training.sor_labels import (
     blind_poses,
     footprint_fraction,
     in_blind_region,
+    near_field_radius,
     resample_path,
     sor_target,
 )
@@ -295,13 +296,31 @@ def test_sor_blind_region_poses_are_excluded_but_a_first_failure_gives_the_origi
     assert in_blind_region(poses[:1], camera)[0] and not in_blind_region(poses[1:], camera).any()
     assert sor_target(poses, headings, coll, FULL, DISC, 0.3, in_blind_region(poses, camera)).reason == SOR_END
     assert sor_target(poses, headings, coll, FULL, DISC).reason == SOR_OUT_OF_VIEW  # without the exclusion
-    sideways = resample_path(polyline((0, 0), (0, 3)), 0.33)  # straight left: out of view at once
+    sideways = resample_path(polyline((0, 0), (0, 3)), 0.33)  # straight left: out of view at once, but its
+    # first pose (0.33 m) is within the near field (the bottom edge meets the ground 0.58 m out): driven blind
     sor = sor_target(*sideways, coll, FULL, DISC, 0.3, in_blind_region(sideways[0], camera))
-    assert sor.reason == SOR_OUT_OF_VIEW and sor.index == -1 and np.all(sor.target == 0)
+    assert sor.reason == SOR_OUT_OF_VIEW and sor.index == 0 and np.allclose(sor.target, [0.0, 0.33])
+    sor = sor_target(*sideways, coll, FULL, DISC, 0.3, None, origin=np.array([-0.2, 0.1]))
+    assert sor.index == -1 and np.all(sor.target == [-0.2, 0.1])  # a first failure gives the robot
     blocked = np.zeros_like(coll)
     blocked[:10] = 1  # x < 1 m occupied: the first pose collides
     sor = sor_target(poses, headings, blocked, FULL, DISC)
     assert sor.reason == SOR_COLLISION and sor.index == -1 and np.all(sor.target == 0)
+
+
+def test_near_field_radius_hand_worked_and_for_an_offset_camera(scene):
+    """The bottom-centre ray meets the ground at h / tan(pitch + atan((H - 0.5 - cy) / f)) = 0.580 m; an offset
+    camera's robot (behind it, outside the image) drives blind through that disc before its path is seen."""
+    import dataclasses
+
+    camera, mask, _ = scene
+    want = HEIGHT / math.tan(math.radians(PITCH) + math.atan((H - 0.5 - camera.cy) / F))
+    assert near_field_radius(camera) == pytest.approx(want, abs=1e-9)
+    assert near_field_radius(make_camera(pitch=-60.0)) == 0.0  # the bottom edge looks above the horizon
+    path = polyline((0.0, 0.0), (3.0, 0.0), (3.0, 2.0))
+    offset = dataclasses.replace(sample_for(camera, mask, path), camera_xy=(0.4, 0.0))
+    labels = label_sample(offset, DISC, CFG)
+    assert labels["sor_reason"] == SOR_END and labels["sor_target"] == pytest.approx([2.6, 2.0], abs=0.2)
 
 
 def test_sor_blind_and_view_tests_judge_the_same_point(scene):
@@ -527,8 +546,8 @@ def test_labels_of_an_offset_camera_are_the_origin_camera_labels_of_the_moved_pa
 
 
 def test_fisheye_blind_region_is_the_ground_below_the_bottom_edge():
-    """Forward-projected through cv2.fisheye: blind = in the lens's view and imaged below v = H - 0.5 within the
-    image's width; nothing beside or behind the camera (the corners of a circular image lie beyond the fold)."""
+    """Forward-projected through cv2.fisheye: beyond the near-field disc, blind = in the lens's view and imaged
+    below v = H - 0.5 within the image's width (the corners of a circular image lie beyond the fold)."""
     camera = fisheye_camera(dist=(0.02, -0.01, 0.003, -0.001), f=300.0)  # 46 deg below the axis at the edge
     xs, ys = np.meshgrid(np.linspace(-3.0, 3.0, 61), np.linspace(-3.0, 3.0, 61))
     pts = np.c_[xs.ravel(), ys.ravel()]
@@ -537,9 +556,10 @@ def test_fisheye_blind_region_is_the_ground_below_the_bottom_edge():
     rays = np.stack([-pts[:, 1], math.cos(p) * HEIGHT - math.sin(p) * pts[:, 0],
                      math.sin(p) * HEIGHT + math.cos(p) * pts[:, 0]], -1)
     off_axis = np.degrees(np.arctan2(np.hypot(rays[:, 0], rays[:, 1]), rays[:, 2]))
-    assert blind.any() and np.all(off_axis[blind] < 90.0)  # only rays the lens could see
+    far = np.hypot(pts[:, 0], pts[:, 1]) >= near_field_radius(camera)
+    assert blind.any() and np.all(off_axis[blind & far] < 90.0)  # beyond the near field: rays the lens sees
     assert blind[np.hypot(pts[:, 0], pts[:, 1]) < 0.05].all()  # the ground under the camera
     assert not blind[np.abs(pts[:, 1]) > 2.5].any()  # far to the side the ground is imaged inside the frame
-    uv, _ = cv2.fisheye.projectPoints(rays[blind].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera.K(),
+    uv, _ = cv2.fisheye.projectPoints(rays[blind & far].reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera.K(),
                                       camera.dist_array())
-    assert np.all(uv.reshape(-1, 2)[:, 1] > H - 0.5)
+    assert np.all(uv.reshape(-1, 2)[:, 1] > H - 0.5)  # beyond the near field, blind = imaged below the frame

@@ -267,6 +267,12 @@ def test_smoothness_loss_hand_cases():
     # The origin counts: p = (0,0), (1,0), (3,0): (3 - 2 + 0, 0) -> 1.
     assert L.smoothness_loss(t64([[[1.0, 0.0], [3.0, 0.0]]])).item() == pytest.approx(1.0)
     assert gradcheck(L.smoothness_loss, (leaf([[[0.5, 0.1], [1.2, 0.3], [1.6, 0.9]]]),))
+    # A camera away from the base frame's origin sees the robot at -camera_xy: a straight path from there is
+    # smooth when p_0 is the robot, and not when it is taken to be the camera's ground point.
+    robot = t64([[-0.4, 0.1]])
+    from_robot = robot[:, None, :] + line
+    assert L.smoothness_loss(from_robot, robot).item() == pytest.approx(0.0, abs=1e-24)
+    assert L.smoothness_loss(from_robot).item() > 0.01
 
 
 def test_total_loss_weights_and_logging_dict():
