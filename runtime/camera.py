@@ -3,9 +3,10 @@
 Conventions (fixed across the package):
 
 - robot frame: x forward, y left, z up, meters (REP-103, the robot's base frame, ROS ``base_link``); the
-  camera sits at (``x_m``, ``y_m``) in it (default the origin), ``height_m`` above flat ground. Planning happens
-  in the camera's ground frame (the base frame moved to the point under the camera); goals, paths and the
-  previous path cross that boundary in one place, ``Planner.plan`` (``geometry.to_camera_ground``);
+  camera sits at (``x_m``, ``y_m``) in it (default the origin), ``height_m`` above flat ground. The network sees
+  the goal and plans its candidates in the camera's ground frame (the base frame moved to the point under the
+  camera); they cross that boundary in one place, ``Planner.plan`` (``geometry.to_camera_ground``), and the
+  selection is made in the base frame, from the robot;
 - its orientation is REP-103 yaw-pitch-roll, Rz(yaw) Ry(pitch) Rx(roll) from a level camera looking along
   robot +x: ``pitch_deg`` > 0 means the camera is tilted DOWN; ``roll_deg`` > 0 is a right-hand turn about
   its forward axis (its right side goes down: the level horizon runs from lower left to upper right in the
