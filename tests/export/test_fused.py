@@ -22,12 +22,12 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from canonnav.export.fisheye_glue import fisheye_distort, fold_angle  # noqa: E402
-from canonnav.export.fused_glue import (  # noqa: E402
+from canonnav.export.fused_lens import (  # noqa: E402
     LENS_BINS,
-    _border_pixels,
-    _edge_table,
-    _inside_lens,
+    border_pixels,
     distort,
+    edge_table,
+    inside_lens,
     undistort,
 )
 from canonnav.runtime import Camera, Planner  # noqa: E402
@@ -85,9 +85,9 @@ def test_lens_view_matches_the_runtime(lens) -> None:
     cam = Camera(300.0, 300.0, 330.0, 230.0, 0.0, 0.5, dist=tuple(LENSES[lens]), image_size=(640, 480))
     g = np.random.default_rng(1).uniform(-2.5, 2.5, (20000, 2))
     ref = within_lens_view(g, cam)
-    bu, bv = _border_pixels(_t(640.0), _t(480.0))
+    bu, bv = border_pixels(_t(640.0), _t(480.0))
     bx, by = undistort((bu - cam.cx) / cam.fx, (bv - cam.cy) / cam.fy, _t(LENSES[lens]))
-    got = _inside_lens(_t(g[:, 0]), _t(g[:, 1]), bx, by, _edge_table(bx, by)).numpy()
+    got = inside_lens(_t(g[:, 0]), _t(g[:, 1]), bx, by, edge_table(bx, by)).numpy()
     assert 0.1 < ref.mean() < 0.95
     assert (got != ref).sum() == 0, f"{(got != ref).sum()} of {len(g)} rays differ ({LENS_BINS} bins)"
 
