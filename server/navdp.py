@@ -73,15 +73,24 @@ Height = json_float(ge=MIN_HEIGHT_M, le=MAX_HEIGHT_M)
 Seed = json_int(ge=0, le=MAX_SEED)
 Bounded = Annotated[StrictFinite, Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M)]
 Batch = Annotated[list[Bounded], Field(max_length=MAX_BATCH)]
-Coefficients = Annotated[list[Annotated[StrictFinite, Field(ge=-MAX_DIST_COEFF, le=MAX_DIST_COEFF)]],
-                         Field(min_length=1, max_length=14)]
+Coefficient = Annotated[StrictFinite, Field(ge=-MAX_DIST_COEFF, le=MAX_DIST_COEFF)]
+Coefficients = (Annotated[list[Coefficient], Field(min_length=4, max_length=4)]
+                | Annotated[list[Coefficient], Field(min_length=5, max_length=5)]
+                | Annotated[list[Coefficient], Field(min_length=8, max_length=8)]
+                | Annotated[list[Coefficient], Field(min_length=12, max_length=12)]
+                | Annotated[list[Coefficient], Field(min_length=14, max_length=14)])
+"""OpenCV's vector lengths (4, 5, 8, 12 or 14) in the schema itself, so a schema-valid body is a plannable one."""
+FISHEYE_NEEDS_FOUR = {"allOf": [{
+    "if": {"properties": {"camera_model": {"const": "fisheye"}}, "required": ["camera_model"]},
+    "then": {"required": ["dist"], "properties": {"dist": {"type": "array", "minItems": 4, "maxItems": 4}}}}]}
+"""The lens model's rule in the schema: a body naming the fisheye model gives its 4 coefficients."""
 
 
 class NavdpReset(BaseModel):
     """``/navigator_reset`` body; unknown keys are ignored, as NavDP's servers do. JSON types are strict (a
     seed is a number, not a string of one; 28.0 is the integer 28, as in JSON Schema)."""
 
-    model_config = ConfigDict(extra="ignore")
+    model_config = ConfigDict(extra="ignore", json_schema_extra=FISHEYE_NEEDS_FOUR)
 
     intrinsic: tuple[tuple[Focal, Zero, Principal], tuple[Zero, Focal, Principal], tuple[Zero, Zero, One]] = Field(
         description="3x3 pinhole matrix [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] of ONE stacked frame, pixels "
@@ -234,8 +243,8 @@ async def navigator_reset(body: NavdpReset, service: ServiceDep, state: NavdpDep
         raise ApiError(422, "invalid_field", f"batch_size {body.batch_size}: a step plans every frame, and this "
                        f"service takes at most {limit} per step ({why})", "batch_size")
     model = s.navdp_camera_model if body.camera_model is None else body.camera_model
-    # the settings' coefficients belong to the settings' lens model: never read them as another model's
-    dist = body.dist if body.dist is not None else s.navdp_dist if model == s.navdp_camera_model else None
+    # the settings' coefficients belong to the settings' lens model: a body that names a model gives its own
+    dist = body.dist if body.dist is not None else s.navdp_dist if body.camera_model is None else None
     camera = camera_from_intrinsic(body, pitch, height, roll, yaw, position, model, dist)
     rng = None if body.seed is None else np.random.default_rng(body.seed)
     state.session = NavdpSession(camera, body.batch_size, body.stop_threshold, rng)
