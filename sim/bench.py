@@ -89,7 +89,12 @@ class BenchConfig:
         return self.timeout_base_s + self.timeout_factor * interval_m / self.robot.max_speed
 
     def to_json(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The config as JSON; a camera's lens and position fields appear only when set, so the settings (and
+        the resume keys of ``sim eval --ray --resume``) of runs made before those fields existed stay the same."""
+        out = dataclasses.asdict(self)
+        later = {"camera_model": "pinhole", "dist": None, "x_m": 0.0, "y_m": 0.0}
+        out["cameras"] = [{k: v for k, v in cam.items() if k not in later or v != later[k]} for cam in out["cameras"]]
+        return out
 
 
 def preset_config(family: str, preset: str, cameras: tuple[CameraConfig, ...] | None = None,
