@@ -19,12 +19,15 @@ import math
 
 import numpy as np
 
-__all__ = ["FOLD_BISECTIONS", "FOLD_GRID", "fold_angle", "theta_distorted"]
+__all__ = ["FOLD_BISECTIONS", "FOLD_GRID", "INVERT_BISECTIONS", "fold_angle", "theta_distorted",
+           "theta_from_distorted"]
 
 FOLD_GRID = 1024
 """Angles in (0, pi/2] on which the derivative's sign is checked (0.088 deg apart)."""
 FOLD_BISECTIONS = 40
 """Bisections of the grid interval that holds the first non-positive derivative (float64 exact after ~40)."""
+INVERT_BISECTIONS = 60
+"""Bisections of theta_d(theta) = r in :func:`theta_from_distorted` (float64 exact)."""
 
 
 def _slope(theta: np.ndarray, k: np.ndarray) -> np.ndarray:
@@ -57,3 +60,21 @@ def fold_angle(k: object) -> float:
         else:
             hi = mid
     return lo
+
+
+def theta_from_distorted(radius: np.ndarray, k: object) -> np.ndarray:
+    """The angle theta (...) off the axis, in [0, lens limit], whose distorted radius theta_d(theta) is ``radius``
+    (...) (normalized units; values past the limit give the limit), k (4,) = k1..k4. The limit is the fold angle,
+    at most just under 90 deg, where theta_d grows.
+
+    Bisection, not ``cv2.fisheye.undistortPoints``: OpenCV caps the distorted radius at pi / 2, which gives
+    wrong rays for lenses whose theta_d passes pi / 2 before 90 degrees (k1 > 0)."""
+    coeffs = np.asarray(k, dtype=np.float64).ravel()
+    r = np.asarray(radius, np.float64)
+    limit = min(fold_angle(coeffs), math.pi / 2 - 1e-6)
+    lo, hi = np.zeros_like(r), np.full_like(r, limit)
+    for _ in range(INVERT_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        below = theta_distorted(mid, coeffs) < r
+        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
+    return 0.5 * (lo + hi)

@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from canonnav.runtime import Camera
-from canonnav.runtime.fisheye import fold_angle, theta_distorted
+from canonnav.runtime.fisheye import fold_angle, theta_distorted, theta_from_distorted
 
 __all__ = ["FACES", "MAX_FACE_PX", "FaceMaps", "face_maps", "face_size"]
 
@@ -32,23 +32,6 @@ FACES = {  # rows: the face camera's OpenCV axes (X right, Y down, Z forward) in
 }
 MAX_FACE_PX = 1024
 """Largest cube face rendered (pixels per side)."""
-
-
-INVERT_BISECTIONS = 60
-"""Bisections of theta_d(theta) = r per pixel (float64 exact)."""
-
-
-def _invert_theta_d(radius: np.ndarray, k: np.ndarray, limit: float) -> np.ndarray:
-    """theta (...) in [0, limit] with theta_d(theta) = radius (...), where theta_d grows (below the fold).
-
-    Bisection, not ``cv2.fisheye.undistortPoints``: OpenCV caps the distorted radius at pi / 2, which gives
-    wrong rays for lenses whose theta_d passes pi / 2 before 90 degrees (k1 > 0)."""
-    lo, hi = np.zeros_like(radius), np.full_like(radius, limit)
-    for _ in range(INVERT_BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        below = theta_distorted(mid, k) < radius
-        lo, hi = np.where(below, mid, lo), np.where(below, hi, mid)
-    return 0.5 * (lo + hi)
 
 
 def face_size(camera: Camera) -> int:
@@ -70,7 +53,7 @@ class FaceMaps:
         radius = np.hypot((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)  # theta_d of each pixel
         limit = min(fold_angle(k), math.pi / 2 - 1e-6)  # theta_d grows up to here
         self.seen = radius < theta_distorted(np.array(limit), k)
-        theta = _invert_theta_d(np.where(self.seen, radius, 0.0), k, limit)  # (H, W) angle off the axis
+        theta = theta_from_distorted(np.where(self.seen, radius, 0.0), k)  # (H, W) angle off the axis
         xd, yd = (u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy
         scale = np.where(radius > 0, np.sin(theta) / np.where(radius > 0, radius, 1.0), 0.0)
         rays = np.stack([xd * scale, yd * scale, np.cos(theta)], -1)  # unit rays

@@ -11,7 +11,7 @@ import numpy as np
 from canonnav.dataset import Footprint
 from canonnav.runtime.camera import Camera
 from canonnav.runtime.canonicalize import BEHIND_EPS, rotation_level_from_camera, within_lens_view
-from canonnav.runtime.fisheye import fold_angle, theta_distorted
+from canonnav.runtime.fisheye import fold_angle, theta_distorted, theta_from_distorted
 
 from .bev_labels import OCCUPIED, UNKNOWN, Extent, ground_in_camera
 
@@ -67,7 +67,7 @@ def near_field_radius(camera: Camera) -> float:
         limit = min(fold_angle(k), np.pi / 2 - 1e-9)
         if not radius < float(theta_distorted(np.array(limit), k)):
             return 0.0
-        ray = cv2.fisheye.undistortPoints(pixel, camera.K(), k).reshape(2)
+        ray = np.array([0.0, np.tan(theta_from_distorted(radius, k))])  # straight below the centre
     elif camera.dist is None:
         ray = (pixel.reshape(2) - [camera.cx, camera.cy]) / [camera.fx, camera.fy]
     else:
