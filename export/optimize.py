@@ -56,6 +56,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                         "int8: also INT8 sampler convolutions (static QDQ, needs --calibration)")
     p.add_argument("--calibration", type=Path, default=None, metavar="DATA",
                    help="canonnav dataset whose frames calibrate the int8 ranges (not the gate's frames)")
+    p.add_argument("--fp32-steps", type=int, default=0, metavar="K",
+                   help="int8: keep the convolutions of the last K reverse steps fp32 (default 0; the last step, "
+                        "at timestep 0, moves the plan most)")
     p.add_argument("--calibration-scenes", type=int, default=32, help="frames of --calibration used (default 32)")
     p.add_argument("--gate", type=Path, default=None, metavar="DATA",
                    help="canonnav dataset of gate frames (planned with the examples against fp32)")
@@ -77,7 +80,7 @@ def _calibration_feeds(reference: Planner, scenes: list[Scene], seed: int = 1000
 
 
 def _write_graphs(src: Manifest, out: Path, precision: str, calibration: list[Scene], threads: int,
-                  sampler_onnx: Path | None = None) -> tuple[dict[str, str], dict[str, Any]]:
+                  sampler_onnx: Path | None = None, fp32_steps: int = 0) -> tuple[dict[str, str], dict[str, Any]]:
     """Copy the four graphs, trace sampler.onnx, quantize for int8; returns (precision, quantization)."""
     out.mkdir(parents=True, exist_ok=True)
     for name in GRAPH_NAMES:
@@ -93,7 +96,11 @@ def _write_graphs(src: Manifest, out: Path, precision: str, calibration: list[Sc
     if precision == "int8":
         reference = Planner(src, threads=threads, sampler="loop")
         feeds = _calibration_feeds(reference, calibration)
-        quantization["sampler"] = quantize_static_graph(out / "sampler.onnx", feeds)
+        steps = len(src.diffusion.sampler)
+        kept = tuple(range(steps - fp32_steps, steps))  # the last reverse steps, ending at timestep 0
+        quantization["sampler"] = quantize_static_graph(out / "sampler.onnx", feeds, fp32_steps=kept, steps=steps)
+        if kept:
+            quantization["sampler"]["fp32_timesteps"] = [int(src.diffusion.sampler[j]["timestep"]) for j in kept]
         modes["sampler"] = "int8-qdq"
     if precision in ("int8", "int8-encoder"):
         if "encoder" not in quantization:
@@ -103,11 +110,18 @@ def _write_graphs(src: Manifest, out: Path, precision: str, calibration: list[Sc
 
 
 def build_fast_dir(src: Manifest, out: Path, precision: str, calibration: list[Scene], name: str | None = None,
-                   threads: int = 2, sampler_onnx: Path | None = None) -> Manifest:
-    """Write ``out`` (graphs + manifest, not yet gated) for ``precision``; returns its loaded manifest."""
+                   threads: int = 2, sampler_onnx: Path | None = None, fp32_steps: int = 0) -> Manifest:
+    """Write ``out`` (graphs + manifest, not yet gated) for ``precision``; returns its loaded manifest.
+    ``fp32_steps`` (int8 only): how many of the last reverse steps keep fp32 convolutions."""
     if out.resolve() == src.directory:
         raise CliError(f"--out {out} is the source model directory; write the fast mode beside it")
-    modes, quantization = _write_graphs(src, out, precision, calibration, threads, sampler_onnx)
+    steps = len(src.diffusion.sampler)
+    if fp32_steps and precision != "int8":
+        raise CliError(f"--fp32-steps {fp32_steps} applies to --precision int8 only, not {precision}")
+    if not 0 <= fp32_steps < steps:
+        raise CliError(f"--fp32-steps {fp32_steps}: must be 0 to {steps - 1} (this model has {steps} reverse "
+                       f"steps; all of them fp32 is --precision int8-encoder)")
+    modes, quantization = _write_graphs(src, out, precision, calibration, threads, sampler_onnx, fp32_steps)
     files = {**{k: v.file for k, v in src.graphs.items() if k in GRAPH_NAMES}, "sampler": "sampler.onnx"}
     manifest = dataclasses.replace(
         src, name=name or f"{src.name}-{precision}", graphs={k: graph_entry(out / f) for k, f in files.items()},
@@ -119,11 +133,12 @@ def build_fast_dir(src: Manifest, out: Path, precision: str, calibration: list[S
 
 
 def optimize(model_dir: Path, out: Path, precision: str, calibration: list[Scene], gate: list[Scene],
-             name: str | None = None, threads: int = 2, thresholds: GateThresholds | None = None) -> Manifest:
+             name: str | None = None, threads: int = 2, thresholds: GateThresholds | None = None,
+             fp32_steps: int = 0) -> Manifest:
     """Write the faster model directory ``out`` and its gated manifest; raises CliError when the gate fails."""
     thresholds = thresholds or GateThresholds()
     src = load_manifest(model_dir)
-    fast = build_fast_dir(src, out, precision, calibration, name, threads)
+    fast = build_fast_dir(src, out, precision, calibration, name, threads, fp32_steps=fp32_steps)
     figures = gate_figures(src, fast, gate, threads)
     ok, why = passes(figures["fast"], thresholds)
     figures.update({"thresholds": dataclasses.asdict(thresholds), "passed": ok, "reasons": why,
@@ -167,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
                        f"{args.min_gate_scenes}")
     calibration = gate_scenes(args.calibration, args.calibration_scenes, examples=False) if args.calibration else []
     manifest = optimize(args.model or default_model_dir(), args.out, args.precision, calibration, scenes,
-                        name=args.name, threads=args.threads)
+                        name=args.name, threads=args.threads, fp32_steps=args.fp32_steps)
     gate = manifest.accuracy_gate["fast"]
     print(f"{manifest.directory / 'manifest.json'}  precision {manifest.precision or 'fp32'}; gate on "
           f"{gate['scenes']} scenes: same candidate {gate['agreement']:.1%}, selected path max "

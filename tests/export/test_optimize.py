@@ -140,3 +140,43 @@ def test_trained_model_failing_the_gate_is_not_written(tmp_path, monkeypatch):
     with pytest.raises(CliError, match="fails the accuracy gate"):
         opt.optimize(default_model_dir(), tmp_path / "fast", "int8", [], example_scenes())
     assert not (tmp_path / "fast").exists()
+
+
+def _quantized_convs(path) -> list[bool]:
+    """Per Conv node in graph order: whether its weight arrives through a DequantizeLinear (int8 QDQ)."""
+    import onnx
+
+    graph = onnx.load(str(path)).graph
+    dequantized = {out for n in graph.node if n.op_type == "DequantizeLinear" for out in n.output}
+    return [n.input[1] in dequantized for n in graph.node if n.op_type == "Conv"]
+
+
+def test_int8_with_the_last_step_kept_fp32(optimized, tmp_path):
+    """--fp32-steps 1: the convolutions of the last reverse step (timestep 0) stay fp32, every other step's are
+    int8; the manifest names the kept step; the mode loads and plans; bad counts are refused naming the flag."""
+    from canonnav.export.optimize import build_fast_dir
+    from canonnav.runtime import CliError
+    from canonnav.runtime.manifest import load_manifest
+
+    src_dir, fp32, int8 = optimized
+    src = load_manifest(src_dir)
+    scenes = example_scenes()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mixed = build_fast_dir(src, tmp_path / "mixed", "int8", scenes, fp32_steps=1,
+                               sampler_onnx=fp32.graph_path("sampler"))
+    steps = SMALL["num_diffusion_steps"]
+    flags = _quantized_convs(mixed.graph_path("sampler"))
+    per = len(flags) // steps
+    assert flags[:-per] == [True] * (len(flags) - per) and flags[-per:] == [False] * per
+    assert all(_quantized_convs(int8.graph_path("sampler")))
+    q = mixed.quantization["sampler"]
+    assert q["fp32_steps"] == [steps - 1] and q["fp32_timesteps"] == [0]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        planner = Planner.load(mixed.directory, warmup=False)
+    plan = planner.plan(scenes[0].image, scenes[0].camera, scenes[0].goal, seed=1)
+    assert plan.candidates.shape == (30, 16, 2) and np.isfinite(plan.candidates).all()
+    for bad, precision in ((steps, "int8"), (-1, "int8"), (1, "int8-encoder")):
+        with pytest.raises(CliError, match="--fp32-steps"):
+            build_fast_dir(src, tmp_path / f"bad{bad}{precision}", precision, scenes, fp32_steps=bad)
