@@ -91,6 +91,13 @@ class ModelConfig:
     num_waypoints: int = 16  # N
     num_candidates: int = 30  # B
     waypoint_spacing_m: float = 0.33
+    # Waypoints every k * camera height metres of arc instead (None: every waypoint_spacing_m metres). With a
+    # fixed metric spacing a height-normalized trajectory's step is 0.33 / h: 0.79 units for a 0.42 m camera,
+    # 0.35 for 0.95 m, and nothing in the canonical view (Eq. 3-5 make it the same for every h) tells the two
+    # apart. Measured on models/xp-canon (trained on four rigs): its candidates came out 0.73x the expert's
+    # length at 0.42 m and 1.11x at 0.95 m (the twin: 0.98-0.99 at every height). k * h makes the
+    # demonstrations height-invariant in Eq. 4's units, so a tall camera plans further, as it sees further.
+    waypoint_spacing_per_height: float | None = None
     # Fixed scaling of height-normalized waypoints for unit-noise diffusion: z = (tau~ - center) / scale,
     # clipped to [-1, 1]. scale = N * spacing / min_height covers robots down to min_height metres.
     # 0.4 m, measured: with 0.15 m (scale 35.2) real trajectories used |z| < ~0.3 of the range, and the
@@ -130,6 +137,8 @@ class ModelConfig:
             "num_candidates": self.num_candidates,
             "num_diffusion_steps": self.num_diffusion_steps,
         }
+        if self.waypoint_spacing_per_height is not None:
+            positive["waypoint_spacing_per_height"] = self.waypoint_spacing_per_height
         for key, value in positive.items():
             if not value > 0:
                 raise ValueError(f"{key} must be positive, got {value!r}")
@@ -147,11 +156,28 @@ class ModelConfig:
         if self.canonical_width % patch or self.canonical_height % patch:
             raise ValueError(f"canonical size {self.canonical_width}x{self.canonical_height} not a multiple of {patch}")
 
+    def waypoint_spacing(self, height_m: float) -> float:
+        """Arc length between the training targets' waypoints (m) for a camera ``height_m`` metres high."""
+        if self.waypoint_spacing_per_height is None:
+            return self.waypoint_spacing_m
+        return self.waypoint_spacing_per_height * float(height_m)
+
+    @property
+    def _step(self) -> float:
+        """One straight step at the lowest covered camera, in diffusion-space units before scaling."""
+        if self.waypoint_spacing_per_height is not None:
+            return self.waypoint_spacing_per_height  # height units (metres per metre of height for the twin)
+        return self.waypoint_spacing_m / (self.min_camera_height_m if self.canonicalize else 1.0)
+
+    @property
+    def _min_height(self) -> float:
+        """Lowest camera whose straight path the diffusion range holds (0: every one, spacing per height)."""
+        return 0.0 if self.waypoint_spacing_per_height is not None else self.min_camera_height_m
+
     @property
     def trajectory_scale(self) -> float:
         """Height-normalized units (metres for a no-canonicalization model) per unit of diffusion space."""
-        reach = self.num_waypoints * self.waypoint_spacing_m  # longest trajectory, metres
-        return reach / self.min_camera_height_m if self.canonicalize else reach
+        return self.num_waypoints * self._step
 
     def normalization(self) -> TrajectoryNormalization:
         """The diffusion-space normalization the manifest records and training and the sampler use.
@@ -160,15 +186,15 @@ class ModelConfig:
         scale one step's length (spacing / min height, or spacing metres without canonicalization). With a
         fit, its center and scale; the lowest camera it covers is then the one whose straight-ahead step
         fills the range (spacing / (center_x + clip * scale_x))."""
-        step = self.waypoint_spacing_m / (self.min_camera_height_m if self.canonicalize else 1.0)
         if self.diffusion_scale is None:
-            scale = self.trajectory_scale if self.trajectory_representation == "positions" else step
-            return TrajectoryNormalization((0.0, 0.0), (scale, scale), self.min_camera_height_m,
+            scale = self.trajectory_scale if self.trajectory_representation == "positions" else self._step
+            return TrajectoryNormalization((0.0, 0.0), (scale, scale), self._min_height,
                                            self.trajectory_representation)
         norm = TrajectoryNormalization(self.diffusion_center, self.diffusion_scale, 0.0,
                                        self.trajectory_representation)
         ahead = norm.forward_reach(self.clip_sample_range, self.num_waypoints) / self.num_waypoints  # per step
-        low = self.waypoint_spacing_m / ahead if self.canonicalize and ahead > 0 else 0.0
+        metric = self.canonicalize and self.waypoint_spacing_per_height is None
+        low = self.waypoint_spacing_m / ahead if metric and ahead > 0 else 0.0
         return replace(norm, min_camera_height_m=round(low, 4))
 
     @property

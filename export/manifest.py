@@ -78,7 +78,7 @@ def build_manifest(cfg: ModelConfig, specs: list[GraphSpec], out_dir: Path, *, n
         image_input=ImageInput("NHWC", "uint8", "RGB", tuple(cfg.image_mean), tuple(cfg.image_std)),
         goal_components=("r / height_m", "atan2(y, x) rad"),
         num_waypoints=cfg.num_waypoints, num_candidates=cfg.num_candidates,
-        waypoint_spacing_m=cfg.waypoint_spacing_m,
+        waypoint_spacing_m=cfg.waypoint_spacing_m, waypoint_spacing_per_height=cfg.waypoint_spacing_per_height,
         trajectory_normalization=cfg.normalization(),
         diffusion=diffusion_schedule(cfg.num_diffusion_steps, cfg.beta_schedule, cfg.clip_sample_range),
         traversability={"out_of_view_value": cfg.trav_out_of_view, "min_depth": cfg.trav_min_depth},

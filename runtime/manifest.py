@@ -105,6 +105,16 @@ class ImageInput:
                 "normalization_in_graph": {"mean": list(self.mean), "std": list(self.std)}}
 
 
+def _optional_positive(d: dict[str, Any], key: str) -> float | None:
+    """``d[key]`` as a positive float, or None when absent (manifests written before the field)."""
+    value = d.get(key)
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+        raise ValueError(f"{key} must be a positive number, got {value!r}")
+    return float(value)
+
+
 @dataclass(frozen=True)
 class Manifest:
     """A model directory's description. Sections that a runtime stage uses are that stage's own typed object.
@@ -118,6 +128,8 @@ class Manifest:
         image_input: the encoder's image contract.
         goal_components: what the goal input holds (``r / height_m``, ``atan2(y, x) rad``).
         num_waypoints, num_candidates, waypoint_spacing_m: N, B and the demonstrations' spacing.
+        waypoint_spacing_per_height: when set, the trajectories' waypoints are spaced this many camera heights
+            apart (``waypoint_spacing``) instead of ``waypoint_spacing_m`` metres.
         trajectory_normalization: height-normalized waypoints <-> diffusion space.
         diffusion: schedule and sampler coefficients.
         traversability: ``out_of_view_value`` (q of waypoints the camera cannot see) and ``min_depth``.
@@ -160,6 +172,7 @@ class Manifest:
     accuracy_gate: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
     fused: dict[str, Any] = field(default_factory=dict)
+    waypoint_spacing_per_height: float | None = None
     schema_version: int = SCHEMA_VERSION
     directory: Path | None = field(default=None, compare=False)
     sha256: str = field(default="", compare=False)
@@ -218,6 +231,7 @@ class Manifest:
             network=dict(d.get("network", {})), quantization=dict(d.get("quantization", {})),
             precision=dict(d.get("precision", {})), accuracy_gate=dict(d.get("accuracy_gate", {})),
             provenance=dict(d.get("provenance", {})), fused=dict(d.get("fused", {})),
+            waypoint_spacing_per_height=_optional_positive(d, "waypoint_spacing_per_height"),
             schema_version=d["schema_version"],
             directory=directory, sha256=sha256,
         )
@@ -232,6 +246,8 @@ class Manifest:
             "image_input": self.image_input.to_dict(), "goal_input": {"components": list(self.goal_components)},
             "num_waypoints": self.num_waypoints, "num_candidates": self.num_candidates,
             "waypoint_spacing_m": self.waypoint_spacing_m,
+            **({"waypoint_spacing_per_height": self.waypoint_spacing_per_height}
+               if self.waypoint_spacing_per_height is not None else {}),
             "trajectory_normalization": self.trajectory_normalization.to_manifest(),
             "diffusion": self.diffusion.to_manifest(), "traversability": dict(self.traversability),
             "selection": dataclasses.asdict(self.selection), "opset": self.opset, "quantization": self.quantization,
@@ -248,6 +264,12 @@ class Manifest:
         path.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
         return path
 
+    def waypoint_spacing(self, height_m: float) -> float:
+        """Arc length (m) between the waypoints this model was trained to produce, for a camera ``height_m`` high."""
+        if self.waypoint_spacing_per_height is None:
+            return self.waypoint_spacing_m
+        return self.waypoint_spacing_per_height * float(height_m)
+
     def graph_precision(self, name: str) -> str:
         """The arithmetic of graph ``name`` (fp32 unless the manifest says otherwise)."""
         return self.precision.get(name, "fp32")
@@ -263,6 +285,7 @@ class Manifest:
             "name": self.name, "config": self.config, "schema_version": self.schema_version, "trained": self.trained,
             "manifest_sha256": self.sha256, "directory": str(self.directory), "num_waypoints": self.num_waypoints,
             "num_candidates": self.num_candidates, "waypoint_spacing_m": self.waypoint_spacing_m,
+            "waypoint_spacing_per_height": self.waypoint_spacing_per_height,
             "canonical_camera": dataclasses.asdict(self.canonical_camera), "canonicalize": self.canonicalize,
             "diffusion_steps": self.diffusion.num_train_timesteps, "opset": self.opset,
             "export_commit": self.export.get("commit", "unknown"), "quantization": self.quantization,

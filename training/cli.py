@@ -38,6 +38,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--checkpoint-every", type=int, default=0, help="steps (0: every epoch)")
     p.add_argument("--log-every", type=int, default=10)
     p.add_argument("--waypoint-spacing", type=float, default=None, help="metres (default 0.33)")
+    p.add_argument("--waypoint-spacing-per-height", type=float, default=None, metavar="K",
+                   help="space the targets' waypoints K camera heights apart instead (e.g. 0.55: 0.33 m at a 0.6 m "
+                        "camera), so the demonstrations are height-invariant in Eq. 4's units")
     p.add_argument("--min-camera-height", type=float, default=None,
                    help="lowest camera height the diffusion range covers (sets the trajectory scale; default 0.4 m); "
                         "a dataset with lower cameras is refused unless --allow-low-cameras")
@@ -75,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
     overrides: dict = {"canonicalize": "canonicalization" not in ablate}
     if args.waypoint_spacing is not None:
         overrides["waypoint_spacing_m"] = args.waypoint_spacing
+    if args.waypoint_spacing_per_height is not None:
+        overrides["waypoint_spacing_per_height"] = args.waypoint_spacing_per_height
     overrides["trajectory_representation"] = args.trajectory_representation
     if args.min_camera_height is not None:
         overrides["min_camera_height_m"] = args.min_camera_height

@@ -97,7 +97,8 @@ class TrainingDataset(Dataset):
         shard_path, i = self.items[index]
         a = _shard(shard_path).arrays
         path = a["traj"][i, : int(a["traj_len"][i])].astype(np.float64)
-        return resample_waypoints(path, self.cfg.num_waypoints, self.cfg.waypoint_spacing_m) - a["camera_xy"][i]
+        spacing = self.cfg.waypoint_spacing(float(a["height_m"][i]))
+        return resample_waypoints(path, self.cfg.num_waypoints, spacing) - a["camera_xy"][i]
 
     def set_epoch(self, epoch: int) -> None:
         """Different augmentation draws every epoch, reproducible for a given seed."""
@@ -128,7 +129,7 @@ class TrainingDataset(Dataset):
         cfg = self.cfg
         # resampled in the base frame (the path starts at the robot), then into the camera's ground frame
         waypoints = sample.to_camera_ground(resample_waypoints(sample.trajectory, cfg.num_waypoints,
-                                                               cfg.waypoint_spacing_m))
+                                                               cfg.waypoint_spacing(sample.height_m)))
         goal = augment_points(sample.to_camera_ground(sample.goal), aug)
         sor = augment_points(labels.sor_target[i].astype(np.float64), aug)
         return {

@@ -58,12 +58,12 @@ def evaluate(planner: Planner, data: Path, samples: int = 256, progress: bool = 
     if not shards:
         raise ValueError(f"{data}: the dataset has no shards")
     m = planner.manifest
-    n, spacing = m.num_waypoints, m.waypoint_spacing_m
+    n = m.num_waypoints
     rows = []
     picks = _picks([len(s) for s in shards], samples)
     for seed, (si, i) in enumerate(tqdm(picks, desc="evaluate", unit="sample", disable=not progress)):
         smp = shards[si].sample(i)
-        expert = resample_waypoints(smp.trajectory, n, spacing)  # (N, 2)
+        expert = resample_waypoints(smp.trajectory, n, m.waypoint_spacing(smp.height_m))  # (N, 2)
         plan = planner.plan(smp.image, camera_from_sample(smp), smp.goal, seed=seed)
         err = np.linalg.norm(plan.candidates - expert[None], axis=-1)  # (B, N)
         sel = err[plan.selected]

@@ -13,7 +13,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from canonnav.export.cli import main as export_main  # noqa: E402
-from canonnav.runtime import Camera, Planner  # noqa: E402
+from canonnav.runtime import Camera, ModelError, Planner  # noqa: E402
 from canonnav.training.cli import main as train_main  # noqa: E402
 from canonnav.training.labels_cli import main as labels_main  # noqa: E402
 
@@ -243,3 +243,39 @@ def test_the_fitted_normalization_covers_every_camera_of_the_data(labelled, tmp_
     (run / "config.json").write_text(json.dumps({**saved, "model": {**model, "diffusion_scale": [0.5, 0.5]}}))
     assert train_main([*args[:-1], "2"]) == 0  # resuming keeps the run's normalization, not a new fit
     assert json.loads((run / "config.json").read_text())["model"]["diffusion_scale"] == [0.5, 0.5]
+
+
+@pytest.mark.parametrize("canonicalize", [True, False])
+def test_waypoint_spacing_per_height(labelled, canonicalize):
+    """--waypoint-spacing-per-height k: each item's expert waypoints lie k * its camera height apart along the
+    path (both cameras of the data, the canonical model and its twin alike), and the exported manifest says so."""
+    from canonnav.export.config import get_config
+    from canonnav.export.manifest import build_manifest
+    from canonnav.runtime.manifest import Manifest
+    from canonnav.training.data import DataConfig, TrainingDataset
+
+    k = 0.5
+    cfg = get_config("tiny", canonicalize=canonicalize, waypoint_spacing_per_height=k)
+    dataset = TrainingDataset(labelled, cfg, DataConfig(augment=False))
+    for index in (0, len(dataset) - 1):  # 0.55 m and 0.4 m cameras
+        h = float(dataset.heights[index])
+        wp = dataset.expert_waypoints(index)
+        steps = np.linalg.norm(np.diff(wp, axis=0, prepend=np.zeros((1, 2))), axis=1)
+        np.testing.assert_allclose(steps[:5], k * h, rtol=0.02)  # near-straight start of the synthetic path
+        item = dataset[index]
+        scale = float(item["scale"])
+        np.testing.assert_allclose(item["waypoints"].numpy() * scale, wp, rtol=1e-5, atol=1e-6)
+    assert cfg.normalization().min_camera_height_m == 0.0  # every camera height holds the same normalized step
+    assert build_manifest(cfg, [], labelled, name="t", trained=False).to_dict()["waypoint_spacing_per_height"] == k
+    from canonnav.models import default_model_dir
+
+    legacy = json.loads((default_model_dir() / "manifest.json").read_text())  # written before the field
+    assert Manifest.from_dict(legacy).waypoint_spacing(0.8) == legacy["waypoint_spacing_m"]
+    again = Manifest.from_dict({**legacy, "waypoint_spacing_per_height": k})
+    assert again.waypoint_spacing_per_height == k and again.waypoint_spacing(0.8) == pytest.approx(0.4)
+    assert Manifest.from_dict(again.to_dict()).waypoint_spacing_per_height == k
+    for bad in (-1, 0, True, "0.5"):
+        with pytest.raises(ModelError, match="waypoint_spacing_per_height"):
+            Manifest.from_dict({**legacy, "waypoint_spacing_per_height": bad})
+    with pytest.raises(ValueError, match="waypoint_spacing_per_height"):
+        get_config("tiny", waypoint_spacing_per_height=0.0)
