@@ -237,6 +237,10 @@ class ModelSummary(BaseModel):
     manifest_sha256: str
     num_waypoints: int
     num_candidates: int
+    waypoint_spacing_m: float = Field(description="arc length between the demonstrations' waypoints, m")
+    waypoint_spacing_per_height: float | None = Field(
+        default=None, description="when set, the model's waypoints lie this many camera heights apart instead "
+                                  "(a taller camera plans further)")
     canonical_camera: dict[str, float]
     traversability: dict[str, float] = Field(description="out_of_view_value: the q the model gives waypoints "
                                              "out of the canonical view (\"unknown\"); min_depth")

@@ -77,7 +77,7 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     e.add_argument("--threads", type=_positive, default=None, help="onnxruntime intra-op threads")
     e.add_argument("--json", type=Path, default=None, help="write the summary and every subgoal result")
     e.add_argument("--out", type=Path, default=None,
-                   help="folder for table.md, delta_sr_hfov.png, delta_sr_pitch.png, episode_<family>.png")
+                   help="folder for table.md, cameras.md, delta_sr_hfov.png, delta_sr_pitch.png, episode_<family>.png")
     e.add_argument("--no-progress", action="store_true")
     _ray_flag(e, "cases (planner x interval x path x camera x repeat)")
     e.add_argument("--resume", type=Path, default=None, metavar="DIR",
@@ -85,7 +85,8 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     r = sub.add_parser("report", help="merge eval --json files of runs made separately (e.g. a model and its "
                                       "twin) into one report")
     r.add_argument("json_files", type=Path, nargs="+", metavar="EVAL.json")
-    r.add_argument("--out", type=Path, default=None, help="folder for table.md, delta_sr_hfov.png, delta_sr_pitch.png")
+    r.add_argument("--out", type=Path, default=None,
+                   help="folder for table.md, cameras.md, delta_sr_hfov.png, delta_sr_pitch.png")
     r.add_argument("--json", type=Path, default=None, help="write the merged summary and results")
     g = sub.add_parser("generate", help="write a demonstration dataset (canonnav-dataset v1)")
     g.add_argument("--out", type=Path, required=True)
@@ -247,15 +248,17 @@ def _maybe_ray(args: argparse.Namespace):
 
 
 def _write_report(args: argparse.Namespace, summaries: dict, by_hfov: dict, by_pitch: dict, report: dict) -> None:
-    from .report import format_table, markdown_table, plot_delta_sr
+    from .report import camera_table, format_table, markdown_table, plot_delta_sr
 
     print(format_table(summaries))
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
         (args.out / "table.md").write_text(markdown_table(summaries) + "\n")
+        rows = {family: block["results"] for family, block in report["families"].items()}
+        (args.out / "cameras.md").write_text(camera_table(rows) + "\n")
         plot_delta_sr(by_hfov, "hfov_deg", args.out / "delta_sr_hfov.png")
         plot_delta_sr(by_pitch, "pitch_deg", args.out / "delta_sr_pitch.png")
-        print(f"wrote {args.out}/table.md, delta_sr_hfov.png, delta_sr_pitch.png")
+        print(f"wrote {args.out}/table.md, cameras.md, delta_sr_hfov.png, delta_sr_pitch.png")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report, indent=1) + "\n")

@@ -16,7 +16,7 @@ from .camera import project_points
 from .robot import to_world_frame
 from .worlds import World
 
-__all__ = ["format_table", "markdown_table", "plot_delta_sr", "draw_episode_strip", "bev_image"]
+__all__ = ["camera_table", "format_table", "markdown_table", "plot_delta_sr", "draw_episode_strip", "bev_image"]
 
 REFERENCE = {"hfov_deg": 70.0, "pitch_deg": 0.0}  # Fig. 3's reference settings
 
@@ -66,6 +66,50 @@ def markdown_table(summaries: dict[str, dict[str, dict[str, dict[str, float]]]])
             cells += [f"{s['sr']:.1f} ± {s['sr_std']:.1f}", f"{s['coll_per_100m']:.2f}"] if s else ["-", "-"]
         rows.append(f"| {p} | " + " | ".join(cells) + " |")
     return "\n".join([head, sep, *rows])
+
+
+def _sr(rows: list[dict[str, Any]]) -> float:
+    return 100.0 * sum(bool(r["success"]) for r in rows) / len(rows)
+
+
+def camera_table(families: dict[str, list[dict[str, Any]]]) -> str:
+    """The robustness claim at a glance (markdown): family -> the per-subgoal result rows of ``sim eval``.
+
+    One row per family and camera, one column per planner: SR % over all of that camera's subgoals (every
+    interval) with successes / cases. Then per family and planner: the mean of the per-camera SRs, their
+    standard deviation, and the pitch spread at the shortest interval (max - min over pitch values of the SR
+    of all cameras at that pitch; the paper's <= 3.9 pp), with its case counts."""
+    planners = list(dict.fromkeys(r["planner"] for rows in families.values() for r in rows))
+    head = "| family | camera (hFoV / pitch / height) | " + " | ".join(planners) + " |"
+    lines = [head, "|---|---|" + "---:|" * len(planners)]
+    summary = []
+    for family, rows in families.items():
+        cams = sorted({(r["hfov_deg"], r["pitch_deg"], r["height_m"]) for r in rows})
+        per_cam: dict[str, list[float]] = {p: [] for p in planners}
+        for cam in cams:
+            cells = []
+            for p in planners:
+                sel = [r for r in rows if r["planner"] == p and (r["hfov_deg"], r["pitch_deg"], r["height_m"]) == cam]
+                if sel:
+                    per_cam[p].append(_sr(sel))
+                    cells.append(f"{per_cam[p][-1]:.1f} ({sum(bool(r['success']) for r in sel)}/{len(sel)})")
+                else:
+                    cells.append("-")
+            lines.append(f"| {family} | {cam[0]:g}° / {cam[1]:g}° / {cam[2]:g} m | " + " | ".join(cells) + " |")
+        shortest = min(r["interval_m"] for r in rows)
+        for p in planners:
+            if not per_cam[p]:
+                continue
+            short = [r for r in rows if r["planner"] == p and r["interval_m"] == shortest]
+            by_pitch = {pitch: _sr([r for r in short if r["pitch_deg"] == pitch])
+                        for pitch in sorted({r["pitch_deg"] for r in short})}
+            spread = max(by_pitch.values()) - min(by_pitch.values())
+            pitches = ", ".join(f"{k:g}°: {v:.1f}" for k, v in by_pitch.items())
+            summary.append(f"| {family} | {p} | {np.mean(per_cam[p]):.1f} | {np.std(per_cam[p]):.1f} | "
+                           f"{spread:.1f} ({pitches}; {len(short)} cases at {shortest:g} m) |")
+    lines += ["", "| family | planner | mean SR over cameras | std over cameras | pitch spread at the shortest "
+              "interval, pp |", "|---|---|---:|---:|---|", *summary]
+    return "\n".join(lines)
 
 
 def plot_delta_sr(sr_tables: dict[str, dict[str, dict[str, dict[float, float]]]], key: str, out: str | Path) -> Path:

@@ -116,7 +116,7 @@ def test_report_merges_runs_split_over_processes(tmp_path, capsys) -> None:
     assert "straight" in text and "oracle" in text
     want = json.loads(both.read_text())["families"]["indoor"]["summary"]
     assert json.loads(merged.read_text())["families"]["indoor"]["summary"] == want
-    for name in ("table.md", "delta_sr_hfov.png", "delta_sr_pitch.png"):
+    for name in ("table.md", "cameras.md", "delta_sr_hfov.png", "delta_sr_pitch.png"):
         assert (out / name).stat().st_size > 0
     # the same case twice, and settings that differ, are refused with the reason
     assert main(["report", str(a), str(a)]) == 2
@@ -171,3 +171,21 @@ def test_baselines_take_the_models_horizon() -> None:
     assert straight.num_waypoints == n and line.shape == (n, 2)
     np.testing.assert_allclose(np.hypot(*np.diff(line, axis=0).T), spacing)
     assert make_planner("oracle").num_waypoints is None  # its paths run to the goal: no previous path
+
+
+def test_camera_table_hand_worked() -> None:
+    """Two cameras, two intervals: per-camera SR over all subgoals, mean / std over cameras, and the pitch spread
+    at the shortest interval."""
+    from canonnav.sim.report import camera_table
+
+    def row(pitch, interval, success):
+        return {"planner": "p", "hfov_deg": 80.0, "pitch_deg": pitch, "height_m": 0.5, "interval_m": interval,
+                "success": success}
+
+    rows = [row(0.0, 6.0, True), row(0.0, 6.0, True), row(0.0, 12.0, False), row(0.0, 12.0, False),  # 50 %
+            row(10.0, 6.0, True), row(10.0, 6.0, False), row(10.0, 12.0, False), row(10.0, 12.0, False)]  # 25 %
+    table = camera_table({"indoor": rows})
+    assert "| indoor | 80° / 0° / 0.5 m | 50.0 (2/4) |" in table
+    assert "| indoor | 80° / 10° / 0.5 m | 25.0 (1/4) |" in table
+    # mean 37.5, std 12.5; at 6 m: pitch 0 100 %, pitch 10 50 % -> spread 50 pp over 4 cases
+    assert "| indoor | p | 37.5 | 12.5 | 50.0 (0°: 100.0, 10°: 50.0; 4 cases at 6 m) |" in table
