@@ -6,6 +6,8 @@ spacing exactly as training does. Figures, all in metres over the N waypoints:
 
 - ``min_ade_m``: the best of the B candidates' mean waypoint error (does the sampler cover the expert?)
 - ``selected_ade_m`` / ``selected_fde_m``: mean / final waypoint error of the selected path
+- ``length_ratio``: the median candidate's arc length over the expert's (a model that cannot tell the step
+  length, e.g. one camera height from another, shows up as a ratio that drifts with the camera)
 - ``roughness_m``: mean norm of the second difference of a path's waypoints (origin prepended); the
   expert's own value is reported beside it. Jagged, under-trained denoisers show up here first.
 
@@ -42,6 +44,13 @@ def roughness(paths: np.ndarray) -> np.ndarray:
     return np.linalg.norm(d2, axis=-1).mean(axis=-1)
 
 
+def path_length(paths: np.ndarray) -> np.ndarray:
+    """Arc length of each path from the origin: (..., N, 2) -> (...,) metres."""
+    p = np.asarray(paths, np.float64)
+    origin = np.zeros((*p.shape[:-2], 1, 2))
+    return np.linalg.norm(np.diff(np.concatenate([origin, p], axis=-2), axis=-2), axis=-1).sum(axis=-1)
+
+
 def _picks(lengths: list[int], samples: int) -> list[tuple[int, int]]:
     """``samples`` (shard, index) pairs evenly spread over all samples (all of them if fewer)."""
     total = sum(lengths)
@@ -72,8 +81,9 @@ def evaluate(planner: Planner, data: Path, samples: int = 256, progress: bool = 
             "min_ade_m": float(err.mean(-1).min()), "selected_ade_m": float(sel.mean()),
             "selected_fde_m": float(sel[-1]), "roughness_m": float(np.median(roughness(plan.candidates))),
             "selected_roughness_m": float(roughness(plan.path)), "expert_roughness_m": float(roughness(expert)),
+            "length_ratio": float(np.median(path_length(plan.candidates)) / max(float(path_length(expert)), 1e-9)),
         })
-    keys = [k for k in rows[0] if k.endswith("_m") and k != "height_m"]
+    keys = [k for k in rows[0] if (k.endswith("_m") and k != "height_m") or k == "length_ratio"]
     summary = {k: {"mean": float(np.mean([r[k] for r in rows])), "median": float(np.median([r[k] for r in rows]))}
                for k in keys}
     return {"model": m.name, "trained": m.trained, "data": str(data), "samples": len(rows),

@@ -56,6 +56,10 @@ def test_evaluate_matches_an_independent_computation(planner, synthetic_dataset)
     assert rows[0]["min_ade_m"] == pytest.approx(min(ade), rel=1e-6)
     assert rows[0]["selected_ade_m"] == pytest.approx(ade[plan.selected], rel=1e-6)
     assert result["summary"]["min_ade_m"]["mean"] == pytest.approx(np.mean([r["min_ade_m"] for r in rows]))
+    lengths = [sum(np.hypot(*(b - a)) for a, b in zip(np.vstack([[0.0, 0.0], c[:-1]]), c)) for c in plan.candidates]
+    expert_length = sum(np.hypot(*(b - a)) for a, b in zip(np.vstack([[0.0, 0.0], expert[:-1]]), expert))
+    assert rows[0]["length_ratio"] == pytest.approx(np.median(lengths) / expert_length, rel=1e-6)
+    assert "length_ratio" in result["summary"]
 
 
 def test_cli(synthetic_dataset, tmp_path, capsys):
