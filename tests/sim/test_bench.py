@@ -128,6 +128,17 @@ def test_report_merges_runs_split_over_processes(tmp_path, capsys) -> None:
     assert main(["report", str(a), str(c)]) == 2
     err = capsys.readouterr().err
     assert "settings differ" in err and "success_radius_m" in err
+    # a run written before the cameras had roll / yaw merges with one that writes them at 0; a real roll does not
+    older = json.loads(b.read_text())
+    for cam in older["families"]["indoor"]["config"]["cameras"]:
+        cam.pop("roll_deg", None), cam.pop("yaw_deg", None)
+    d = tmp_path / "d.json"
+    d.write_text(json.dumps(older))
+    assert main(["report", str(a), str(d)]) == 0
+    older["families"]["indoor"]["config"]["cameras"][0]["roll_deg"] = 5.0
+    d.write_text(json.dumps(older))
+    assert main(["report", str(a), str(d)]) == 2
+    assert "cameras" in capsys.readouterr().err
     assert main(["report", str(tmp_path / "missing.json")]) == 2
 
 
