@@ -78,22 +78,26 @@ def step_convs(model: onnx.ModelProto, steps: int) -> list[list[str]]:
 
 
 def _own_float_weights(model: onnx.ModelProto, nodes: set[str]) -> None:
-    """Give each node of ``nodes`` its own copy of its initializer inputs (weight, bias).
+    """Make the nodes ``nodes`` read their initializer inputs (weight, bias) through fp32 copies of their own.
 
     Every step of the unrolled sampler reads the same U-Net initializers; the quantizer rewrites a quantized
     node's weight as one shared int8 initializer + DequantizeLinear, which an excluded node reading the same
-    name would then also read. With its own float copy an excluded node stays fp32 in weights and activations."""
+    name would then also read. One fp32 copy per initializer, shared by all the excluded nodes that read it,
+    keeps them fp32 in weights and activations."""
     init = {t.name: t for t in model.graph.initializer}
+    copies: dict[str, str] = {}
     for node in model.graph.node:
         if node.name not in nodes:
             continue
         for i, name in enumerate(node.input):
-            if name in init:
+            if name not in init:
+                continue
+            if name not in copies:
                 copy = onnx.TensorProto()
                 copy.CopyFrom(init[name])
-                copy.name = f"{name}.fp32.{node.name}"
+                copy.name = copies[name] = f"{name}.fp32"
                 model.graph.initializer.append(copy)
-                node.input[i] = copy.name
+            node.input[i] = copies[name]
 
 
 def quantize_static_graph(path: Path, feeds: list[dict[str, np.ndarray]],

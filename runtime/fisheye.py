@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-__all__ = ["FOLD_BISECTIONS", "FOLD_GRID", "INVERT_BISECTIONS", "fold_angle", "theta_distorted",
+__all__ = ["FOLD_BISECTIONS", "FOLD_GRID", "INVERT_BISECTIONS", "fold_angle", "lens_limit", "theta_distorted",
            "theta_from_distorted"]
 
 FOLD_GRID = 1024
@@ -62,6 +62,12 @@ def fold_angle(k: object) -> float:
     return lo
 
 
+def lens_limit(k: object) -> float:
+    """The largest angle off the axis (rad) the lens k (4,) images one to one: the fold angle, kept just under
+    90 deg (OpenCV's fisheye model takes x / z, the front hemisphere only)."""
+    return min(fold_angle(k), math.pi / 2 - 1e-6)
+
+
 def theta_from_distorted(radius: np.ndarray, k: object) -> np.ndarray:
     """The angle theta (...) off the axis, in [0, lens limit], whose distorted radius theta_d(theta) is ``radius``
     (...) (normalized units; values past the limit give the limit), k (4,) = k1..k4. The limit is the fold angle,
@@ -71,8 +77,7 @@ def theta_from_distorted(radius: np.ndarray, k: object) -> np.ndarray:
     wrong rays for lenses whose theta_d passes pi / 2 before 90 degrees (k1 > 0)."""
     coeffs = np.asarray(k, dtype=np.float64).ravel()
     r = np.asarray(radius, np.float64)
-    limit = min(fold_angle(coeffs), math.pi / 2 - 1e-6)
-    lo, hi = np.zeros_like(r), np.full_like(r, limit)
+    lo, hi = np.zeros_like(r), np.full_like(r, lens_limit(coeffs))
     for _ in range(INVERT_BISECTIONS):
         mid = 0.5 * (lo + hi)
         below = theta_distorted(mid, coeffs) < r

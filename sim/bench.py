@@ -30,8 +30,8 @@ from .routes import Subgoal, reference_paths, split_subgoals
 from .worlds import World, make_world
 
 __all__ = ["INTERVALS_M", "HEIGHTS_M", "BenchCase", "BenchConfig", "SubgoalResult", "EpisodeFrame", "bench_cases",
-           "merge_results", "paper_cameras", "quick_cameras", "wide_cameras", "preset_config", "setup",
-           "run_benchmark", "run_route", "summarize", "sr_by"]
+           "comparable_settings", "merge_results", "paper_cameras", "quick_cameras", "wide_cameras", "preset_config",
+           "setup", "run_benchmark", "run_route", "summarize", "sr_by"]
 
 log = logging.getLogger(__name__)
 
@@ -91,10 +91,24 @@ class BenchConfig:
     def to_json(self) -> dict[str, Any]:
         """The config as JSON; a camera's lens and position fields appear only when set, so the settings (and
         the resume keys of ``sim eval --ray --resume``) of runs made before those fields existed stay the same."""
-        out = dataclasses.asdict(self)
-        later = {"camera_model": "pinhole", "dist": None, "x_m": 0.0, "y_m": 0.0}
-        out["cameras"] = [{k: v for k, v in cam.items() if k not in later or v != later[k]} for cam in out["cameras"]]
-        return out
+        return _without_defaults(dataclasses.asdict(self), ("camera_model", "dist", "x_m", "y_m"))
+
+
+CAMERA_DEFAULTS = {f.name: f.default for f in dataclasses.fields(CameraConfig) if f.default is not dataclasses.MISSING}
+"""The optional fields of a benchmark camera and their defaults (roll, yaw, lens, mount position)."""
+
+
+def _without_defaults(config: dict[str, Any], names: Iterable[str]) -> dict[str, Any]:
+    """``config`` with the camera fields ``names`` dropped from each camera where they hold their default."""
+    drop = {k: CAMERA_DEFAULTS[k] for k in names}
+    cams = [{k: v for k, v in cam.items() if k not in drop or v != drop[k]} for cam in config.get("cameras", [])]
+    return {**config, "cameras": cams}
+
+
+def comparable_settings(config: dict[str, Any]) -> dict[str, Any]:
+    """A run's ``to_json`` settings with every optional camera field at its default dropped: runs written before
+    a camera field existed (roll and yaw, the lens, the mount position) compare equal to runs that write it."""
+    return _without_defaults(config, CAMERA_DEFAULTS)
 
 
 def preset_config(family: str, preset: str, cameras: tuple[CameraConfig, ...] | None = None,

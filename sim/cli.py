@@ -264,22 +264,9 @@ def _write_report(args: argparse.Namespace, summaries: dict, by_hfov: dict, by_p
         args.json.write_text(json.dumps(report, indent=1) + "\n")
 
 
-def _settings(config: dict[str, Any]) -> dict[str, Any]:
-    """A run's benchmark settings with each camera's fields at their defaults dropped: runs written before a
-    camera field existed (roll and yaw, the lens, the mount position) compare equal to runs that write it."""
-    import dataclasses
-
-    from .camera import CameraConfig
-
-    defaults = {f.name: f.default for f in dataclasses.fields(CameraConfig) if f.default is not dataclasses.MISSING}
-    cams = [{k: v for k, v in cam.items() if k not in defaults or v != defaults[k]}
-            for cam in config.get("cameras", [])]
-    return {**config, "cameras": cams}
-
-
 def _report(args: argparse.Namespace) -> int:
     """Merge the results of several ``eval --json`` files; a family's benchmark settings must agree."""
-    from .bench import SubgoalResult, merge_results, sr_by, summarize
+    from .bench import SubgoalResult, comparable_settings, merge_results, sr_by, summarize
 
     merged: dict[str, dict[str, Any]] = {}
     for path in args.json_files:
@@ -293,7 +280,7 @@ def _report(args: argparse.Namespace) -> int:
             if family not in merged:
                 merged[family] = {"config": block["config"], "wall_s": 0.0, "groups": [], "sources": []}
             m = merged[family]
-            mine, theirs = _settings(m["config"]), _settings(block["config"])
+            mine, theirs = comparable_settings(m["config"]), comparable_settings(block["config"])
             diff = sorted(k for k in set(mine) | set(theirs) if k not in ("preset",) and mine.get(k) != theirs.get(k))
             if diff:
                 raise CliError(f"{path}: {family} benchmark settings differ from {m['sources'][0]} in {diff}")

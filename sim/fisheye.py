@@ -19,7 +19,7 @@ import cv2
 import numpy as np
 
 from canonnav.runtime import Camera
-from canonnav.runtime.fisheye import fold_angle, theta_distorted, theta_from_distorted
+from canonnav.runtime.fisheye import lens_limit, theta_distorted, theta_from_distorted
 
 __all__ = ["FACES", "MAX_FACE_PX", "FaceMaps", "face_maps", "face_size"]
 
@@ -51,8 +51,7 @@ class FaceMaps:
         u, v = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
         k = camera.dist_array()
         radius = np.hypot((u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy)  # theta_d of each pixel
-        limit = min(fold_angle(k), math.pi / 2 - 1e-6)  # theta_d grows up to here
-        self.seen = radius < theta_distorted(np.array(limit), k)
+        self.seen = radius < theta_distorted(np.array(lens_limit(k)), k)  # theta_d grows up to the limit
         theta = theta_from_distorted(np.where(self.seen, radius, 0.0), k)  # (H, W) angle off the axis
         xd, yd = (u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy
         scale = np.where(radius > 0, np.sin(theta) / np.where(radius > 0, radius, 1.0), 0.0)

@@ -11,7 +11,7 @@ import numpy as np
 from canonnav.dataset import Footprint
 from canonnav.runtime.camera import Camera
 from canonnav.runtime.canonicalize import BEHIND_EPS, rotation_level_from_camera, within_lens_view
-from canonnav.runtime.fisheye import fold_angle, theta_distorted, theta_from_distorted
+from canonnav.runtime.fisheye import lens_limit, theta_distorted, theta_from_distorted
 
 from .bev_labels import OCCUPIED, UNKNOWN, Extent, ground_in_camera
 
@@ -64,8 +64,7 @@ def near_field_radius(camera: Camera) -> float:
     if camera.fisheye:
         k = camera.dist_array()
         radius = (height - 0.5 - camera.cy) / camera.fy  # theta_d of the pixel, straight below the centre
-        limit = min(fold_angle(k), np.pi / 2 - 1e-9)
-        if not radius < float(theta_distorted(np.array(limit), k)):
+        if not radius < float(theta_distorted(np.array(lens_limit(k)), k)):
             return 0.0
         ray = np.array([0.0, np.tan(theta_from_distorted(radius, k))])  # straight below the centre
     elif camera.dist is None:
