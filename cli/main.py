@@ -80,6 +80,8 @@ COMMANDS: dict[str, Command] = {
     "export-bench": Command("canonnav.export.bench", "onnxruntime vs torch eager plan latency, side by side",
                             "export", _EXPORT),
     "train": Command("canonnav.training.cli", "train a network on a canonnav dataset", "train", _TRAIN),
+    "refit-traversability": Command("canonnav.training.refit", "retrain a model's traversability head on the "
+                                    "paths it judges (candidates, probes)", "train", _TRAIN),
     # Data tools of the training package that need no torch: the sim extra (or the train extra) has them.
     "labels": Command("canonnav.training.labels_cli", "compute pseudo-labels of a dataset", "sim",
                       ("scipy", "tqdm")),

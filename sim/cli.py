@@ -66,7 +66,9 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     e.add_argument("--cameras", type=Path, default=None,
                    help="JSON list of {hfov_deg, pitch_deg, height_m[, roll_deg, yaw_deg, camera_model, dist, x_m, "
                         "y_m]} replacing the preset's cameras")
-    e.add_argument("--planner", nargs="+", choices=["canonnav", "straight", "oracle"], default=["canonnav"])
+    e.add_argument("--planner", nargs="+", choices=["canonnav", "canonnav-true-q", "straight", "oracle"],
+                   default=["canonnav"], help="canonnav-true-q: the model's candidates scored with the true "
+                   "traversability instead of its head (a diagnostic of the head's perception)")
     e.add_argument("--seeds", "--repeats", dest="seeds", type=_positive, default=1,
                    help="repeats of every case (the paper: 10); SR is reported as mean +- std over cameras")
     e.add_argument("--routes", type=_positive, default=None, help="reference paths (overrides the preset)")
@@ -143,11 +145,12 @@ def _planners(args: argparse.Namespace) -> list:
 
     from .planners import make_planner
 
-    if args.model != [None] and "canonnav" not in args.planner:
-        raise CliError("--model needs --planner canonnav")
+    with_model = ("canonnav", "canonnav-true-q")
+    if args.model != [None] and not set(with_model) & set(args.planner):
+        raise CliError("--model needs --planner canonnav or canonnav-true-q")
     out = []
     for name in args.planner:
-        for model in args.model if name == "canonnav" else [None]:
+        for model in args.model if name in with_model else [None]:
             try:
                 out.append(make_planner(name, model, threads=args.threads))
             except (ModelError, FileNotFoundError, ValueError) as exc:
@@ -218,7 +221,7 @@ def _ray_planners(ray, planners: list, threads: int | None, models: dict[str, An
     specs = []
     for p in planners:
         key = None
-        if p.kind == "canonnav":
+        if p.kind in ("canonnav", "canonnav-true-q"):
             key, files = model_files(p.planner.manifest.directory)
             if key not in models:
                 models[key] = ray.put(files)

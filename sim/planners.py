@@ -4,6 +4,9 @@
 directory: the default, a trained one, its no-canonicalization twin). ``straight``: the straight line to
 the goal, with a model's N waypoints at its spacing (the embedded default's unless a model directory is
 given). ``oracle``: the expert on the true occupancy (the upper bound; it needs no image).
+``canonnav-true-q``: a diagnostic, the model's own candidates scored with the true traversability instead
+of its traversability head (everything else, selection included, as deployed): where it succeeds and
+``canonnav`` fails, the head's perception is at fault; where both fail, the candidates are.
 
 Each planner has ``num_waypoints``: the length of the paths it returns, or None when that varies (oracle);
 the benchmark hands a planner its previous path only when it has that length.
@@ -21,12 +24,12 @@ import numpy as np
 from canonnav.runtime import Camera
 
 from .expert import Expert
-from .robot import to_robot_frame
+from .robot import to_robot_frame, to_world_frame
 
-__all__ = ["Observation", "Decision", "StraightPlanner", "OraclePlanner", "CanonNavPlanner", "make_planner",
-           "PLANNERS"]
+__all__ = ["Observation", "Decision", "StraightPlanner", "OraclePlanner", "CanonNavPlanner",
+           "TrueTraversabilityPlanner", "true_traversability", "make_planner", "PLANNERS"]
 
-PLANNERS = ("canonnav", "straight", "oracle")
+PLANNERS = ("canonnav", "canonnav-true-q", "straight", "oracle")
 
 
 @dataclass
@@ -115,11 +118,50 @@ class CanonNavPlanner:
         return Decision(path=p.path, candidates=p.candidates, traversability=p.traversability)
 
 
+def true_traversability(world, paths: np.ndarray, pose: tuple[float, float, float], radius_m: float,
+                        checks: int = 4) -> np.ndarray:
+    """q of each segment p_{i-1} -> p_i (p_0 the robot) from the world's obstacles: 1 where the robot's disc
+    of ``radius_m`` clears every obstacle at ``checks`` points along the segment (its end included), else 0.
+
+    paths (B, N, 2) robot frame, metres -> q (B, N) float64, the head's (B, N) layout.
+    """
+    pts = np.asarray(paths, np.float64)
+    starts = np.concatenate([np.zeros_like(pts[:, :1]), pts[:, :-1]], axis=1)
+    frac = np.arange(1, checks + 1) / checks  # (K,)
+    along = starts[..., None, :] + (pts - starts)[..., None, :] * frac[:, None]  # (B, N, K, 2)
+    world_pts = to_world_frame(along.reshape(-1, 2), pose).reshape(along.shape)
+    clear = world.distance(world_pts, cap_m=radius_m + 1.0) >= radius_m  # (B, N, K)
+    return clear.all(axis=-1).astype(np.float64)
+
+
+class TrueTraversabilityPlanner(CanonNavPlanner):
+    """The model's candidates, scored with :func:`true_traversability` (a diagnostic, not a deployable planner)."""
+
+    kind = "canonnav-true-q"
+
+    def __init__(self, model_dir: str | Path | None = None, threads: int | None = None) -> None:
+        super().__init__(model_dir, threads=threads)
+        self.name = f"canonnav-true-q:{Path(self.model_dir).name}"
+
+    def bind(self, world, expert: Expert) -> None:
+        self.world, self.radius_m = world, expert.config.robot_radius_m
+
+    def plan(self, obs: Observation) -> Decision:
+        from canonnav.runtime.selection import select_path
+
+        p = self.planner.plan(obs.image, obs.camera, obs.goal_xy, previous_path=obs.previous_path, seed=obs.seed)
+        q = true_traversability(self.world, p.candidates, obs.pose, self.radius_m)
+        sel = select_path(p.candidates, q, p.goal, self.planner.selection, previous_path=obs.previous_path)
+        return Decision(path=p.candidates[sel.index], candidates=p.candidates, traversability=q)
+
+
 def make_planner(name: str, model_dir: str | Path | None = None, threads: int | None = None):
-    """``canonnav`` (the model in ``model_dir``), ``straight`` or ``oracle`` (their straight lines take N and the
+    """``canonnav`` or ``canonnav-true-q`` (the model in ``model_dir``), ``straight`` or ``oracle`` (their straight lines take N and the
     spacing from ``model_dir``'s manifest, the embedded default's when None)."""
     if name == "canonnav":
         return CanonNavPlanner(model_dir, threads=threads)
+    if name == "canonnav-true-q":
+        return TrueTraversabilityPlanner(model_dir, threads=threads)
     if name in ("straight", "oracle"):
         straight = StraightPlanner(*model_horizon(model_dir))
         return straight if name == "straight" else OraclePlanner(straight)

@@ -12,7 +12,8 @@ from canonnav.sim.bench import BenchConfig, paper_cameras, preset_config, run_be
 from canonnav.sim.camera import CameraConfig
 from canonnav.sim.cli import main
 from canonnav.sim.expert import Expert, polyline_length, resample_polyline
-from canonnav.sim.planners import Decision, Observation, make_planner, model_horizon, straight_path
+from canonnav.sim.planners import (Decision, Observation, make_planner, model_horizon, straight_path,
+                                   true_traversability)
 from canonnav.sim.routes import split_subgoals
 from canonnav.sim.worlds import Obstacle, World
 
@@ -62,11 +63,21 @@ def test_canonnav_planner_runs_in_the_loop(blocked) -> None:
     context = setup(cfg, need_images=True, world=world, paths=[path])
     try:
         res = run_benchmark(cfg, [make_planner("canonnav", None, threads=2)], progress=False, context=context)
+        true_q = make_planner("canonnav-true-q", None, threads=2)
+        true_q.bind(world, context[0].expert)
+        image = context[0].renderer.render((0.0, 0.0, 0.0), CAMERA.camera(160, 120), mask=False).rgb
     finally:
         context[0].renderer.close()
     assert len(res["results"]) == 2 and all(np.isfinite(r.distance_m) for r in res["results"])
     frames = res["episode"]["frames"]
     assert frames and frames[0].candidates.shape == (30, 16, 2) and frames[0].image.shape == (120, 160, 3)
+    # the diagnostic planner: the model's candidates, the true q of each segment, one of them selected
+    obs = Observation(pose=(0.0, 0.0, 0.0), goal_world=(8.0, 0.0), goal_xy=np.array([8.0, 0.0]),
+                      camera=CAMERA.camera(160, 120), image=image, previous_path=None, seed=3)
+    dec = true_q.plan(obs)
+    assert true_q.name == "canonnav-true-q:default"
+    np.testing.assert_array_equal(dec.traversability, true_traversability(world, dec.candidates, obs.pose, 0.25))
+    assert any(np.array_equal(dec.path, c) for c in dec.candidates)
 
 
 def test_quick_eval_cli_end_to_end(tmp_path, capsys) -> None:
@@ -200,3 +211,20 @@ def test_camera_table_hand_worked() -> None:
     assert "| indoor | 80° / 10° / 0.5 m | 25.0 (1/4) |" in table
     # mean 37.5, std 12.5; at 6 m: pitch 0 100 %, pitch 10 50 % -> spread 50 pp over 4 cases
     assert "| indoor | p | 37.5 | 12.5 | 50.0 (0°: 100.0, 10°: 50.0; 4 cases at 6 m) |" in table
+
+
+def test_true_traversability_hand_worked(blocked) -> None:
+    """The wall of ``blocked`` fills x in [3.8, 4.2], |y| <= 3: a disc of 0.25 m touches it from x = 3.55."""
+    world = blocked[0]
+    ahead = np.stack([np.linspace(0.5, 8.0, 16), np.zeros(16)], -1)  # p_1..p_16 straight through it
+    aside = ahead + [0.0, 4.0]  # 4 m to the left: past the wall's end (|y| <= 3) by 1 m
+    q = true_traversability(world, np.stack([ahead, aside]), (0.0, 0.0, 0.0), 0.25)
+    # segment i runs from p_{i-1} to p_i (p_0 the origin); p_i.x = 0.5 i: segment 7 (3.0 -> 3.5) clears,
+    # segment 8 (3.5 -> 4.0) reaches the wall
+    touching = np.array([x1 > 3.55 and x0 < 4.45 for x0, x1 in zip(np.r_[0.0, ahead[:-1, 0]], ahead[:, 0])])
+    np.testing.assert_array_equal(q[0], (~touching).astype(float))
+    assert touching.sum() == 2 and q[1].min() == 1.0  # aside: the origin -> (0.5, 4) segment clears too
+    # the robot's pose maps its frame into the world: facing +y from (4, -5), "ahead" runs up x = 4 through
+    # the wall (y in [-3, 3]): segment i spans y = -5 + 0.5 (i - 1) .. -5 + 0.5 i and is blocked from i = 4 on
+    q_turned = true_traversability(world, ahead[None], (4.0, -5.0, np.pi / 2), 0.25)
+    np.testing.assert_array_equal(q_turned[0], [0.0 if -5 + 0.5 * i > -3.25 else 1.0 for i in range(1, 17)])
