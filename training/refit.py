@@ -251,8 +251,10 @@ def _onnx_q(planner: Planner, hd: HeadData, idx: np.ndarray) -> np.ndarray:
     return out
 
 
-def write_model(src: Path, out: Path, head: TraversabilityHead, record: dict[str, Any]) -> Path:
-    """Copy the model directory ``src`` to ``out`` with ``head`` as its traversability graph."""
+def write_model(src: Path, out: Path, head: TraversabilityHead, record: dict[str, Any],
+                name: str | None = None) -> Path:
+    """Copy the model directory ``src`` to ``out`` with ``head`` as its traversability graph, named ``name``
+    (default: the source's name + ``-trav-refit``)."""
     from canonnav.export.onnx_export import GraphSpec, export_graph
 
     manifest = json.loads((src / "manifest.json").read_text())
@@ -274,13 +276,15 @@ def write_model(src: Path, out: Path, head: TraversabilityHead, record: dict[str
                            {"waypoints": {0: "batch"}, "q": {0: "batch"}}), path)
     data = path.read_bytes()
     entry.update(sha256=hashlib.sha256(data).hexdigest(), size_bytes=len(data))
-    manifest.setdefault("provenance", {})["traversability_refit"] = record
+    manifest.setdefault("provenance", {})["traversability_refit"] = {"source": manifest["name"], **record}
+    manifest["name"] = name or f"{manifest['name']}-trav-refit"
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
     return out
 
 
 def refit(model: Path, data: Path, out: Path, rc: RefitConfig, d_robot: float = 0.25,
-          max_minutes: float | None = None, threads: int | None = None, progress: bool = True) -> dict[str, Any]:
+          max_minutes: float | None = None, threads: int | None = None, progress: bool = True,
+          name: str | None = None) -> dict[str, Any]:
     """The whole command: collect, fit, check against the model's own head on the held-out shards, write."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UntrainedModelWarning)
@@ -304,7 +308,7 @@ def refit(model: Path, data: Path, out: Path, rc: RefitConfig, d_robot: float = 
                   "before": head_metrics(q_old, hd.targets[check], hd.kind[check]),
                   "after": head_metrics(q_new, hd.targets[check], hd.kind[check])},
     }
-    write_model(Path(model), out, head, record)
+    write_model(Path(model), out, head, record, name=name)
     return record
 
 
@@ -315,6 +319,7 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--model", type=Path, required=True, help="exported model directory (not optimized / fused)")
     p.add_argument("--data", type=Path, required=True, help="labelled canonnav-dataset (the model's training data)")
     p.add_argument("--out", type=Path, required=True, help="new model directory (must not exist)")
+    p.add_argument("--name", default=None, help="the new model's name (default: the source's + -trav-refit)")
     p.add_argument("--probes", type=int, default=d.probes, help=f"random arcs per sample (default {d.probes})")
     p.add_argument("--steps", type=int, default=d.steps, help=f"optimizer steps (default {d.steps})")
     p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate, cosine decay (default {d.lr:g})")
@@ -334,7 +339,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--d-robot must be > 0, got {args.d_robot!r}")
         rc = RefitConfig(probes=args.probes, steps=args.steps, lr=args.lr, holdout=args.holdout, seed=args.seed)
         record = refit(args.model, args.data, args.out, rc, d_robot=args.d_robot, max_minutes=args.max_minutes,
-                       threads=args.threads, progress=not args.no_progress)
+                       threads=args.threads, progress=not args.no_progress, name=args.name)
     except (FileNotFoundError, FileExistsError, ValueError) as exc:
         print(f"canonnav refit-traversability: error: {exc}", file=sys.stderr)
         return 2

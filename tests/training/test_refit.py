@@ -95,7 +95,8 @@ def test_refit_head_exports_with_parity_and_learns(planner, labelled, tmp_path):
     assert m["all"]["bce"] < np.log(2)  # better than the constant 0.5 on its own training paths
     out = write_model(default_model_dir(), tmp_path / "refit", head, {"note": "test"})
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["provenance"]["traversability_refit"] == {"note": "test"}
+    assert manifest["provenance"]["traversability_refit"] == {"source": planner.manifest.name, "note": "test"}
+    assert manifest["name"] == planner.manifest.name + "-trav-refit"
     for g in ("encoder", "sor_head", "denoiser"):  # untouched
         assert (out / f"{g}.onnx").read_bytes() == (default_model_dir() / f"{g}.onnx").read_bytes()
     with warnings.catch_warnings():
@@ -127,12 +128,14 @@ def test_cli_end_to_end_and_refusals(labelled, tmp_path, capsys):
     out = tmp_path / "m"
     rc = canonnav_main(["refit-traversability", "--model", str(default_model_dir()), "--data", str(labelled),
                         "--out", str(out), "--probes", "4", "--steps", "5", "--holdout", "0.5", "--threads", "1",
-                        "--no-progress"])
+                        "--no-progress", "--name", "refit-test"])
     assert rc == 0
     record = json.loads(capsys.readouterr().out)
     assert record["samples"] == 12 and record["held_out_samples"] == 6 and record["steps"] == 5
     assert set(record["check"]["before"]) == {"all", "candidates", "expert", "probes"}
-    assert json.loads((out / "manifest.json").read_text())["provenance"]["traversability_refit"] == record
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["name"] == "refit-test"
+    assert manifest["provenance"]["traversability_refit"] == {"source": "canonnav-tiny-sim", **record}
     assert canonnav_main(["refit-traversability", "--model", str(default_model_dir()), "--data", str(labelled),
                           "--out", str(out)]) == 2
     assert "exists" in capsys.readouterr().err
