@@ -87,6 +87,13 @@ class ModelConfig:
     # traversability.min_depth. Models exported before used 1e-3: with this canonical camera every x~ below
     # f~y / (H~ - c~y) = 1.31 projects below the image, so both values give the same in-view flags and q.
     trav_min_depth: float = IN_FRONT_EPS
+    # Rings of extra f_I samples around each waypoint: radii in the head's trajectory units (height-normalized;
+    # metres in the no-canonicalization ablation), trav_ring_points samples per ring. Empty: the paper's head,
+    # f_I at the waypoint only. The robot is a disc, so a waypoint 0.2 m from an obstacle is blocked while
+    # its own pixel shows ground: measured in the closed loop (models/xp-hcanon refit), waypoints at a box's
+    # base got q 0.97 from the point feature while the box face was one ring radius away in the image.
+    trav_ring: tuple[float, ...] = ()
+    trav_ring_points: int = 6
     # --- trajectories and diffusion ---
     num_waypoints: int = 16  # N
     num_candidates: int = 30  # B
@@ -137,6 +144,10 @@ class ModelConfig:
             "num_candidates": self.num_candidates,
             "num_diffusion_steps": self.num_diffusion_steps,
         }
+        if any(not (isinstance(r, (int, float)) and math.isfinite(r) and r > 0) for r in self.trav_ring):
+            raise ValueError(f"trav_ring radii must be finite and > 0, got {self.trav_ring!r}")
+        if not (isinstance(self.trav_ring_points, int) and self.trav_ring_points >= 1):
+            raise ValueError(f"trav_ring_points must be an integer >= 1, got {self.trav_ring_points!r}")
         if self.waypoint_spacing_per_height is not None:
             positive["waypoint_spacing_per_height"] = self.waypoint_spacing_per_height
         for key, value in positive.items():

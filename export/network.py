@@ -120,26 +120,47 @@ class TraversabilityHead(nn.Module):
     """Per-waypoint traversability q in (0, 1) from f_I sampled at each waypoint's canonical projection.
 
     Waypoints behind the camera or outside the canonical view get q = ``cfg.trav_out_of_view`` (0.5,
-    "unknown", the value L_trav trains towards for out-of-view points); their feature is zero.
+    "unknown", the value L_trav trains towards for out-of-view points); their feature is zero. With
+    ``cfg.trav_ring`` the feature also holds f_I at ``trav_ring_points`` points on each ring around the
+    waypoint (zero where a ring point is out of view) and the ring points' in-view flags.
     """
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         self.cfg = cfg
         h, k = cfg.trav_hidden, cfg.trav_kernel
-        self.mlp = nn.Sequential(nn.Linear(cfg.image_channels + 3, h), nn.ReLU(), nn.Linear(h, h), nn.ReLU())
+        angles = 2 * math.pi * torch.arange(cfg.trav_ring_points, dtype=torch.float32) / cfg.trav_ring_points
+        ring = [r * torch.stack([torch.cos(angles), torch.sin(angles)], -1) for r in cfg.trav_ring]
+        # (M, 2) offsets of the ring points; not a parameter, so checkpoints keep their keys
+        self.register_buffer("ring", torch.cat(ring) if ring else torch.zeros(0, 2), persistent=False)
+        m = len(self.ring)
+        self.feature_dim = cfg.image_channels * (1 + m) + m
+        self.mlp = nn.Sequential(nn.Linear(self.feature_dim + 3, h), nn.ReLU(), nn.Linear(h, h), nn.ReLU())
         self.conv = nn.Sequential(nn.Conv1d(h, h, k, padding=k // 2), nn.ReLU(), nn.Conv1d(h, 1, 1))
 
     def sample_features(self, waypoints: torch.Tensor, f_image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Bilinear f_I at the projections: (B, N, C_I) (zero out of view) and the in-view mask (B, N)."""
+        """Bilinear f_I at the projections: (B, N, feature_dim) (zero out of view) and the in-view mask (B, N).
+
+        feature_dim = C_I without rings; with M ring points, [f_I at the waypoint, at each ring point (M C_I),
+        the ring points' in-view flags (M)]."""
         cfg = self.cfg
-        uv, in_view = project_canonical(waypoints, cfg)
+        b, n = waypoints.shape[:2]
+        m = len(self.ring)
+        pts = waypoints
+        if m:
+            pts = torch.cat([waypoints[:, :, None], waypoints[:, :, None] + self.ring.to(waypoints.dtype)], 2)
+            pts = pts.reshape(b, n * (1 + m), 2)
+        uv, in_view = project_canonical(pts, cfg)
         size = torch.tensor([cfg.canonical_width, cfg.canonical_height], dtype=uv.dtype)
-        grid = torch.where(in_view[..., None], 2.0 * uv / size - 1.0, torch.zeros_like(uv))  # (B, N, 2)
-        fmap = f_image.expand(waypoints.shape[0], -1, -1, -1)
-        sampled = F.grid_sample(fmap, grid[:, :, None, :], mode="bilinear", align_corners=False)  # (B, C, N, 1)
-        feats = sampled[..., 0].transpose(1, 2) * in_view[..., None].to(sampled.dtype)
-        return feats, in_view
+        grid = torch.where(in_view[..., None], 2.0 * uv / size - 1.0, torch.zeros_like(uv))  # (B, P, 2)
+        fmap = f_image.expand(b, -1, -1, -1)
+        sampled = F.grid_sample(fmap, grid[:, :, None, :], mode="bilinear", align_corners=False)  # (B, C, P, 1)
+        feats = sampled[..., 0].transpose(1, 2) * in_view[..., None].to(sampled.dtype)  # (B, P, C)
+        if not m:
+            return feats, in_view
+        flags = in_view.reshape(b, n, 1 + m)
+        feats = torch.cat([feats.reshape(b, n, (1 + m) * feats.shape[-1]), flags[..., 1:].to(feats.dtype)], -1)
+        return feats, flags[..., 0]
 
     def forward(self, waypoints: torch.Tensor, f_image: torch.Tensor) -> torch.Tensor:
         feats, in_view = self.sample_features(waypoints, f_image)

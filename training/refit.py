@@ -31,7 +31,7 @@ import shutil
 import sys
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -276,6 +276,7 @@ def write_model(src: Path, out: Path, head: TraversabilityHead, record: dict[str
                            {"waypoints": {0: "batch"}, "q": {0: "batch"}}), path)
     data = path.read_bytes()
     entry.update(sha256=hashlib.sha256(data).hexdigest(), size_bytes=len(data))
+    manifest["network"].update(trav_ring=list(cfg.trav_ring), trav_ring_points=cfg.trav_ring_points)
     manifest.setdefault("provenance", {})["traversability_refit"] = {"source": manifest["name"], **record}
     manifest["name"] = name or f"{manifest['name']}-trav-refit"
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
@@ -284,7 +285,8 @@ def write_model(src: Path, out: Path, head: TraversabilityHead, record: dict[str
 
 def refit(model: Path, data: Path, out: Path, rc: RefitConfig, d_robot: float = 0.25,
           max_minutes: float | None = None, threads: int | None = None, progress: bool = True,
-          name: str | None = None) -> dict[str, Any]:
+          name: str | None = None, ring: tuple[float, ...] | None = None, ring_points: int | None = None
+          ) -> dict[str, Any]:
     """The whole command: collect, fit, check against the model's own head on the held-out shards, write."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UntrainedModelWarning)
@@ -292,6 +294,9 @@ def refit(model: Path, data: Path, out: Path, rc: RefitConfig, d_robot: float = 
     if out.exists():
         raise FileExistsError(f"{out} exists; choose a new --out")
     cfg = ModelConfig.from_dict(planner.manifest.network)
+    head_cfg = {"trav_ring": tuple(ring) if ring is not None else cfg.trav_ring,
+                "trav_ring_points": ring_points if ring_points is not None else cfg.trav_ring_points}
+    cfg = replace(cfg, **head_cfg)
     t0 = time.perf_counter()
     hd = collect(planner, data, rc, d_robot, progress=progress)
     collect_min = (time.perf_counter() - t0) / 60
@@ -304,6 +309,8 @@ def refit(model: Path, data: Path, out: Path, rc: RefitConfig, d_robot: float = 
         "data": str(data), "samples": int(len(hd.f_image)), "paths": int(len(hd.paths)),
         "held_out_samples": int(hd.holdout.sum()), "d_robot": d_robot,
         "config": {k: getattr(rc, k) for k in rc.__dataclass_fields__}, "collect_minutes": collect_min, **fit,
+        "head": {"trav_ring": list(cfg.trav_ring), "trav_ring_points": cfg.trav_ring_points,
+                 "trav_hidden": cfg.trav_hidden, "trav_kernel": cfg.trav_kernel},
         "check": {"on": "held-out shards" if hd.holdout.any() else "training shards (no hold-out)",
                   "before": head_metrics(q_old, hd.targets[check], hd.kind[check]),
                   "after": head_metrics(q_new, hd.targets[check], hd.kind[check])},
@@ -325,6 +332,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--lr", type=float, default=d.lr, help=f"Adam learning rate, cosine decay (default {d.lr:g})")
     p.add_argument("--holdout", type=float, default=d.holdout,
                    help=f"share of shards held out for the before / after check (default {d.holdout:g})")
+    p.add_argument("--ring", type=float, nargs="*", default=None, metavar="R",
+                   help="radii of rings of extra feature samples around each waypoint, in the model's trajectory "
+                        "units (height-normalized; metres for a no-canonicalization model); default: the model's")
+    p.add_argument("--ring-points", type=int, default=None, help="samples per ring (default: the model's, 6)")
     p.add_argument("--d-robot", type=float, default=0.25, help="robot radius of the labels, m (default 0.25)")
     p.add_argument("--max-minutes", type=float, default=None, help="stop fitting after this many minutes")
     p.add_argument("--seed", type=int, default=d.seed)
@@ -339,7 +350,8 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError(f"--d-robot must be > 0, got {args.d_robot!r}")
         rc = RefitConfig(probes=args.probes, steps=args.steps, lr=args.lr, holdout=args.holdout, seed=args.seed)
         record = refit(args.model, args.data, args.out, rc, d_robot=args.d_robot, max_minutes=args.max_minutes,
-                       threads=args.threads, progress=not args.no_progress, name=args.name)
+                       threads=args.threads, progress=not args.no_progress, name=args.name,
+                       ring=tuple(args.ring) if args.ring is not None else None, ring_points=args.ring_points)
     except (FileNotFoundError, FileExistsError, ValueError) as exc:
         print(f"canonnav refit-traversability: error: {exc}", file=sys.stderr)
         return 2

@@ -292,3 +292,32 @@ def test_paper_config_matches_table_s1():
     assert cfg.cond_dim == 768 and cfg.image_channels == 256 and cfg.layer_channels == 96
     assert cfg.unet_channels == (128, 256, 512)
     assert cfg.num_diffusion_steps == 10 and cfg.lora_rank == 3
+
+
+def test_ring_features_are_the_point_features_of_the_offset_points():
+    """trav_ring: each waypoint's feature holds f_I at itself, then at r (cos, sin)(2 pi k / K) around it,
+    then the ring points' in-view flags; without rings the head is the paper's (feature = f_I)."""
+    cfg = dataclasses.replace(TINY, trav_ring=(0.3, 0.6), trav_ring_points=4)
+    torch.manual_seed(0)
+    ringed, plain = TraversabilityHead(cfg), TraversabilityHead(TINY)
+    assert ringed.feature_dim == TINY.image_channels * 9 + 8 and plain.feature_dim == TINY.image_channels
+    assert list(ringed.state_dict()) == list(plain.state_dict())  # the ring offsets are not weights
+    waypoints = torch.tensor([[[2.0, 0.0], [3.0, 0.5], [1.4, 0.0], [-1.0, 0.0]]])
+    f = _ramp_features()
+    feats, in_view = ringed.sample_features(waypoints, f)
+    centre, centre_in = plain.sample_features(waypoints, f)
+    c = TINY.image_channels
+    torch.testing.assert_close(feats[..., :c], centre)
+    assert in_view.tolist() == centre_in.tolist() == [[True, True, True, False]]
+    for j, (r, k) in enumerate([(r, k) for r in (0.3, 0.6) for k in range(4)]):
+        a = 2 * np.pi * k / 4
+        offset = torch.tensor([r * np.cos(a), r * np.sin(a)], dtype=torch.float32)
+        at, at_in = plain.sample_features(waypoints + offset, f)
+        torch.testing.assert_close(feats[..., c * (1 + j): c * (2 + j)], at)
+        assert feats[0, :, 9 * c + j].tolist() == at_in[0].float().tolist()
+    # (1.4, 0) is in view; 0.6 behind it, (0.8, 0) projects below the image: that ring point is out of view
+    assert feats[0, 2, 9 * c + 6] == 0.0 and torch.all(feats[0, 2, c * 7: c * 8] == 0)
+    q = ringed(waypoints, f)
+    assert q.shape == (1, 4) and q[0, 3] == TINY.trav_out_of_view
+    with pytest.raises(ValueError, match="trav_ring radii"):
+        dataclasses.replace(TINY, trav_ring=(0.3, -1.0))

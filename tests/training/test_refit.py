@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import warnings
@@ -83,7 +84,7 @@ def test_collect_labels_as_l_trav_does(planner, labelled):
 def test_refit_head_exports_with_parity_and_learns(planner, labelled, tmp_path):
     rc = RefitConfig(probes=8, steps=150, images_per_step=6, paths_per_image=16, holdout=0.5)
     hd = collect(planner, labelled, rc, d_robot=0.25, progress=False)
-    cfg = ModelConfig.from_dict(planner.manifest.network)
+    cfg = dataclasses.replace(ModelConfig.from_dict(planner.manifest.network), trav_ring=(0.3,), trav_ring_points=4)
     head, fit = fit_head(cfg, hd, rc, progress=False)
     assert fit["steps"] == 150
     train = hd.select(False)
@@ -97,6 +98,8 @@ def test_refit_head_exports_with_parity_and_learns(planner, labelled, tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["provenance"]["traversability_refit"] == {"source": planner.manifest.name, "note": "test"}
     assert manifest["name"] == planner.manifest.name + "-trav-refit"
+    assert manifest["network"]["trav_ring"] == [0.3] and manifest["network"]["trav_ring_points"] == 4
+    assert ModelConfig.from_dict(manifest["network"]).trav_ring == (0.3,)  # the torch head can be rebuilt
     for g in ("encoder", "sor_head", "denoiser"):  # untouched
         assert (out / f"{g}.onnx").read_bytes() == (default_model_dir() / f"{g}.onnx").read_bytes()
     with warnings.catch_warnings():
