@@ -156,8 +156,8 @@ class TrueTraversabilityPlanner(CanonNavPlanner):
 
 
 def make_planner(name: str, model_dir: str | Path | None = None, threads: int | None = None):
-    """``canonnav`` or ``canonnav-true-q`` (the model in ``model_dir``), ``straight`` or ``oracle`` (their straight lines take N and the
-    spacing from ``model_dir``'s manifest, the embedded default's when None)."""
+    """``canonnav`` or ``canonnav-true-q`` (the model in ``model_dir``), ``straight`` or ``oracle`` (their
+    straight lines take N and the spacing from ``model_dir``'s manifest, the embedded default's when None)."""
     if name == "canonnav":
         return CanonNavPlanner(model_dir, threads=threads)
     if name == "canonnav-true-q":

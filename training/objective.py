@@ -43,7 +43,7 @@ class ObjectiveConfig:
         return L.LossWeights(**{**w.__dict__, **zero_s, **zero_p})
 
 
-def _in_valid_pixels(uv: torch.Tensor, in_view: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+def in_valid_pixels(uv: torch.Tensor, in_view: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """in_view (B, N) and the canonical validity mask (B, H, W) at the nearest pixel of uv (B, N, 2)."""
     b, h, w = valid.shape
     u = uv[..., 0].floor().long().clamp(0, w - 1)
@@ -106,7 +106,7 @@ class Objective(nn.Module):
             terms["coll"] = L.collision_loss(sdf_wp, emb.d_safe, sh.eta, sh.gamma)
             with torch.no_grad():
                 uv, in_view = project_canonical(p_use, mcfg)
-                in_view = _in_valid_pixels(uv, in_view, sub["valid"])
+                in_view = in_valid_pixels(uv, in_view, sub["valid"])
                 unknown = cell_value(self.grid, sub["coll"], metric) < 0
                 targets = L.traversability_targets(sdf_wp, unknown, in_view, emb.d_robot, mcfg.trav_out_of_view)
             q = net.traversability(p_use.detach(), f_image[img_use].detach())  # stop-gradient: trains the head only

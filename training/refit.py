@@ -49,7 +49,7 @@ from .bev import BevGrid, cell_value, sample_map
 from .data import DataConfig, TrainingDataset
 from .evaluate import path_length
 from .labels import load_labels
-from .objective import _in_valid_pixels
+from .objective import in_valid_pixels
 
 __all__ = ["RefitConfig", "HeadData", "probe_arcs", "collect", "fit_head", "head_metrics", "refit", "main"]
 
@@ -124,7 +124,7 @@ def _labels_for(paths: torch.Tensor, item: dict[str, torch.Tensor], grid: BevGri
     k = len(p)
     sdf_wp = sample_map(grid, item["sdf"][None].expand(k, -1, -1), metric)
     uv, in_view = project_canonical(p, cfg)
-    in_view = _in_valid_pixels(uv, in_view, item["valid"][None].expand(k, -1, -1))
+    in_view = in_valid_pixels(uv, in_view, item["valid"][None].expand(k, -1, -1))
     unknown = cell_value(grid, item["coll"][None].expand(k, -1, -1), metric) < 0
     return L.traversability_targets(sdf_wp, unknown, in_view, d_robot, cfg.trav_out_of_view).float()
 
@@ -192,9 +192,10 @@ def fit_head(cfg: ModelConfig, hd: HeadData, rc: RefitConfig, max_minutes: float
         by_image.setdefault(int(hd.image[j]), []).append(j)  # type: ignore[arg-type]
     images = np.array(sorted(by_image))
     pools = {s: np.array(v) for s, v in by_image.items()}
-    t0, losses, step = time.perf_counter(), [], 0
+    t0, losses, done = time.perf_counter(), [], 0
     head.train()
-    for step in tqdm(range(1, rc.steps + 1), desc="fit", unit="step", disable=not progress):
+    for _ in tqdm(range(rc.steps), desc="fit", unit="step", disable=not progress):
+        done += 1
         pick = rng.choice(images, size=min(rc.images_per_step, len(images)), replace=False)
         idx = np.concatenate([rng.choice(pools[s], size=min(rc.paths_per_image, len(pools[s])), replace=False)
                               for s in pick])
@@ -208,7 +209,7 @@ def fit_head(cfg: ModelConfig, hd: HeadData, rc: RefitConfig, max_minutes: float
         if max_minutes is not None and time.perf_counter() - t0 > 60 * max_minutes:
             break
     head.eval()
-    return head, {"steps": step, "minutes": (time.perf_counter() - t0) / 60,
+    return head, {"steps": done, "minutes": (time.perf_counter() - t0) / 60,
                   "final_loss": float(np.mean(losses[-50:])) if losses else None}
 
 

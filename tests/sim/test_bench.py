@@ -12,8 +12,7 @@ from canonnav.sim.bench import BenchConfig, paper_cameras, preset_config, run_be
 from canonnav.sim.camera import CameraConfig
 from canonnav.sim.cli import main
 from canonnav.sim.expert import Expert, polyline_length, resample_polyline
-from canonnav.sim.planners import (Decision, Observation, make_planner, model_horizon, straight_path,
-                                   true_traversability)
+from canonnav.sim.planners import Decision, Observation, make_planner, model_horizon, straight_path, true_traversability
 from canonnav.sim.routes import split_subgoals
 from canonnav.sim.worlds import Obstacle, World
 

@@ -18,8 +18,7 @@ from canonnav.models import default_model_dir  # noqa: E402
 from canonnav.runtime import Camera, Planner  # noqa: E402
 from canonnav.runtime.planner import UntrainedModelWarning  # noqa: E402
 from canonnav.training.labels_cli import main as labels_main  # noqa: E402
-from canonnav.training.refit import (RefitConfig, collect, fit_head, head_metrics, probe_arcs,  # noqa: E402
-                                     write_model)
+from canonnav.training.refit import RefitConfig, collect, fit_head, head_metrics, probe_arcs, write_model  # noqa: E402
 
 
 @pytest.fixture(scope="module")
