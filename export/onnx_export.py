@@ -59,14 +59,11 @@ def graph_specs(net: CanonNav) -> list[GraphSpec]:
     """Graphs in data-path order, with example inputs of batch 2 (image) and 3 (candidates)."""
     cfg = net.cfg
     n = cfg.num_waypoints
-    hp, wp = cfg.feature_grid
     image = torch.randint(0, 256, (2, cfg.canonical_height, cfg.canonical_width, 3), dtype=torch.uint8)
     goal = torch.tensor([[8.0, 0.3], [20.0, -1.0]])
     f_cond = torch.randn(3, cfg.cond_dim)
     sample = torch.randn(3, n, 2)
     step = torch.tensor([9, 4, 0], dtype=torch.int64)
-    waypoints = torch.cat([torch.linspace(0.5, 12.0, n)[None, :, None].expand(3, n, 1), torch.randn(3, n, 1)], -1)
-    f_image = torch.randn(1, cfg.image_channels, hp, wp)
     return [
         GraphSpec("encoder", net.encoder, (image, goal), ("image", "goal"), ("f_image", "f_cond"),
                   {"image": {0: "batch"}, "goal": {0: "batch"}, "f_image": {0: "batch"}, "f_cond": {0: "batch"}}),
@@ -74,9 +71,19 @@ def graph_specs(net: CanonNav) -> list[GraphSpec]:
                   {"f_cond": {0: "batch"}, "sor_mean": {0: "batch"}, "sor_std": {0: "batch"}}),
         GraphSpec("denoiser", net.denoiser, (sample, step, f_cond), ("sample", "step", "f_cond"), ("epsilon",),
                   {"sample": {0: "batch"}, "step": {0: "batch"}, "f_cond": {0: "batch"}, "epsilon": {0: "batch"}}),
-        GraphSpec("traversability", net.traversability, (waypoints, f_image), ("waypoints", "f_image"), ("q",),
-                  {"waypoints": {0: "batch"}, "q": {0: "batch"}}),
+        traversability_spec(net.traversability),
     ]
+
+
+def traversability_spec(head: nn.Module) -> GraphSpec:
+    """The traversability graph of ``head`` (a ``TraversabilityHead``; also re-exported alone by the refit)."""
+    cfg = head.cfg
+    n = cfg.num_waypoints
+    hp, wp = cfg.feature_grid
+    waypoints = torch.cat([torch.linspace(0.5, 12.0, n)[None, :, None].expand(3, n, 1), torch.randn(3, n, 1)], -1)
+    f_image = torch.randn(1, cfg.image_channels, hp, wp)
+    return GraphSpec("traversability", head, (waypoints, f_image), ("waypoints", "f_image"), ("q",),
+                     {"waypoints": {0: "batch"}, "q": {0: "batch"}})
 
 
 def _dynamic_shapes(spec: GraphSpec) -> tuple:

@@ -14,7 +14,7 @@ from canonnav.export.schedule import ddpm_schedule
 from . import losses as L
 from .bev import BevGrid, cell_value, inverse_augment, sample_map
 
-__all__ = ["Objective", "ObjectiveConfig"]
+__all__ = ["Objective", "ObjectiveConfig", "traversability_labels"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,16 @@ def in_valid_pixels(uv: torch.Tensor, in_view: torch.Tensor, valid: torch.Tensor
     v = uv[..., 1].floor().long().clamp(0, h - 1)
     seen = valid[torch.arange(b)[:, None], v, u]
     return in_view & seen
+
+
+def traversability_labels(p: torch.Tensor, metric: torch.Tensor, sdf_wp: torch.Tensor, coll: torch.Tensor,
+                          valid: torch.Tensor, grid: BevGrid, cfg, d_robot: float) -> torch.Tensor:
+    """L_trav's targets q* (B, N) of waypoints p (B, N, 2) in the head's units, ``metric`` (B, N, 2) the same
+    points on the label maps, ``sdf_wp`` (B, N) the SDF there; coll (B, Hx, Wy), valid (B, H~, W~)."""
+    uv, in_view = project_canonical(p, cfg)
+    in_view = in_valid_pixels(uv, in_view, valid)
+    unknown = cell_value(grid, coll, metric) < 0
+    return L.traversability_targets(sdf_wp, unknown, in_view, d_robot, cfg.trav_out_of_view)
 
 
 class Objective(nn.Module):
@@ -105,10 +115,8 @@ class Objective(nn.Module):
             sdf_wp = sample_map(self.grid, sub["sdf"], metric)
             terms["coll"] = L.collision_loss(sdf_wp, emb.d_safe, sh.eta, sh.gamma)
             with torch.no_grad():
-                uv, in_view = project_canonical(p_use, mcfg)
-                in_view = in_valid_pixels(uv, in_view, sub["valid"])
-                unknown = cell_value(self.grid, sub["coll"], metric) < 0
-                targets = L.traversability_targets(sdf_wp, unknown, in_view, emb.d_robot, mcfg.trav_out_of_view)
+                targets = traversability_labels(p_use, metric, sdf_wp, sub["coll"], sub["valid"], self.grid, mcfg,
+                                                emb.d_robot)
             q = net.traversability(p_use.detach(), f_image[img_use].detach())  # stop-gradient: trains the head only
             terms["trav"] = L.traversability_loss(q, targets)
             # L_smooth on tau~ / trajectory_scale, the positions' diffusion units whatever the representation

@@ -40,16 +40,16 @@ import torch
 from tqdm import tqdm
 
 from canonnav.export.config import ModelConfig
-from canonnav.export.network import TraversabilityHead, project_canonical
+from canonnav.export.network import TraversabilityHead
 from canonnav.runtime import Planner
 from canonnav.runtime.planner import UntrainedModelWarning
 
 from . import losses as L
-from .bev import BevGrid, cell_value, sample_map
+from .bev import BevGrid, sample_map
 from .data import DataConfig, TrainingDataset
 from .evaluate import path_length
-from .labels import load_labels
-from .objective import in_valid_pixels
+from .objective import traversability_labels
+from .trainer import label_grid
 
 __all__ = ["RefitConfig", "HeadData", "probe_arcs", "collect", "fit_head", "head_metrics", "refit", "main"]
 
@@ -121,22 +121,16 @@ def _labels_for(paths: torch.Tensor, item: dict[str, torch.Tensor], grid: BevGri
     """q* (P, N) of height-normalized paths (P, N, 2) of one un-augmented dataset item, as L_trav labels them."""
     p = paths.double()
     metric = p * item["scale"].double()  # no augmentation: the label maps' frame
-    k = len(p)
-    sdf_wp = sample_map(grid, item["sdf"][None].expand(k, -1, -1), metric)
-    uv, in_view = project_canonical(p, cfg)
-    in_view = in_valid_pixels(uv, in_view, item["valid"][None].expand(k, -1, -1))
-    unknown = cell_value(grid, item["coll"][None].expand(k, -1, -1), metric) < 0
-    return L.traversability_targets(sdf_wp, unknown, in_view, d_robot, cfg.trav_out_of_view).float()
+    maps = {k: item[k][None].expand(len(p), -1, -1) for k in ("sdf", "coll", "valid")}
+    sdf_wp = sample_map(grid, maps["sdf"], metric)
+    return traversability_labels(p, metric, sdf_wp, maps["coll"], maps["valid"], grid, cfg, d_robot).float()
 
 
 def collect(planner: Planner, data: Path, rc: RefitConfig, d_robot: float, progress: bool = True) -> HeadData:
     """Run the planner once per sample of ``data`` and label the head's training paths (module docstring)."""
     cfg = ModelConfig.from_dict(planner.manifest.network)
     ds = TrainingDataset(data, cfg, DataConfig(augment=False))
-    grids = {BevGrid.from_meta(load_labels(ds.index.label_path(s)).meta) for s in ds.index.shards}
-    if len(grids) != 1:
-        raise ValueError(f"label maps of {data} use {len(grids)} different BEV grids; relabel")
-    grid = grids.pop()
+    grid = label_grid(ds)
     shards = list(ds.index.shards)
     rng = np.random.default_rng(rc.seed)
     held = set(rng.permutation(len(shards))[: int(round(rc.holdout * len(shards)))].tolist())
@@ -167,15 +161,20 @@ def collect(planner: Planner, data: Path, rc: RefitConfig, d_robot: float, progr
                     np.concatenate(kind), np.array(holdout))
 
 
-def _forward(head: TraversabilityHead, hd: HeadData, idx: np.ndarray) -> torch.Tensor:
-    """q (len(idx), N) of the paths ``idx``, grouped by their sample."""
-    out = torch.empty(len(idx), hd.paths.shape[1])
+def _per_image(hd: HeadData, idx: np.ndarray, q_of, out):
+    """Fill ``out`` (len(idx), N) with ``q_of(paths (P', N, 2), f_image (1, C, Hf, Wf))`` per sample of the paths
+    ``idx`` (float32 numpy inputs; the head takes one image's f_I per call, as at inference)."""
     imgs = hd.image[idx]
     for s in np.unique(imgs):
         rows = np.flatnonzero(imgs == s)
-        f = torch.from_numpy(hd.f_image[s: s + 1].astype(np.float32))
-        out[rows] = head(torch.from_numpy(hd.paths[idx[rows]]), f)
+        out[rows] = q_of(hd.paths[idx[rows]], hd.f_image[s: s + 1].astype(np.float32))
     return out
+
+
+def _forward(head: TraversabilityHead, hd: HeadData, idx: np.ndarray) -> torch.Tensor:
+    """q (len(idx), N) of the torch head on the paths ``idx``."""
+    return _per_image(hd, idx, lambda p, f: head(torch.from_numpy(p), torch.from_numpy(f)),
+                      torch.empty(len(idx), hd.paths.shape[1]))
 
 
 def fit_head(cfg: ModelConfig, hd: HeadData, rc: RefitConfig, max_minutes: float | None = None,
@@ -243,20 +242,15 @@ def head_metrics(q: np.ndarray, targets: np.ndarray, kind: np.ndarray) -> dict[s
 def _onnx_q(planner: Planner, hd: HeadData, idx: np.ndarray) -> np.ndarray:
     """The model's own head (its traversability.onnx) on the paths ``idx``: (len(idx), N)."""
     sess = planner.sessions["traversability"]
-    out = np.empty((len(idx), hd.paths.shape[1]), np.float32)
-    imgs = hd.image[idx]
-    for s in np.unique(imgs):
-        rows = np.flatnonzero(imgs == s)
-        (out[rows],) = sess.run(None, {"waypoints": hd.paths[idx[rows]],
-                                       "f_image": hd.f_image[s: s + 1].astype(np.float32)})
-    return out
+    return _per_image(hd, idx, lambda p, f: sess.run(None, {"waypoints": p, "f_image": f})[0],
+                      np.empty((len(idx), hd.paths.shape[1]), np.float32))
 
 
 def write_model(src: Path, out: Path, head: TraversabilityHead, record: dict[str, Any],
                 name: str | None = None) -> Path:
     """Copy the model directory ``src`` to ``out`` with ``head`` as its traversability graph, named ``name``
     (default: the source's name + ``-trav-refit``)."""
-    from canonnav.export.onnx_export import GraphSpec, export_graph
+    from canonnav.export.onnx_export import export_graph, traversability_spec
 
     manifest = json.loads((src / "manifest.json").read_text())
     extra = sorted(set(manifest["graphs"]) - set(GRAPHS))
@@ -267,14 +261,9 @@ def write_model(src: Path, out: Path, head: TraversabilityHead, record: dict[str
         raise FileExistsError(f"{out} exists; choose a new --out")
     shutil.copytree(src, out)
     cfg = head.cfg
-    n = cfg.num_waypoints
-    hp, wp = cfg.feature_grid
-    example = (torch.cat([torch.linspace(0.5, 12.0, n)[None, :, None].expand(3, n, 1), torch.randn(3, n, 1)], -1),
-               torch.randn(1, cfg.image_channels, hp, wp))
     entry = manifest["graphs"]["traversability"]
     path = out / entry["file"]
-    export_graph(GraphSpec("traversability", head, example, ("waypoints", "f_image"), ("q",),
-                           {"waypoints": {0: "batch"}, "q": {0: "batch"}}), path)
+    export_graph(traversability_spec(head), path)
     data = path.read_bytes()
     entry.update(sha256=hashlib.sha256(data).hexdigest(), size_bytes=len(data))
     manifest["network"].update(trav_ring=list(cfg.trav_ring), trav_ring_points=cfg.trav_ring_points)

@@ -135,7 +135,8 @@ def fit_to_dataset(dataset: TrainingDataset, cfg: ModelConfig, tc: TrainConfig) 
     return fit_normalization(waypoints, scales, cfg, max_yaw_deg=yaw)
 
 
-def _grid(dataset: TrainingDataset) -> BevGrid:
+def label_grid(dataset: TrainingDataset) -> BevGrid:
+    """The one BEV grid of all the dataset's label files (ValueError when they differ)."""
     grids = {BevGrid.from_meta(load_labels(dataset.index.label_path(s)).meta) for s in dataset.index.shards}
     if len(grids) != 1:
         raise ValueError(f"label maps of {dataset.index.root} use {len(grids)} different BEV grids; relabel")
@@ -172,7 +173,7 @@ def train(data_root: str | Path, run: str | Path, cfg: ModelConfig, tc: TrainCon
         cfg = fit_to_dataset(dataset, cfg, tc)
     log.info("diffusion normalization: %s", cfg.normalization().to_manifest())
     heights = camera_height_report(dataset, cfg, tc.allow_low_cameras)
-    grid = _grid(dataset)
+    grid = label_grid(dataset)
     net = _build(cfg, tc)
     optimizer = _optimizer(net, tc)
     ema = EMA(net, tc.ema_max_decay, tc.ema_power)

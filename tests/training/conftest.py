@@ -58,3 +58,16 @@ def synthetic_dataset(tmp_path_factory):
                     platform=f"synthetic-{k}", episode=k)
     write_index(root, description="synthetic test set")
     return root
+
+
+@pytest.fixture(scope="session")
+def labelled(synthetic_dataset, tmp_path_factory):
+    """``synthetic_dataset`` with its pseudo-labels (a copy; read only)."""
+    import shutil
+
+    from canonnav.training.labels_cli import main as labels_main
+
+    root = tmp_path_factory.mktemp("labelled") / "data"
+    shutil.copytree(synthetic_dataset, root)
+    assert labels_main([str(root)]) == 0
+    return root

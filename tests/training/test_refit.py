@@ -17,16 +17,7 @@ from canonnav.export.config import ModelConfig  # noqa: E402
 from canonnav.models import default_model_dir  # noqa: E402
 from canonnav.runtime import Camera, Planner  # noqa: E402
 from canonnav.runtime.planner import UntrainedModelWarning  # noqa: E402
-from canonnav.training.labels_cli import main as labels_main  # noqa: E402
 from canonnav.training.refit import RefitConfig, collect, fit_head, head_metrics, probe_arcs, write_model  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def labelled(synthetic_dataset, tmp_path_factory):
-    root = tmp_path_factory.mktemp("refit") / "data"
-    shutil.copytree(synthetic_dataset, root)
-    assert labels_main([str(root)]) == 0
-    return root
 
 
 @pytest.fixture(scope="module")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import csv
 import json
-import shutil
 import warnings
 
 import numpy as np
@@ -15,15 +14,6 @@ torch = pytest.importorskip("torch")
 from canonnav.export.cli import main as export_main  # noqa: E402
 from canonnav.runtime import Camera, ModelError, Planner  # noqa: E402
 from canonnav.training.cli import main as train_main  # noqa: E402
-from canonnav.training.labels_cli import main as labels_main  # noqa: E402
-
-
-@pytest.fixture(scope="module")
-def labelled(synthetic_dataset, tmp_path_factory):
-    root = tmp_path_factory.mktemp("labelled") / "data"
-    shutil.copytree(synthetic_dataset, root)
-    assert labels_main([str(root)]) == 0
-    return root
 
 
 def _rows(run):
@@ -113,7 +103,7 @@ def test_diffusion_draws_objective_matches_an_independent_computation(labelled, 
     from canonnav.export.schedule import ddpm_schedule
     from canonnav.training.data import TrainingDataset
     from canonnav.training.objective import Objective, ObjectiveConfig
-    from canonnav.training.trainer import _grid
+    from canonnav.training.trainer import label_grid as _grid
 
     cfg = get_config("tiny")
     dataset = TrainingDataset(labelled, cfg)
@@ -185,7 +175,7 @@ def test_smoothness_reads_the_diffusion_space_estimate(labelled, monkeypatch):
     from canonnav.training import losses
     from canonnav.training.data import TrainingDataset
     from canonnav.training.objective import Objective, ObjectiveConfig
-    from canonnav.training.trainer import _grid
+    from canonnav.training.trainer import label_grid as _grid
 
     seen = {}
     for name in ("smoothness_loss", "sor_consistency_loss"):
