@@ -148,6 +148,10 @@ class ModelConfig:
             raise ValueError(f"trav_ring radii must be finite and > 0, got {self.trav_ring!r}")
         if not (isinstance(self.trav_ring_points, int) and self.trav_ring_points >= 1):
             raise ValueError(f"trav_ring_points must be an integer >= 1, got {self.trav_ring_points!r}")
+        for name in ("trav_hidden", "trav_kernel"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
         if self.waypoint_spacing_per_height is not None:
             positive["waypoint_spacing_per_height"] = self.waypoint_spacing_per_height
         for key, value in positive.items():

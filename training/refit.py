@@ -51,7 +51,7 @@ from .evaluate import path_length
 from .objective import traversability_labels
 from .trainer import label_grid
 
-__all__ = ["RefitConfig", "HeadData", "probe_arcs", "collect", "fit_head", "head_metrics", "refit", "main"]
+__all__ = ["RefitConfig", "HeadData", "probe_arcs", "collect", "cache_key", "fit_head", "head_metrics", "refit", "main"]
 
 GRAPHS = ("encoder", "sor_head", "denoiser", "traversability")
 
@@ -89,10 +89,31 @@ class HeadData:
     image: np.ndarray  # (P,) int64 sample of each path
     kind: np.ndarray  # (P,) int8: 0 candidate, 1 expert, 2 probe
     holdout: np.ndarray  # (S,) bool: sample in a held-out shard
+    sdf: np.ndarray  # (P, N) float32 the label SDF at each waypoint, m (the margin the targets threshold)
 
     def select(self, held_out: bool) -> np.ndarray:
         """Indices (P',) of the paths whose sample is (not) held out."""
         return np.flatnonzero(self.holdout[self.image] == held_out)
+
+    def save(self, path: Path, key: dict[str, Any]) -> None:
+        """Write every array and ``key`` (what the data was collected from, :func:`cache_key`) to one .npz."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".part.npz")
+        np.savez(tmp, key=np.array(json.dumps(key, sort_keys=True)),
+                 **{f: getattr(self, f) for f in self.__dataclass_fields__})
+        tmp.replace(path)
+
+    @classmethod
+    def load(cls, path: Path, key: dict[str, Any]) -> HeadData:
+        """Read a :meth:`save`d file; ValueError naming the fields where its key differs from ``key``."""
+        with np.load(path) as z:
+            stored = json.loads(str(z["key"]))
+            diff = sorted(k for k in set(stored) | set(key) if stored.get(k) != key.get(k))
+            if diff:
+                raise ValueError(f"--cache {path}: collected from another model, data or collection setting "
+                                 f"({', '.join(f'{k}: {stored.get(k)!r} != {key.get(k)!r}' for k in diff)}); "
+                                 "delete it or choose another --cache")
+            return cls(**{f: z[f] for f in cls.__dataclass_fields__})
 
 
 def probe_arcs(rng: np.random.Generator, n: int, count: int, length: float, max_fan_deg: float,
@@ -117,13 +138,29 @@ def probe_arcs(rng: np.random.Generator, n: int, count: int, length: float, max_
 
 
 def _labels_for(paths: torch.Tensor, item: dict[str, torch.Tensor], grid: BevGrid, cfg: ModelConfig,
-                d_robot: float) -> torch.Tensor:
-    """q* (P, N) of height-normalized paths (P, N, 2) of one un-augmented dataset item, as L_trav labels them."""
+                d_robot: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """q* (P, N) of height-normalized paths (P, N, 2) of one un-augmented dataset item, as L_trav labels them,
+    and the label SDF at the waypoints (P, N), m."""
     p = paths.double()
     metric = p * item["scale"].double()  # no augmentation: the label maps' frame
     maps = {k: item[k][None].expand(len(p), -1, -1) for k in ("sdf", "coll", "valid")}
     sdf_wp = sample_map(grid, maps["sdf"], metric)
-    return traversability_labels(p, metric, sdf_wp, maps["coll"], maps["valid"], grid, cfg, d_robot).float()
+    q = traversability_labels(p, metric, sdf_wp, maps["coll"], maps["valid"], grid, cfg, d_robot)
+    return q.float(), sdf_wp.float()
+
+
+def cache_key(planner: Planner, data: Path, rc: RefitConfig, d_robot: float) -> dict[str, Any]:
+    """What :func:`collect`'s output depends on: the graphs that make the candidates and f_I, the dataset
+    index, and the collection settings (the fit settings and the head's shape are free to change)."""
+    m = planner.manifest.to_dict()
+    index = hashlib.sha256((Path(data) / "dataset.json").read_bytes()).hexdigest()
+    # everything the candidates depend on: the three graphs, the sampler's schedule and normalization, the network
+    planning = {k: v for k, v in m.items() if k not in ("name", "graphs", "provenance", "traversability", "export")}
+    planning["network"] = {k: v for k, v in m["network"].items() if not k.startswith("trav_")}
+    return {"graphs": {g: m["graphs"][g]["sha256"] for g in ("encoder", "sor_head", "denoiser")},
+            "planning_sha256": hashlib.sha256(json.dumps(planning, sort_keys=True, default=str).encode()).hexdigest(),
+            "data": str(Path(data).resolve()), "dataset_index_sha256": index, "d_robot": d_robot,
+            **{k: getattr(rc, k) for k in ("probes", "holdout", "max_fan_deg", "max_turn_deg", "seed")}}
 
 
 def collect(planner: Planner, data: Path, rc: RefitConfig, d_robot: float, progress: bool = True) -> HeadData:
@@ -138,7 +175,7 @@ def collect(planner: Planner, data: Path, rc: RefitConfig, d_robot: float, progr
         held = {0}
     from canonnav.dataset import Shard, camera_from_sample
 
-    feats, paths, targets, image, kind, holdout = [], [], [], [], [], []
+    feats, paths, targets, image, kind, holdout, sdfs = [], [], [], [], [], [], []
     shard_cache: dict[Path, Shard] = {}
     for s, (shard_path, i) in enumerate(tqdm(ds.items, desc="collect", unit="sample", disable=not progress)):
         shard = shard_cache.setdefault(shard_path, Shard(shard_path))
@@ -150,7 +187,8 @@ def collect(planner: Planner, data: Path, rc: RefitConfig, d_robot: float, progr
         length = float(np.median(path_length(cand)))
         probes = probe_arcs(rng, cfg.num_waypoints, rc.probes, max(length, 1e-3), rc.max_fan_deg, rc.max_turn_deg)
         ps = np.concatenate([cand, item["waypoints"].numpy()[None], probes]).astype(np.float32)
-        q = _labels_for(torch.from_numpy(ps), item, grid, cfg, d_robot).numpy()
+        q, sdf = (t.numpy() for t in _labels_for(torch.from_numpy(ps), item, grid, cfg, d_robot))
+        sdfs.append(sdf)
         feats.append(feed["f_image"][0].astype(np.float16))
         paths.append(ps)
         targets.append(q)
@@ -158,7 +196,7 @@ def collect(planner: Planner, data: Path, rc: RefitConfig, d_robot: float, progr
         kind.append(np.r_[np.zeros(len(cand)), 1, np.full(len(probes), 2)].astype(np.int8))
         holdout.append(shards.index(shard_path) in held)
     return HeadData(np.stack(feats), np.concatenate(paths), np.concatenate(targets), np.concatenate(image),
-                    np.concatenate(kind), np.array(holdout))
+                    np.concatenate(kind), np.array(holdout), np.concatenate(sdfs))
 
 
 def _per_image(hd: HeadData, idx: np.ndarray, q_of, out):
@@ -212,11 +250,15 @@ def fit_head(cfg: ModelConfig, hd: HeadData, rc: RefitConfig, max_minutes: float
                   "final_loss": float(np.mean(losses[-50:])) if losses else None}
 
 
-def head_metrics(q: np.ndarray, targets: np.ndarray, kind: np.ndarray) -> dict[str, Any]:
+def head_metrics(q: np.ndarray, targets: np.ndarray, kind: np.ndarray, sdf: np.ndarray | None = None,
+                 d_robot: float = 0.25) -> dict[str, Any]:
     """Figures of predicted q (P, N) against q* (P, N) over labelled (0 / 1) waypoints, per path kind too.
 
     bce: L_trav's BCE on them; blocked_recall / clear_recall: the share of blocked (q* = 0) / clear (q* = 1)
-    waypoints on the right side of 0.5; blocked_share: the share of blocked ones.
+    waypoints on the right side of 0.5; blocked_share: the share of blocked ones. With the label SDF at the
+    waypoints (P, N, m), also per band of it: ``inside`` (SDF <= 0, the waypoint on an obstacle),
+    ``margin`` (0 < SDF <= d_robot: on free ground, but the robot's disc touches an obstacle), ``near_clear``
+    (d_robot < SDF <= 2 d_robot) and ``far_clear``.
     """
     def figures(m: np.ndarray) -> dict[str, float]:
         t, p = targets[m], np.clip(q[m], 1e-7, 1 - 1e-7)
@@ -236,6 +278,10 @@ def head_metrics(q: np.ndarray, targets: np.ndarray, kind: np.ndarray) -> dict[s
     res = {"all": figures(rows)}
     for name, code in (("candidates", 0), ("expert", 1), ("probes", 2)):
         res[name] = figures(rows & (kind == code)[:, None])
+    if sdf is not None:
+        bands = {"inside": sdf <= 0, "margin": (sdf > 0) & (sdf <= d_robot),
+                 "near_clear": (sdf > d_robot) & (sdf <= 2 * d_robot), "far_clear": sdf > 2 * d_robot}
+        res["sdf_bands"] = {name: figures(m) for name, m in bands.items()}
     return res
 
 
@@ -266,7 +312,8 @@ def write_model(src: Path, out: Path, head: TraversabilityHead, record: dict[str
     export_graph(traversability_spec(head), path)
     data = path.read_bytes()
     entry.update(sha256=hashlib.sha256(data).hexdigest(), size_bytes=len(data))
-    manifest["network"].update(trav_ring=list(cfg.trav_ring), trav_ring_points=cfg.trav_ring_points)
+    manifest["network"].update(trav_ring=list(cfg.trav_ring), trav_ring_points=cfg.trav_ring_points,
+                               trav_hidden=cfg.trav_hidden, trav_kernel=cfg.trav_kernel)
     manifest.setdefault("provenance", {})["traversability_refit"] = {"source": manifest["name"], **record}
     manifest["name"] = name or f"{manifest['name']}-trav-refit"
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
@@ -275,9 +322,11 @@ def write_model(src: Path, out: Path, head: TraversabilityHead, record: dict[str
 
 def refit(model: Path, data: Path, out: Path, rc: RefitConfig, d_robot: float = 0.25,
           max_minutes: float | None = None, threads: int | None = None, progress: bool = True,
-          name: str | None = None, ring: tuple[float, ...] | None = None, ring_points: int | None = None
-          ) -> dict[str, Any]:
-    """The whole command: collect, fit, check against the model's own head on the held-out shards, write."""
+          name: str | None = None, ring: tuple[float, ...] | None = None, ring_points: int | None = None,
+          hidden: int | None = None, cache: Path | None = None) -> dict[str, Any]:
+    """The whole command: collect (or read ``cache``), fit, check against the model's own head on the held-out
+    shards, write. ``cache``: an .npz of the collected paths, written after collecting and read instead of
+    collecting when it exists and was collected from the same model graphs, data and settings."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UntrainedModelWarning)
         planner = Planner.load(model, threads=threads)
@@ -285,25 +334,42 @@ def refit(model: Path, data: Path, out: Path, rc: RefitConfig, d_robot: float = 
         raise FileExistsError(f"{out} exists; choose a new --out")
     cfg = ModelConfig.from_dict(planner.manifest.network)
     head_cfg = {"trav_ring": tuple(ring) if ring is not None else cfg.trav_ring,
-                "trav_ring_points": ring_points if ring_points is not None else cfg.trav_ring_points}
-    cfg = replace(cfg, **head_cfg)
+                "trav_ring_points": ring_points if ring_points is not None else cfg.trav_ring_points,
+                "trav_hidden": hidden if hidden is not None else cfg.trav_hidden}
+    cfg = replace(cfg, **head_cfg)  # ModelConfig validates the head's shape
     t0 = time.perf_counter()
-    hd = collect(planner, data, rc, d_robot, progress=progress)
+    key = cache_key(planner, data, rc, d_robot)
+    if cache is not None and Path(cache).exists():
+        hd, collected = HeadData.load(Path(cache), key), "cache"
+    else:
+        hd, collected = collect(planner, data, rc, d_robot, progress=progress), "planner"
+        if cache is not None:
+            hd.save(Path(cache), key)
     collect_min = (time.perf_counter() - t0) / 60
     head, fit = fit_head(cfg, hd, rc, max_minutes=max_minutes, progress=progress)
     check = hd.select(True) if hd.holdout.any() else hd.select(False)
+    # the same number of training samples' paths: the fit's own figures, to tell under- from over-fitting
+    train_imgs = np.unique(hd.image[hd.select(False)])
+    pick = np.random.default_rng(rc.seed + 2).choice(train_imgs, min(len(train_imgs), max(1, len(np.unique(
+        hd.image[check])))), replace=False)
+    train_check = np.flatnonzero(np.isin(hd.image, pick) & ~hd.holdout[hd.image])
+
+    def figures(q: np.ndarray, idx: np.ndarray) -> dict[str, Any]:
+        return head_metrics(q, hd.targets[idx], hd.kind[idx], hd.sdf[idx], d_robot)
+
     with torch.no_grad():
-        q_new = _forward(head, hd, check).numpy()
+        q_new, q_train = _forward(head, hd, check).numpy(), _forward(head, hd, train_check).numpy()
     q_old = _onnx_q(planner, hd, check)
     record = {
         "data": str(data), "samples": int(len(hd.f_image)), "paths": int(len(hd.paths)),
         "held_out_samples": int(hd.holdout.sum()), "d_robot": d_robot,
-        "config": {k: getattr(rc, k) for k in rc.__dataclass_fields__}, "collect_minutes": collect_min, **fit,
+        "config": {k: getattr(rc, k) for k in rc.__dataclass_fields__}, "collected_by": collected,
+        "collect_minutes": collect_min, **fit,
         "head": {"trav_ring": list(cfg.trav_ring), "trav_ring_points": cfg.trav_ring_points,
                  "trav_hidden": cfg.trav_hidden, "trav_kernel": cfg.trav_kernel},
         "check": {"on": "held-out shards" if hd.holdout.any() else "training shards (no hold-out)",
-                  "before": head_metrics(q_old, hd.targets[check], hd.kind[check]),
-                  "after": head_metrics(q_new, hd.targets[check], hd.kind[check])},
+                  "before": figures(q_old, check), "after": figures(q_new, check),
+                  "after_on_training_samples": figures(q_train, train_check)},
     }
     write_model(Path(model), out, head, record, name=name)
     return record
@@ -326,6 +392,10 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                    help="radii of rings of extra feature samples around each waypoint, in the model's trajectory "
                         "units (height-normalized; metres for a no-canonicalization model); default: the model's")
     p.add_argument("--ring-points", type=int, default=None, help="samples per ring (default: the model's, 6)")
+    p.add_argument("--hidden", type=int, default=None, help="the head's hidden width (default: the model's)")
+    p.add_argument("--cache", type=Path, default=None, metavar="NPZ",
+                   help="collected paths: written after collecting, read instead of collecting when it exists "
+                        "(and was collected from the same model, data and collection settings)")
     p.add_argument("--d-robot", type=float, default=0.25, help="robot radius of the labels, m (default 0.25)")
     p.add_argument("--max-minutes", type=float, default=None, help="stop fitting after this many minutes")
     p.add_argument("--seed", type=int, default=d.seed)
@@ -341,7 +411,8 @@ def run(args: argparse.Namespace) -> int:
         rc = RefitConfig(probes=args.probes, steps=args.steps, lr=args.lr, holdout=args.holdout, seed=args.seed)
         record = refit(args.model, args.data, args.out, rc, d_robot=args.d_robot, max_minutes=args.max_minutes,
                        threads=args.threads, progress=not args.no_progress, name=args.name,
-                       ring=tuple(args.ring) if args.ring is not None else None, ring_points=args.ring_points)
+                       ring=tuple(args.ring) if args.ring is not None else None, ring_points=args.ring_points,
+                       hidden=args.hidden, cache=args.cache)
     except (FileNotFoundError, FileExistsError, ValueError) as exc:
         print(f"canonnav refit-traversability: error: {exc}", file=sys.stderr)
         return 2

@@ -17,7 +17,16 @@ from canonnav.export.config import ModelConfig  # noqa: E402
 from canonnav.models import default_model_dir  # noqa: E402
 from canonnav.runtime import Camera, Planner  # noqa: E402
 from canonnav.runtime.planner import UntrainedModelWarning  # noqa: E402
-from canonnav.training.refit import RefitConfig, collect, fit_head, head_metrics, probe_arcs, write_model  # noqa: E402
+from canonnav.training.refit import (  # noqa: E402
+    HeadData,
+    RefitConfig,
+    cache_key,
+    collect,
+    fit_head,
+    head_metrics,
+    probe_arcs,
+    write_model,
+)
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +72,9 @@ def test_collect_labels_as_l_trav_does(planner, labelled):
     s = hd.image[p]
     x, y = hd.paths[p, i] * [0.55, 0.4][s // 6]  # metric: the shard's camera height (conftest platforms)
     assert 3.0 - 0.25 - 0.06 <= x <= 4.0 + 0.25 + 0.06  # inside the box's x band widened by d_robot (+ a cell)
+    # the recorded SDF is the labels' margin: blocked <=> SDF <= d_robot wherever a waypoint is labelled
+    lab = hd.targets != 0.5
+    np.testing.assert_array_equal(hd.sdf[lab] <= 0.25, hd.targets[lab] == 0.0)
     # the samples' f_I is what the encoder gives the canonical image
     from canonnav.dataset import Shard, camera_from_sample, open_dataset
 
@@ -125,7 +137,7 @@ def test_cli_end_to_end_and_refusals(labelled, tmp_path, capsys):
     assert rc == 0
     record = json.loads(capsys.readouterr().out)
     assert record["samples"] == 12 and record["held_out_samples"] == 6 and record["steps"] == 5
-    assert set(record["check"]["before"]) == {"all", "candidates", "expert", "probes"}
+    assert set(record["check"]["before"]) == {"all", "candidates", "expert", "probes", "sdf_bands"}
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["name"] == "refit-test"
     assert manifest["provenance"]["traversability_refit"] == {"source": "canonnav-tiny-sim", **record}
@@ -135,3 +147,63 @@ def test_cli_end_to_end_and_refusals(labelled, tmp_path, capsys):
     assert canonnav_main(["refit-traversability", "--model", str(default_model_dir()), "--data", str(labelled),
                           "--out", str(tmp_path / "n"), "--steps", "0"]) == 2
     assert "steps must be an integer >= 1, got 0" in capsys.readouterr().err
+
+
+def test_head_metrics_by_sdf_band_hand_worked():
+    # 1 path x 6 waypoints: SDF -0.1 (inside) 0.1 (margin) 0.2 (margin) 0.4 (near clear) 1.0 1.0 (far clear)
+    sdf = np.array([[-0.1, 0.1, 0.2, 0.4, 1.0, 1.0]])
+    targets = (sdf > 0.25).astype(np.float64)
+    q = np.array([[0.2, 0.9, 0.4, 0.6, 0.3, 0.8]])
+    m = head_metrics(q, targets, np.zeros(1, np.int8), sdf, d_robot=0.25)
+    bands = m["sdf_bands"]
+    assert bands["inside"]["blocked_recall"] == 1.0 and bands["inside"]["waypoints"] == 1
+    assert bands["margin"]["blocked_recall"] == 0.5 and bands["margin"]["waypoints"] == 2
+    assert bands["near_clear"]["clear_recall"] == 1.0
+    assert bands["far_clear"]["clear_recall"] == 0.5
+    assert m["all"]["blocked_recall"] == pytest.approx(2 / 3)
+    np.testing.assert_allclose(bands["inside"]["bce"], -np.log(0.8))
+    assert "sdf_bands" not in head_metrics(q, targets, np.zeros(1, np.int8))
+
+
+def test_cache_round_trip_and_refuses_another_model(planner, labelled, tmp_path):
+    rc = RefitConfig(probes=2, steps=1, holdout=0.5)
+    hd = collect(planner, labelled, rc, d_robot=0.25, progress=False)
+    key = cache_key(planner, labelled, rc, 0.25)
+    path = tmp_path / "c" / "paths.npz"
+    hd.save(path, key)
+    back = HeadData.load(path, key)
+    for f in HeadData.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(back, f), getattr(hd, f))
+        assert getattr(back, f).dtype == getattr(hd, f).dtype
+    with pytest.raises(ValueError, match="probes: 2 != 3"):
+        HeadData.load(path, cache_key(planner, labelled, dataclasses.replace(rc, probes=3), 0.25))
+    other = dict(key, graphs=dict(key["graphs"], denoiser="0" * 64))
+    with pytest.raises(ValueError, match="graphs"):
+        HeadData.load(path, other)
+    # the fit settings and the head's shape are not part of the key
+    assert cache_key(planner, labelled, dataclasses.replace(rc, steps=9, lr=0.1), 0.25) == key
+
+
+def test_cli_cache_and_hidden(labelled, tmp_path, capsys):
+    cache = tmp_path / "paths.npz"
+    args = ["refit-traversability", "--model", str(default_model_dir()), "--data", str(labelled), "--probes", "2",
+            "--steps", "3", "--holdout", "0.5", "--threads", "1", "--no-progress", "--cache", str(cache)]
+    assert canonnav_main(args + ["--out", str(tmp_path / "a")]) == 0
+    first = json.loads(capsys.readouterr().out)
+    assert first["collected_by"] == "planner" and cache.exists()
+    assert canonnav_main(args + ["--out", str(tmp_path / "b"), "--hidden", "8"]) == 0
+    second = json.loads(capsys.readouterr().out)
+    assert second["collected_by"] == "cache" and second["head"]["trav_hidden"] == 8
+    assert second["check"]["before"] == first["check"]["before"]  # the same paths, the same model head
+    assert set(second["check"]["after"]["sdf_bands"]) == {"inside", "margin", "near_clear", "far_clear"}
+    assert "after_on_training_samples" in second["check"]
+    manifest = json.loads((tmp_path / "b" / "manifest.json").read_text())
+    assert manifest["network"]["trav_hidden"] == 8
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UntrainedModelWarning)
+        Planner.load(tmp_path / "b", threads=1).plan(np.full((120, 160, 3), 128, np.uint8),
+                                                    Camera.from_hfov(160, 120, 80.0, 12.0, 0.55), [5.0, 0.0])
+    assert canonnav_main(args + ["--out", str(tmp_path / "c"), "--probes", "3"]) == 2
+    assert "collected from another model, data or collection setting" in capsys.readouterr().err
+    assert canonnav_main(args + ["--out", str(tmp_path / "d"), "--hidden", "0"]) == 2
+    assert "trav_hidden must be an integer >= 1, got 0" in capsys.readouterr().err
