@@ -94,6 +94,10 @@ class ModelConfig:
     # base got q 0.97 from the point feature while the box face was one ring radius away in the image.
     trav_ring: tuple[float, ...] = ()
     trav_ring_points: int = 6
+    # 3x3 convolutions over f_I inside the head (residual, ReLU between) before it is sampled: each adds one
+    # patch of image context around every waypoint's feature, learned for traversability (the encoder's f_I
+    # is trained through the denoiser's conditioning, and L_trav does not reach it). 0: the paper's head.
+    trav_context: int = 0
     # --- trajectories and diffusion ---
     num_waypoints: int = 16  # N
     num_candidates: int = 30  # B
@@ -148,10 +152,10 @@ class ModelConfig:
             raise ValueError(f"trav_ring radii must be finite and > 0, got {self.trav_ring!r}")
         if not (isinstance(self.trav_ring_points, int) and self.trav_ring_points >= 1):
             raise ValueError(f"trav_ring_points must be an integer >= 1, got {self.trav_ring_points!r}")
-        for name in ("trav_hidden", "trav_kernel"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not (isinstance(v, int) and v >= 1):
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        for name in ("trav_hidden", "trav_kernel", "trav_context"):
+            v, low = getattr(self, name), 0 if name == "trav_context" else 1
+            if isinstance(v, bool) or not (isinstance(v, int) and v >= low):
+                raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
         if self.waypoint_spacing_per_height is not None:
             positive["waypoint_spacing_per_height"] = self.waypoint_spacing_per_height
         for key, value in positive.items():

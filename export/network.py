@@ -123,6 +123,8 @@ class TraversabilityHead(nn.Module):
     "unknown", the value L_trav trains towards for out-of-view points); their feature is zero. With
     ``cfg.trav_ring`` the feature also holds f_I at ``trav_ring_points`` points on each ring around the
     waypoint (zero where a ring point is out of view) and the ring points' in-view flags.
+    With ``cfg.trav_context`` > 0, f_I first passes that many residual 3x3 convolutions (the head's own
+    image context; f_I itself is the encoder's and stays as it is).
     """
 
     def __init__(self, cfg: ModelConfig) -> None:
@@ -137,6 +139,10 @@ class TraversabilityHead(nn.Module):
         self.feature_dim = cfg.image_channels * (1 + m) + m
         self.mlp = nn.Sequential(nn.Linear(self.feature_dim + 3, h), nn.ReLU(), nn.Linear(h, h), nn.ReLU())
         self.conv = nn.Sequential(nn.Conv1d(h, h, k, padding=k // 2), nn.ReLU(), nn.Conv1d(h, 1, 1))
+        c = cfg.image_channels
+        # cfg.trav_context residual 3x3 blocks over f_I (absent, so no keys, when 0: the paper's head)
+        self.context = nn.ModuleList(
+            nn.Sequential(nn.ReLU(), nn.Conv2d(c, c, 3, padding=1)) for _ in range(cfg.trav_context))
 
     def sample_features(self, waypoints: torch.Tensor, f_image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Bilinear f_I at the projections: (B, N, feature_dim) (zero out of view) and the in-view mask (B, N).
@@ -153,6 +159,8 @@ class TraversabilityHead(nn.Module):
         uv, in_view = project_canonical(pts, cfg)
         size = torch.tensor([cfg.canonical_width, cfg.canonical_height], dtype=uv.dtype)
         grid = torch.where(in_view[..., None], 2.0 * uv / size - 1.0, torch.zeros_like(uv))  # (B, P, 2)
+        for block in self.context:  # on the one image's map, before it is shared by the B paths
+            f_image = f_image + block(f_image)
         fmap = f_image.expand(b, -1, -1, -1)
         sampled = F.grid_sample(fmap, grid[:, :, None, :], mode="bilinear", align_corners=False)  # (B, C, P, 1)
         feats = sampled[..., 0].transpose(1, 2) * in_view[..., None].to(sampled.dtype)  # (B, P, C)

@@ -313,7 +313,8 @@ def write_model(src: Path, out: Path, head: TraversabilityHead, record: dict[str
     data = path.read_bytes()
     entry.update(sha256=hashlib.sha256(data).hexdigest(), size_bytes=len(data))
     manifest["network"].update(trav_ring=list(cfg.trav_ring), trav_ring_points=cfg.trav_ring_points,
-                               trav_hidden=cfg.trav_hidden, trav_kernel=cfg.trav_kernel)
+                               trav_hidden=cfg.trav_hidden, trav_kernel=cfg.trav_kernel,
+                               trav_context=cfg.trav_context)
     manifest.setdefault("provenance", {})["traversability_refit"] = {"source": manifest["name"], **record}
     manifest["name"] = name or f"{manifest['name']}-trav-refit"
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
@@ -323,7 +324,7 @@ def write_model(src: Path, out: Path, head: TraversabilityHead, record: dict[str
 def refit(model: Path, data: Path, out: Path, rc: RefitConfig, d_robot: float = 0.25,
           max_minutes: float | None = None, threads: int | None = None, progress: bool = True,
           name: str | None = None, ring: tuple[float, ...] | None = None, ring_points: int | None = None,
-          hidden: int | None = None, cache: Path | None = None) -> dict[str, Any]:
+          hidden: int | None = None, context: int | None = None, cache: Path | None = None) -> dict[str, Any]:
     """The whole command: collect (or read ``cache``), fit, check against the model's own head on the held-out
     shards, write. ``cache``: an .npz of the collected paths, written after collecting and read instead of
     collecting when it exists and was collected from the same model graphs, data and settings."""
@@ -335,7 +336,8 @@ def refit(model: Path, data: Path, out: Path, rc: RefitConfig, d_robot: float = 
     cfg = ModelConfig.from_dict(planner.manifest.network)
     head_cfg = {"trav_ring": tuple(ring) if ring is not None else cfg.trav_ring,
                 "trav_ring_points": ring_points if ring_points is not None else cfg.trav_ring_points,
-                "trav_hidden": hidden if hidden is not None else cfg.trav_hidden}
+                "trav_hidden": hidden if hidden is not None else cfg.trav_hidden,
+                "trav_context": context if context is not None else cfg.trav_context}
     cfg = replace(cfg, **head_cfg)  # ModelConfig validates the head's shape
     t0 = time.perf_counter()
     key = cache_key(planner, data, rc, d_robot)
@@ -366,7 +368,7 @@ def refit(model: Path, data: Path, out: Path, rc: RefitConfig, d_robot: float = 
         "config": {k: getattr(rc, k) for k in rc.__dataclass_fields__}, "collected_by": collected,
         "collect_minutes": collect_min, **fit,
         "head": {"trav_ring": list(cfg.trav_ring), "trav_ring_points": cfg.trav_ring_points,
-                 "trav_hidden": cfg.trav_hidden, "trav_kernel": cfg.trav_kernel},
+                 "trav_hidden": cfg.trav_hidden, "trav_kernel": cfg.trav_kernel, "trav_context": cfg.trav_context},
         "check": {"on": "held-out shards" if hd.holdout.any() else "training shards (no hold-out)",
                   "before": figures(q_old, check), "after": figures(q_new, check),
                   "after_on_training_samples": figures(q_train, train_check)},
@@ -393,6 +395,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
                         "units (height-normalized; metres for a no-canonicalization model); default: the model's")
     p.add_argument("--ring-points", type=int, default=None, help="samples per ring (default: the model's, 6)")
     p.add_argument("--hidden", type=int, default=None, help="the head's hidden width (default: the model's)")
+    p.add_argument("--context", type=int, default=None,
+                   help="residual 3x3 convolutions over f_I inside the head (default: the model's, 0)")
     p.add_argument("--cache", type=Path, default=None, metavar="NPZ",
                    help="collected paths: written after collecting, read instead of collecting when it exists "
                         "(and was collected from the same model, data and collection settings)")
@@ -412,7 +416,7 @@ def run(args: argparse.Namespace) -> int:
         record = refit(args.model, args.data, args.out, rc, d_robot=args.d_robot, max_minutes=args.max_minutes,
                        threads=args.threads, progress=not args.no_progress, name=args.name,
                        ring=tuple(args.ring) if args.ring is not None else None, ring_points=args.ring_points,
-                       hidden=args.hidden, cache=args.cache)
+                       hidden=args.hidden, context=args.context, cache=args.cache)
     except (FileNotFoundError, FileExistsError, ValueError) as exc:
         print(f"canonnav refit-traversability: error: {exc}", file=sys.stderr)
         return 2

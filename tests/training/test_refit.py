@@ -86,7 +86,8 @@ def test_collect_labels_as_l_trav_does(planner, labelled):
 def test_refit_head_exports_with_parity_and_learns(planner, labelled, tmp_path):
     rc = RefitConfig(probes=8, steps=150, images_per_step=6, paths_per_image=16, holdout=0.5)
     hd = collect(planner, labelled, rc, d_robot=0.25, progress=False)
-    cfg = dataclasses.replace(ModelConfig.from_dict(planner.manifest.network), trav_ring=(0.3,), trav_ring_points=4)
+    cfg = dataclasses.replace(ModelConfig.from_dict(planner.manifest.network), trav_ring=(0.3,), trav_ring_points=4,
+                              trav_context=1)
     head, fit = fit_head(cfg, hd, rc, progress=False)
     assert fit["steps"] == 150
     train = hd.select(False)
@@ -102,6 +103,12 @@ def test_refit_head_exports_with_parity_and_learns(planner, labelled, tmp_path):
     assert manifest["name"] == planner.manifest.name + "-trav-refit"
     assert manifest["network"]["trav_ring"] == [0.3] and manifest["network"]["trav_ring_points"] == 4
     assert ModelConfig.from_dict(manifest["network"]).trav_ring == (0.3,)  # the torch head can be rebuilt
+    assert manifest["network"]["trav_context"] == 1
+    # the paper's head (no context) keeps its parameter names: checkpoints from before still load
+    from canonnav.export.network import TraversabilityHead
+
+    assert not any(k.startswith("context") for k in TraversabilityHead(dataclasses.replace(cfg, trav_context=0))
+                   .state_dict())
     for g in ("encoder", "sor_head", "denoiser"):  # untouched
         assert (out / f"{g}.onnx").read_bytes() == (default_model_dir() / f"{g}.onnx").read_bytes()
     with warnings.catch_warnings():
@@ -191,14 +198,15 @@ def test_cli_cache_and_hidden(labelled, tmp_path, capsys):
     assert canonnav_main(args + ["--out", str(tmp_path / "a")]) == 0
     first = json.loads(capsys.readouterr().out)
     assert first["collected_by"] == "planner" and cache.exists()
-    assert canonnav_main(args + ["--out", str(tmp_path / "b"), "--hidden", "8"]) == 0
+    assert canonnav_main(args + ["--out", str(tmp_path / "b"), "--hidden", "8", "--context", "1"]) == 0
     second = json.loads(capsys.readouterr().out)
     assert second["collected_by"] == "cache" and second["head"]["trav_hidden"] == 8
     assert second["check"]["before"] == first["check"]["before"]  # the same paths, the same model head
     assert set(second["check"]["after"]["sdf_bands"]) == {"inside", "margin", "near_clear", "far_clear"}
     assert "after_on_training_samples" in second["check"]
     manifest = json.loads((tmp_path / "b" / "manifest.json").read_text())
-    assert manifest["network"]["trav_hidden"] == 8
+    assert manifest["network"]["trav_hidden"] == 8 and manifest["network"]["trav_context"] == 1
+    assert second["head"]["trav_context"] == 1
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UntrainedModelWarning)
         Planner.load(tmp_path / "b", threads=1).plan(np.full((120, 160, 3), 128, np.uint8),
