@@ -42,6 +42,7 @@ from tqdm import tqdm
 from canonnav.export.config import ModelConfig
 from canonnav.export.network import TraversabilityHead
 from canonnav.runtime import Planner
+from canonnav.runtime.manifest import sha256_file
 from canonnav.runtime.planner import UntrainedModelWarning
 
 from . import losses as L
@@ -153,7 +154,7 @@ def cache_key(planner: Planner, data: Path, rc: RefitConfig, d_robot: float) -> 
     """What :func:`collect`'s output depends on: the graphs that make the candidates and f_I, the dataset
     index, and the collection settings (the fit settings and the head's shape are free to change)."""
     m = planner.manifest.to_dict()
-    index = hashlib.sha256((Path(data) / "dataset.json").read_bytes()).hexdigest()
+    index = sha256_file(Path(data) / "dataset.json")
     # everything the candidates depend on: the three graphs, the sampler's schedule and normalization, the network
     planning = {k: v for k, v in m.items() if k not in ("name", "graphs", "provenance", "traversability", "export")}
     planning["network"] = {k: v for k, v in m["network"].items() if not k.startswith("trav_")}
@@ -351,10 +352,10 @@ def refit(model: Path, data: Path, out: Path, rc: RefitConfig, d_robot: float = 
     head, fit = fit_head(cfg, hd, rc, max_minutes=max_minutes, progress=progress)
     check = hd.select(True) if hd.holdout.any() else hd.select(False)
     # the same number of training samples' paths: the fit's own figures, to tell under- from over-fitting
-    train_imgs = np.unique(hd.image[hd.select(False)])
-    pick = np.random.default_rng(rc.seed + 2).choice(train_imgs, min(len(train_imgs), max(1, len(np.unique(
-        hd.image[check])))), replace=False)
-    train_check = np.flatnonzero(np.isin(hd.image, pick) & ~hd.holdout[hd.image])
+    train_imgs = np.flatnonzero(~hd.holdout)
+    count = min(len(train_imgs), max(1, len(np.unique(hd.image[check]))))
+    train_check = np.flatnonzero(np.isin(hd.image, np.random.default_rng(rc.seed + 2).choice(train_imgs, count,
+                                                                                         replace=False)))
 
     def figures(q: np.ndarray, idx: np.ndarray) -> dict[str, Any]:
         return head_metrics(q, hd.targets[idx], hd.kind[idx], hd.sdf[idx], d_robot)
