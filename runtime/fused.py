@@ -17,7 +17,7 @@ from .camera import Camera
 from .checks import check_image, finite_array
 from .errors import InputError
 from .manifest import Manifest, ModelError, load_manifest
-from .planner import Plan, check_session_io, make_session
+from .planner import Plan, check_session_io, head_probability, make_session
 from .sampler import DiffusionSampler
 
 __all__ = ["FusedPlanner", "fused_feeds"]
@@ -101,7 +101,7 @@ class FusedPlanner:
                                                            "scores", "s_goal", "s_disp", "s_temp", "sor_mean",
                                                            "sor_std")}
         return Plan(path=f64["path"], selected=int(out["selected"]), candidates=f64["candidates"],
-                    traversability=out["traversability"], reach_points=f64["reach_points"],
+                    traversability=head_probability(out["traversability"]), reach_points=f64["reach_points"],
                     reach_length=f64["reach_length"], scores=f64["scores"], s_goal=f64["s_goal"],
                     s_disp=f64["s_disp"], s_temp=f64["s_temp"], sor_mean=f64["sor_mean"], sor_std=f64["sor_std"],
                     goal=feeds["goal"].astype(np.float64), canonical_image=out["canonical_image"],

@@ -25,9 +25,24 @@ from .manifest import Manifest, ModelError, load_manifest
 from .sampler import DiffusionSampler
 from .selection import select_path
 
-__all__ = ["CameraRangeWarning", "Plan", "Planner", "UntrainedModelWarning"]
+__all__ = ["CameraRangeWarning", "Plan", "Planner", "UntrainedModelWarning", "SIGMOID_ROUNDING", "head_probability"]
 
 log = logging.getLogger(__name__)
+
+SIGMOID_ROUNDING = 4.0 * float(np.finfo(np.float32).eps)
+"""How far past [0, 1] the traversability graph's probabilities may land from float rounding alone:
+onnxruntime's CPU Sigmoid (MLAS, 1.32) returns 1 + 2^-23 for a few inputs near 17.9 (measured)."""
+
+
+def head_probability(q: np.ndarray) -> np.ndarray:
+    """The traversability graph's q (B, N) as probabilities in [0, 1]: values past a bound by at most
+    ``SIGMOID_ROUNDING`` are that bound (the kernel's rounding, not the model's answer); anything further off,
+    or not finite, is a ModelError (a broken graph, which selection must not see)."""
+    q = np.asarray(q)
+    bad = ~np.isfinite(q) | (q < -SIGMOID_ROUNDING) | (q > 1.0 + SIGMOID_ROUNDING)
+    if bad.any():
+        raise ModelError(f"traversability graph output must be a probability in [0, 1], got {q[bad][0]!r}")
+    return np.clip(q, 0.0, 1.0).astype(q.dtype, copy=False)
 
 
 class UntrainedModelWarning(UserWarning):
@@ -344,6 +359,7 @@ class Planner:
         z0 = self._denoise(f_cond, noise, lap)
         tau = self.normalization.to_height_normalized(z0).astype(np.float32)  # (B, N, 2) height-normalized
         (q,) = self._run("traversability", {"waypoints": tau, "f_image": f_image})
+        q = head_probability(q)
         lap("traversability")
         # metric (the inverse of the height normalization), then in the base frame, where S1 selects: p_0 of
         # every candidate is the robot (the base frame's origin), wherever the camera sits

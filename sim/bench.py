@@ -84,14 +84,43 @@ class BenchConfig:
     robot: RobotConfig = RobotConfig()
     expert: ExpertConfig = ExpertConfig()
     preset: str = "custom"
+    # Bumper recovery (off at 0): after ``recovery_after_s`` of unbroken contact in which the robot moved less
+    # than ``RECOVERY_MIN_MOVE_M`` (wedged, not sliding), it backs straight up ``recovery_backup_m`` at
+    # ``RECOVERY_SPEED_FRAC`` of its top speed (stopping early if it touches something behind), then replans.
+    recovery_backup_m: float = 0.0
+    recovery_after_s: float = 1.0
+    # Run only these of ``intervals_m`` (empty: all). The reference paths are laid for all of ``intervals_m``
+    # either way, so a run of one interval drives the same subgoals as that interval of a full run.
+    only_intervals_m: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        extra = [d for d in self.only_intervals_m if d not in self.intervals_m]
+        if extra:
+            raise ValueError(f"only_intervals_m must be among intervals_m {self.intervals_m}, got {extra[0]!r}")
+        if not self.recovery_backup_m >= 0:
+            raise ValueError(f"recovery_backup_m must be >= 0, got {self.recovery_backup_m!r}")
+        if not self.recovery_after_s > 0:
+            raise ValueError(f"recovery_after_s must be > 0, got {self.recovery_after_s!r}")
+
+    @property
+    def run_intervals_m(self) -> tuple[float, ...]:
+        """The intervals this run drives."""
+        return tuple(d for d in self.intervals_m if d in self.only_intervals_m) if self.only_intervals_m \
+            else self.intervals_m
 
     def timeout_s(self, interval_m: float) -> float:
         return self.timeout_base_s + self.timeout_factor * interval_m / self.robot.max_speed
 
     def to_json(self) -> dict[str, Any]:
         """The config as JSON; a camera's lens and position fields appear only when set, so the settings (and
-        the resume keys of ``sim eval --ray --resume``) of runs made before those fields existed stay the same."""
-        return _without_defaults(dataclasses.asdict(self), ("camera_model", "dist", "x_m", "y_m"))
+        the resume keys of ``sim eval --ray --resume``) of runs made before those fields existed stay the same;
+        the recovery settings likewise appear only when the recovery is on."""
+        config = dataclasses.asdict(self)
+        if self.recovery_backup_m == 0:
+            config = {k: v for k, v in config.items() if not k.startswith("recovery_")}
+        if not self.only_intervals_m:
+            del config["only_intervals_m"]
+        return _without_defaults(config, ("camera_model", "dist", "x_m", "y_m"))
 
 
 CAMERA_DEFAULTS = {f.name: f.default for f in dataclasses.fields(CameraConfig) if f.default is not dataclasses.MISSING}
@@ -107,7 +136,13 @@ def _without_defaults(config: dict[str, Any], names: Iterable[str]) -> dict[str,
 
 def comparable_settings(config: dict[str, Any]) -> dict[str, Any]:
     """A run's ``to_json`` settings with every optional camera field at its default dropped: runs written before
-    a camera field existed (roll and yaw, the lens, the mount position) compare equal to runs that write it."""
+    a camera field existed (roll and yaw, the lens, the mount position) compare equal to runs that write it.
+    A run without recovery settings ran without recovery."""
+    config = {"recovery_backup_m": 0.0, **config}
+    if not config["recovery_backup_m"]:
+        config = {k: v for k, v in config.items() if not k.startswith("recovery_")}
+    if not config.get("only_intervals_m"):
+        config.pop("only_intervals_m", None)
     return _without_defaults(config, CAMERA_DEFAULTS)
 
 
@@ -146,6 +181,7 @@ class SubgoalResult:
     collisions: int
     distance_m: float
     time_s: float
+    recoveries: int = 0  # bumper back-ups (BenchConfig.recovery_backup_m); 0 in runs made before it existed
 
 
 @dataclass
@@ -183,30 +219,66 @@ def _plan_once(ctx: _Context, planner, robot: Robot, sg: Subgoal, cam, prev_worl
     return to_world_frame(dec.path, pose)
 
 
+RECOVERY_MIN_MOVE_M = 0.05
+"""Contact with less net motion than this over ``recovery_after_s`` is wedged (sliding along moves more)."""
+RECOVERY_SPEED_FRAC = 0.5
+"""Backing-up speed as a fraction of the robot's top speed."""
+
+
 def run_subgoal(ctx: _Context, planner, robot: Robot, sg: Subgoal, cam, rng: np.random.Generator,
                 record: Callable[[EpisodeFrame], None] | None = None,
-                trace: list | None = None) -> tuple[bool, int, float, float]:
-    """Drive toward one subgoal: (success, collisions, distance m, time s)."""
+                trace: list | None = None) -> tuple[bool, int, float, float, int]:
+    """Drive toward one subgoal: (success, collisions, distance m, time s, recoveries).
+
+    Replans every ``control_hz / replan_hz`` control steps. With ``recovery_backup_m`` > 0 a wedged robot
+    (in contact for ``recovery_after_s`` without moving ``RECOVERY_MIN_MOVE_M``) backs straight up and
+    replans at once; the time spent backing up counts toward the timeout."""
     cfg = ctx.cfg
     dt, every = 1.0 / cfg.control_hz, max(1, round(cfg.control_hz / cfg.replan_hz))
+    wedge_steps = max(1, round(cfg.recovery_after_s * cfg.control_hz))
+    back_v = -RECOVERY_SPEED_FRAC * cfg.robot.max_speed
     c0, d0 = robot.collisions, robot.distance_m
     goal = np.array(sg.goal)
     path_world, steps = None, int(math.ceil(cfg.timeout_s(sg.interval_m) / dt))
-    success, k = False, 0
+    success, k, next_plan, recoveries = False, 0, 0, 0
+    contact_since: tuple[int, float, float] | None = None  # (step, x, y) where the current contact began
+    backing = 0  # control steps of backing up left
     for k in range(steps + 1):
         if math.hypot(robot.pose[0] - goal[0], robot.pose[1] - goal[1]) <= cfg.success_radius_m:
             success = True
             break
         if k == steps:
             break
-        if k % every == 0:
-            path_world = _plan_once(ctx, planner, robot, sg, cam, path_world, int(rng.integers(2**31)), record)
-        v, w = pure_pursuit(to_robot_frame(path_world, robot.pose), cfg.lookahead_m, cfg.robot.max_speed,
-                            cfg.robot.max_turn)
-        robot.step(v, w, dt)
+        if backing > 0:
+            robot.step(back_v, 0.0, dt)
+            backing -= 1
+            if robot.in_contact:  # touched something behind: stop backing up
+                backing = 0
+            if backing == 0:
+                next_plan, contact_since = k + 1, None
+        else:
+            if k >= next_plan:
+                path_world = _plan_once(ctx, planner, robot, sg, cam, path_world, int(rng.integers(2**31)),
+                                        record)
+                next_plan = k + every
+            v, w = pure_pursuit(to_robot_frame(path_world, robot.pose), cfg.lookahead_m, cfg.robot.max_speed,
+                                cfg.robot.max_turn)
+            robot.step(v, w, dt)
+            if cfg.recovery_backup_m > 0:
+                if not robot.in_contact:
+                    contact_since = None
+                elif contact_since is None:
+                    contact_since = (k, robot.pose[0], robot.pose[1])
+                elif k - contact_since[0] >= wedge_steps:
+                    moved = math.hypot(robot.pose[0] - contact_since[1], robot.pose[1] - contact_since[2])
+                    if moved < RECOVERY_MIN_MOVE_M:
+                        backing = max(1, math.ceil(cfg.recovery_backup_m / (-back_v * dt)))
+                        recoveries += 1
+                    else:  # sliding along: measure the next window from here
+                        contact_since = (k, robot.pose[0], robot.pose[1])
         if trace is not None:
             trace.append(robot.pose[:2])
-    return success, robot.collisions - c0, robot.distance_m - d0, k * dt
+    return success, robot.collisions - c0, robot.distance_m - d0, k * dt, recoveries
 
 
 def run_route(ctx: _Context, planner, path: np.ndarray, route: int, interval_m: float, camera: CameraConfig,
@@ -222,11 +294,11 @@ def run_route(ctx: _Context, planner, path: np.ndarray, route: int, interval_m: 
     robot = Robot(ctx.world, (x, y, yaw + math.radians(rng.normal(0.0, cfg.start_jitter_deg))), cfg.robot)
     out = []
     for sg in subgoals:
-        ok, coll, dist, t = run_subgoal(ctx, planner, robot, sg, cam, rng, record, trace)
+        ok, coll, dist, t, rec = run_subgoal(ctx, planner, robot, sg, cam, rng, record, trace)
         out.append(SubgoalResult(planner=planner.name, family=cfg.family, camera=camera.label,
                                  hfov_deg=camera.hfov_deg, pitch_deg=camera.pitch_deg, height_m=camera.height_m,
                                  interval_m=interval_m, route=route, index=sg.index, seed=seed, success=ok,
-                                 collisions=coll, distance_m=dist, time_s=t))
+                                 collisions=coll, distance_m=dist, time_s=t, recoveries=rec))
         if not ok:
             robot.reset(sg.respawn)
             if trace is not None:
@@ -269,7 +341,7 @@ def bench_cases(cfg: BenchConfig, planners: list[str], paths: list[np.ndarray]) 
     """Every case in the serial run's order: planner x interval x path x camera x seed (cameras vary fastest
     after seeds, so consecutive runs share subgoals and the oracle's fields stay cached)."""
     return [BenchCase(p, d, r, c, s) for p, d, r, c, s in itertools.product(
-        planners, cfg.intervals_m, range(len(paths)), range(len(cfg.cameras)), range(cfg.seeds))]
+        planners, cfg.run_intervals_m, range(len(paths)), range(len(cfg.cameras)), range(cfg.seeds))]
 
 
 def run_benchmark(cfg: BenchConfig, planners: list, progress: bool = True, record_episode: bool = True,
@@ -284,7 +356,7 @@ def run_benchmark(cfg: BenchConfig, planners: list, progress: bool = True, recor
         p.bind(ctx.world, ctx.expert)
     fallback = next((p for p in planners if p.name == "oracle"), planners[0])
     rec_planner = next((p for p in planners if p.needs_image), fallback) if record_episode else None
-    n_sub = {d: sum(len(split_subgoals(p, d)) for p in paths) for d in cfg.intervals_m}
+    n_sub = {d: sum(len(split_subgoals(p, d)) for p in paths) for d in cfg.run_intervals_m}
     total = len(planners) * len(cfg.cameras) * cfg.seeds * sum(n_sub.values())
     results: list[SubgoalResult] = []
     episode: dict[str, Any] = {"frames": [], "trace": [], "path": paths[0].tolist(), "planner": None}
@@ -294,7 +366,7 @@ def run_benchmark(cfg: BenchConfig, planners: list, progress: bool = True, recor
         for case in bench_cases(cfg, [p.name for p in planners], paths):
             planner, d, ri, ci, seed = by_name[case.planner], case.interval_m, case.route, case.camera, case.seed
             path, cam = paths[ri], cfg.cameras[ci]
-            chosen = planner is rec_planner and ci == 0 and ri == 0 and seed == 0 and d == max(cfg.intervals_m)
+            chosen = planner is rec_planner and ci == 0 and ri == 0 and seed == 0 and d == max(cfg.run_intervals_m)
             rec = episode["frames"].append if chosen else None
             trace = episode["trace"] if chosen else None
             out = run_route(ctx, planner, path, ri, d, cam, seed, record=rec, trace=trace)

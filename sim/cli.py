@@ -75,6 +75,11 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     e.add_argument("--route-length", type=float, default=None, metavar="M",
                    help="length of each reference path, metres (overrides the preset: paper 60 outdoor / 48 indoor)")
     e.add_argument("--world-seed", type=int, default=None, help="benchmark world seed (default 1000)")
+    e.add_argument("--intervals", type=float, nargs="+", default=None, metavar="M",
+                   help="run only these of the family's subgoal intervals (outdoor 6 12 20, indoor 6 9 12)")
+    e.add_argument("--recovery-backup", type=float, default=None, metavar="M",
+                   help="bumper recovery: a robot wedged in contact for 1 s backs up M metres and replans "
+                        "(default 0: off, the robot keeps pushing until the timeout)")
     e.add_argument("--resolution", type=_resolution, default=(320, 240), help="render size WxH")
     e.add_argument("--threads", type=_positive, default=None, help="onnxruntime intra-op threads")
     e.add_argument("--json", type=Path, default=None, help="write the summary and every subgoal result")
@@ -176,6 +181,16 @@ def _family_config(args: argparse.Namespace, family: str, cameras):
         overrides["route_length_m"] = args.route_length
     if args.world_seed is not None:
         overrides["world_seed"] = args.world_seed
+    if args.intervals is not None:
+        unknown = [d for d in args.intervals if d not in INTERVALS_M[family]]
+        if unknown:
+            raise CliError(f"--intervals must be among the {family} intervals "
+                           f"{' '.join(f'{d:g}' for d in INTERVALS_M[family])}, got {unknown[0]:g}")
+        overrides["only_intervals_m"] = tuple(d for d in INTERVALS_M[family] if d in args.intervals)
+    if args.recovery_backup is not None:
+        if not (0 <= args.recovery_backup <= 5):
+            raise CliError(f"--recovery-backup must be between 0 and 5 m, got {args.recovery_backup!r}")
+        overrides["recovery_backup_m"] = args.recovery_backup
     return preset_config(family, args.configs, cameras=cameras, seeds=args.seeds, **overrides)
 
 

@@ -238,3 +238,28 @@ def test_unknown_graph_and_precision_are_refused(model_copy):
     path.write_text(json.dumps({**data, "graphs": {**data["graphs"], "extra": data["graphs"]["encoder"]}}))
     with pytest.raises(ModelError, match="unknown graph"):
         load_manifest(model_copy)
+
+
+def test_head_probability_absorbs_the_sigmoid_kernels_rounding_and_nothing_more() -> None:
+    """onnxruntime's CPU Sigmoid can return 1 + 2^-23 (a closed-loop run died on it in selection's q check):
+    such values become 1, in-range values are untouched, a real excursion or NaN is a ModelError."""
+    import onnxruntime as ort
+    from onnx import TensorProto, helper
+
+    from canonnav.runtime.planner import SIGMOID_ROUNDING, head_probability
+
+    x = np.linspace(-40.0, 40.0, 200_001).astype(np.float32)
+    x = np.concatenate([x, np.array([17.844, 17.89196, 17.89684], np.float32)])
+    graph = helper.make_graph([helper.make_node("Sigmoid", ["x"], ["y"])], "s",
+                              [helper.make_tensor_value_info("x", TensorProto.FLOAT, [None])],
+                              [helper.make_tensor_value_info("y", TensorProto.FLOAT, [None])])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    y = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"]).run(None, {"x": x})[0]
+    q = head_probability(y)
+    assert q.dtype == np.float32 and q.min() >= 0.0 and q.max() <= 1.0
+    inside = (y >= 0) & (y <= 1)
+    np.testing.assert_array_equal(q[inside], y[inside])
+    np.testing.assert_array_equal(head_probability(np.float32([1 + 2**-23, -1e-8, 0.25])), np.float32([1, 0, 0.25]))
+    for bad in (1.0 + 2 * SIGMOID_ROUNDING, -0.01, np.nan):
+        with pytest.raises(ModelError, match="traversability graph output must be a probability in"):
+            head_probability(np.float32([[0.5, bad]]))

@@ -227,3 +227,74 @@ def test_true_traversability_hand_worked(blocked) -> None:
     # the wall (y in [-3, 3]): segment i spans y = -5 + 0.5 (i - 1) .. -5 + 0.5 i and is blocked from i = 4 on
     q_turned = true_traversability(world, ahead[None], (4.0, -5.0, np.pi / 2), 0.25)
     np.testing.assert_array_equal(q_turned[0], [0.0 if -5 + 0.5 * i > -3.25 else 1.0 for i in range(1, 17)])
+
+
+def test_bumper_recovery_backs_a_wedged_robot_off_and_lets_a_sliding_one_be(blocked) -> None:
+    """Head-on into the wall, straight-to-goal wedges: without recovery it pushes until the timeout (one contact
+    event); with it, it backs up 0.5 m after 1 s of contact and tries again, each retry a new contact event,
+    never inside the wall. Aimed past the wall's end it slides along the wall and no recovery fires."""
+    from canonnav.sim.bench import run_subgoal
+    from canonnav.sim.robot import Robot
+    from canonnav.sim.routes import Subgoal
+
+    world, path, first = blocked
+    common = dict(family="outdoor", cameras=(CAMERA,), intervals_m=(first,), routes=1, start_jitter_deg=0.0,
+                  timeout_base_s=10.0, timeout_factor=0.0)
+    cam = CAMERA.camera(64, 48)
+
+    def drive(cfg, goal, yaw=0.0):
+        ctx, _ = setup(cfg, need_images=False, world=world, paths=[path])
+        planner = make_planner("straight")
+        planner.bind(world, ctx.expert)
+        sg = Subgoal(index=0, interval_m=9.0, goal=goal, start=(0.0, 0.0, yaw), respawn=(*goal, 0.0))
+        trace: list = []
+        out = run_subgoal(ctx, planner, Robot(world, (0.0, 0.0, yaw)), sg, cam, np.random.default_rng(0),
+                          trace=trace)
+        return out, np.array(trace)
+
+    (ok, coll, dist_off, _, rec), trace = drive(BenchConfig(**common), (8.0, 0.0))
+    assert not ok and coll == 1 and rec == 0
+    assert trace[:, 0].max() <= 4.0 - 0.2 - 0.25 + 1e-9  # the wall's face less the robot radius
+    on = BenchConfig(**common, recovery_backup_m=0.5)
+    (ok, coll, dist_on, t, rec), trace = drive(on, (8.0, 0.0))
+    # 10 s: each cycle is 1 s wedged, 0.5 m back at 0.4 m/s, ~0.6 s forward again (a new contact event)
+    assert not ok and 2 <= rec <= 4 and coll in (rec, rec + 1)
+    assert trace[:, 0].max() <= 4.0 - 0.2 - 0.25 + 1e-9 and trace[:, 0].min() < 3.55 - 0.45
+    assert dist_on > dist_off + 2 * 0.45 * rec - 0.3
+    # toward (6, 5) the robot meets the wall at y ~ 3, slides along it round its end: not wedged
+    (ok, coll, _, _, rec), trace = drive(on, (6.0, 5.0), yaw=float(np.arctan2(5.0, 6.0)))
+    assert ok and coll >= 1 and rec == 0 and trace[:, 0].max() > 4.5
+
+
+def test_recovery_and_interval_settings_round_trip(tmp_path, capsys) -> None:
+    """Off, the settings write no recovery keys (older runs compare equal); on, they do and do not merge with
+    an off run; --intervals runs one interval on the same subgoals as the full run; bad values name the flag."""
+    from canonnav.sim.bench import comparable_settings
+
+    cfg = preset_config("outdoor", "quick")
+    assert not any(k.startswith(("recovery_", "only_")) for k in cfg.to_json())
+    on = preset_config("outdoor", "quick", recovery_backup_m=0.5)
+    assert on.to_json()["recovery_backup_m"] == 0.5 and on.to_json()["recovery_after_s"] == 1.0
+    assert comparable_settings(cfg.to_json()) == comparable_settings({**cfg.to_json(), "recovery_backup_m": 0.0})
+    assert comparable_settings(cfg.to_json()) != comparable_settings(on.to_json())
+    with pytest.raises(ValueError, match="recovery_backup_m must be >= 0, got -1"):
+        BenchConfig(family="outdoor", cameras=(CAMERA,), intervals_m=(6.0,), recovery_backup_m=-1)
+    with pytest.raises(ValueError, match="only_intervals_m must be among"):
+        BenchConfig(family="outdoor", cameras=(CAMERA,), intervals_m=(6.0,), only_intervals_m=(7.0,))
+    full, one, rec = tmp_path / "full.json", tmp_path / "one.json", tmp_path / "rec.json"
+    common = ["eval", "--family", "indoor", "--configs", "quick", "--planner", "straight", "--no-progress"]
+    assert main([*common, "--json", str(full)]) == 0
+    assert main([*common, "--intervals", "9", "--json", str(one)]) == 0
+    assert main([*common, "--intervals", "9", "--recovery-backup", "0.5", "--json", str(rec)]) == 0
+    capsys.readouterr()
+    rows = {p: json.loads(p.read_text())["families"]["indoor"]["results"] for p in (full, one, rec)}
+    assert {r["interval_m"] for r in rows[one]} == {9.0}
+    assert [r for r in rows[full] if r["interval_m"] == 9.0] == rows[one]
+    assert json.loads(one.read_text())["families"]["indoor"]["config"]["only_intervals_m"] == [9.0]
+    assert all("recoveries" in r for r in rows[rec])
+    assert main(["report", str(one), str(rec)]) == 2
+    assert "recovery_backup_m" in capsys.readouterr().err
+    assert main([*common, "--intervals", "20"]) == 2
+    assert "--intervals must be among the indoor intervals 6 9 12, got 20" in capsys.readouterr().err
+    assert main([*common, "--recovery-backup", "-0.5"]) == 2
+    assert "--recovery-backup must be between 0 and 5 m, got -0.5" in capsys.readouterr().err

@@ -1,8 +1,10 @@
 """Trace one closed-loop route of the benchmark: per replan, what the head said and what was true.
 
-    MUJOCO_GL=egl python docs/benchmark/trav_context/trace_subgoal.py MODEL_DIR INTERVAL_M HFOV PITCH HEIGHT
+    MUJOCO_GL=egl python docs/benchmark/trav_context/trace_subgoal.py MODEL_DIR INTERVAL_M HFOV PITCH HEIGHT \
+        [ROUTES ROUTE]
 
-Runs route 0 of the README protocol (outdoor, 1 route of 30 m, world seed 1000) at one interval and camera
+Runs route ROUTE (default 0) of ROUTES (default 1: the README protocol) outdoor routes of 30 m (world seed
+1000) at one interval and camera
 and prints, per subgoal, (index, success, contacts, metres driven), then one JSON line per replan: the pose,
 the robot's clearance (m beyond its radius), the goal in the robot frame, the selected candidate, the index of
 its first truly blocked waypoint (-1: none) with the head's q on the first four blocked ones, and how many of
@@ -23,7 +25,8 @@ from canonnav.sim.planners import CanonNavPlanner, true_traversability
 def main(argv: list[str]) -> None:
     model, interval = argv[0], float(argv[1])
     hfov, pitch, height = (float(x) for x in argv[2:5])
-    cfg = preset_config("outdoor", "paper", routes=1, route_length_m=30.0)
+    routes, route = (int(x) for x in argv[5:7]) if len(argv) >= 7 else (1, 0)
+    cfg = preset_config("outdoor", "paper", routes=routes, route_length_m=30.0)
     ctx, paths = setup(cfg, need_images=True)
     planner = CanonNavPlanner(model, threads=1)
     radius = ctx.expert.config.robot_radius_m
@@ -43,7 +46,7 @@ def main(argv: list[str]) -> None:
         return dec
 
     planner.plan = traced
-    results = run_route(ctx, planner, paths[0], 0, interval, CameraConfig(hfov, pitch, height), seed=0)
+    results = run_route(ctx, planner, paths[route], route, interval, CameraConfig(hfov, pitch, height), seed=0)
     print([(r.index, r.success, r.collisions, round(r.distance_m, 1)) for r in results])
     for entry in log:
         print(json.dumps(entry))
