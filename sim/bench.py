@@ -402,7 +402,8 @@ def merge_results(groups: Iterable[list[SubgoalResult]]) -> list[SubgoalResult]:
 
 
 def summarize(results: list[SubgoalResult]) -> dict[str, dict[str, dict[str, float]]]:
-    """planner -> interval ('6m') -> {sr, sr_std (over cameras), coll_per_100m, cases, distance_m}."""
+    """planner -> interval ('6m') -> {sr, sr_std (over cameras), coll_per_100m, collisions, cases, distance_m,
+    recoveries (bumper back-ups, 0 without the recovery)}."""
     out: dict[str, dict[str, dict[str, float]]] = {}
     for (planner, d), rows in _group(results, lambda r: (r.planner, r.interval_m)).items():
         per_cam = [100.0 * np.mean([r.success for r in g]) for g in _group(rows, lambda r: r.camera).values()]
@@ -411,7 +412,7 @@ def summarize(results: list[SubgoalResult]) -> dict[str, dict[str, dict[str, flo
         out.setdefault(planner, {})[f"{d:g}m"] = {
             "sr": 100.0 * float(np.mean([r.success for r in rows])), "sr_std": float(np.std(per_cam)),
             "coll_per_100m": 100.0 * coll / dist if dist > 0 else 0.0, "collisions": coll,
-            "cases": len(rows), "distance_m": dist}
+            "cases": len(rows), "distance_m": dist, "recoveries": sum(r.recoveries for r in rows)}
     return out
 
 

@@ -1,10 +1,10 @@
 """Trace one closed-loop route of the benchmark: per replan, what the head said and what was true.
 
     MUJOCO_GL=egl python docs/benchmark/trav_context/trace_subgoal.py MODEL_DIR INTERVAL_M HFOV PITCH HEIGHT \
-        [ROUTES ROUTE]
+        [ROUTES ROUTE [BACKUP_M]]
 
 Runs route ROUTE (default 0) of ROUTES (default 1: the README protocol) outdoor routes of 30 m (world seed
-1000) at one interval and camera
+1000) at one interval and camera, with the bumper recovery backing up BACKUP_M (default 0: off),
 and prints, per subgoal, (index, success, contacts, metres driven), then one JSON line per replan: the pose,
 the robot's clearance (m beyond its radius), the goal in the robot frame, the selected candidate, the index of
 its first truly blocked waypoint (-1: none) with the head's q on the first four blocked ones, and how many of
@@ -26,7 +26,8 @@ def main(argv: list[str]) -> None:
     model, interval = argv[0], float(argv[1])
     hfov, pitch, height = (float(x) for x in argv[2:5])
     routes, route = (int(x) for x in argv[5:7]) if len(argv) >= 7 else (1, 0)
-    cfg = preset_config("outdoor", "paper", routes=routes, route_length_m=30.0)
+    backup = float(argv[7]) if len(argv) >= 8 else 0.0
+    cfg = preset_config("outdoor", "paper", routes=routes, route_length_m=30.0, recovery_backup_m=backup)
     ctx, paths = setup(cfg, need_images=True)
     planner = CanonNavPlanner(model, threads=1)
     radius = ctx.expert.config.robot_radius_m

@@ -1,0 +1,60 @@
+"""SR per cell with a 95 % Wilson interval, collisions and bumper recoveries, and the pitch spread at the
+shortest interval, from ``canonnav sim eval --json`` files (several files: their results pooled per planner).
+
+    python docs/benchmark/bumper/cells.py A.json [B.json ...]
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections import defaultdict
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """95 % Wilson score interval of k successes in n, in %."""
+    if n == 0:
+        return (float("nan"), float("nan"))
+    p = k / n
+    mid, half = p + z * z / (2 * n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    den = 1 + z * z / n
+    return (100 * (mid - half) / den, 100 * (mid + half) / den)
+
+
+def main(paths: list[str]) -> None:
+    rows = defaultdict(list)  # (family, planner) -> results
+    for path in paths:
+        for family, block in json.load(open(path))["families"].items():
+            for r in block["results"]:
+                rows[(family, r["planner"])].append(r)
+    for (family, planner), rs in sorted(rows.items()):
+        intervals = sorted({r["interval_m"] for r in rs})
+        cells, pooled = [], [0, 0]
+        for d in intervals:
+            c = [r for r in rs if r["interval_m"] == d]
+            k, n = sum(r["success"] for r in c), len(c)
+            pooled[0] += k
+            pooled[1] += n
+            lo, hi = wilson(k, n)
+            dist = sum(r["distance_m"] for r in c)
+            coll = 100 * sum(r["collisions"] for r in c) / dist if dist else 0.0
+            rec = sum(r.get("recoveries", 0) for r in c) / n
+            distinct = len({(r["route"], r["index"]) for r in c})
+            cells.append(f"{d:g} m {100 * k / n:.1f} [{lo:.0f}-{hi:.0f}] n={n} ({distinct} subgoals) "
+                         f"coll/100m {coll:.1f} rec/subgoal {rec:.1f}")
+        short = [r for r in rs if r["interval_m"] == intervals[0]]
+        by_pitch = {}
+        for p in sorted({r["pitch_deg"] for r in short}):
+            c = [r for r in short if r["pitch_deg"] == p]
+            by_pitch[p] = 100 * sum(r["success"] for r in c) / len(c)
+        spread = max(by_pitch.values()) - min(by_pitch.values())
+        print(f"{family} {planner}: pooled {100 * pooled[0] / pooled[1]:.1f} % of {pooled[1]}")
+        for line in cells:
+            print("   ", line)
+        print("    pitch at", f"{intervals[0]:g} m:", " / ".join(f"{v:.1f}" for v in by_pitch.values()),
+              f"-> spread {spread:.1f} pp")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
