@@ -55,7 +55,10 @@ def test_unrolled_sampler_is_the_runtime_loop(small_model):
             return net.denoiser(torch.from_numpy(x), torch.from_numpy(step), torch.from_numpy(f).expand(b, -1)).numpy()
 
         loop = DiffusionSampler.from_schedule(schedule).sample(denoise, noise)
-    np.testing.assert_allclose(fused, loop, atol=1e-5)
+    # float32 through 10 steps, summed in another order (one FiLM row broadcast vs B rows): on an AMD EPYC
+    # the two differ by up to 1.5e-5 (1e-6 on the Intel Xeon this was first run on); a wrong FiLM or schedule
+    # is off by > 1e-2
+    np.testing.assert_allclose(fused, loop, atol=1e-4)
 
 
 def test_unet_rebuilt_from_onnx_matches_the_network(small_model):
