@@ -313,7 +313,9 @@ def test_example_ground_homography_matches_project_points(mk) -> None:
 
 def test_warnings_are_one_log_line(capsys: pytest.CaptureFixture[str]) -> None:
     """A camera below the model's height range plans, and says so in one ``canonnav: warning:`` line."""
-    code, out, err = run(["plan", "--image", str(IMAGE), "--camera", str(CAMERA), "--height", "0.2"], capsys)
+    metric = default_model_dir().parent / "tiny-sim"  # metric waypoints: a lowest camera height (the default has none)
+    code, out, err = run(["plan", "--model", str(metric), "--image", str(IMAGE), "--camera", str(CAMERA), "--height",
+                          "0.2"], capsys)
     assert code == 0 and json.loads(out)["path"]
     lines = err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("canonnav: warning: camera height_m 0.2 is below"), err

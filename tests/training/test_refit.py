@@ -28,6 +28,8 @@ from canonnav.training.refit import (  # noqa: E402
     write_model,
 )
 
+DEFAULT_NAME = json.loads((default_model_dir() / "manifest.json").read_text())["name"]
+
 
 @pytest.fixture(scope="module")
 def planner():
@@ -147,7 +149,7 @@ def test_cli_end_to_end_and_refusals(labelled, tmp_path, capsys):
     assert set(record["check"]["before"]) == {"all", "candidates", "expert", "probes", "sdf_bands"}
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["name"] == "refit-test"
-    assert manifest["provenance"]["traversability_refit"] == {"source": "canonnav-tiny-sim", **record}
+    assert manifest["provenance"]["traversability_refit"] == {"source": DEFAULT_NAME, **record}
     assert canonnav_main(["refit-traversability", "--model", str(default_model_dir()), "--data", str(labelled),
                           "--out", str(out)]) == 2
     assert "exists" in capsys.readouterr().err
