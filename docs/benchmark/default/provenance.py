@@ -1,0 +1,131 @@
+"""Write the shipped default's evaluation, recipe and commands into ``models/default/manifest.json``'s
+``provenance`` from the committed result files (only ``provenance`` changes; the graphs' sha256 stay valid).
+
+    python docs/benchmark/default/provenance.py [--check]
+
+``--check`` only compares what would be written with what is there (exit 1 if it differs).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[3]
+HERE = Path(__file__).resolve().parent
+BUMPER = ROOT / "docs" / "benchmark" / "bumper"
+MANIFEST = ROOT / "models" / "default" / "manifest.json"
+sys.path.insert(0, str(BUMPER))
+from cells import wilson  # noqa: E402
+
+PROTOCOL = ("canonnav sim eval --configs paper (the paper's 18 cameras per family) --routes 3 --route-length 30 "
+            "(outdoor) / 24 (indoor) --recovery-backup 0.5 --threads 1, every planner alike; outdoor 20 m has 3 "
+            "distinct subgoals there, so it is also run on --routes 10 --intervals 20 (other reference paths, 10 "
+            "subgoals, the 18 cameras as two files of nine); SR % with a 95 % Wilson interval over cases (the 18 "
+            "cameras of one subgoal are not independent: the real uncertainty is wider), collisions per 100 m")
+FILES = {  # (label, family) -> result files
+    ("three_routes", "outdoor"): [BUMPER / "ctx_r3_out.json", BUMPER / "twin_r3_out.json"],
+    ("three_routes", "indoor"): [BUMPER / "ctx_r3_in.json", BUMPER / "twin_r3_in.json"],
+    ("ten_routes_20m", "outdoor"): [BUMPER / "ctx_r10_out20_h055.json", HERE / "ctx_r10_out20_h075.json",
+                                    BUMPER / "twin_r10_out20_h055.json", HERE / "twin_r10_out20_h075.json"],
+}
+FILES[("all_20m", "outdoor")] = FILES[("three_routes", "outdoor")] + FILES[("ten_routes_20m", "outdoor")]  # 13 subgoals
+NAMES = {"canonnav:xp-hcanon-ctx": "this model", "canonnav:default": "this model", "straight": "straight to goal",
+         "canonnav:xp-htwin-trav": "no-canonicalization twin (xp-htwin-trav, refit head)"}
+
+
+def cells(results: list[dict]) -> dict:
+    """Per planner and interval: SR, its Wilson interval, cases, distinct subgoals, collisions per 100 m,
+    recoveries per subgoal; per planner the SR over pitch at the shortest interval and its spread."""
+    by = defaultdict(list)
+    for r in results:
+        by[NAMES.get(r["planner"], r["planner"])].append(r)
+    out = {}
+    for planner, rs in sorted(by.items()):
+        row, intervals = {}, sorted({r["interval_m"] for r in rs})
+        for d in intervals:
+            c = [r for r in rs if r["interval_m"] == d]
+            k, n = sum(r["success"] for r in c), len(c)
+            dist = sum(r["distance_m"] for r in c)
+            lo, hi = wilson(k, n)
+            row[f"{d:g}m"] = {"sr": round(100 * k / n, 1), "sr_95": [round(lo, 1), round(hi, 1)], "cases": n,
+                              "subgoals": len({(r["route"], r["index"]) for r in c}),
+                              "coll_per_100m": round(100 * sum(r["collisions"] for r in c) / dist, 1),
+                              "recoveries_per_subgoal": round(sum(r.get("recoveries", 0) for r in c) / n, 2)}
+        short = [r for r in rs if r["interval_m"] == intervals[0]]
+        pitch = {f"{p:g}": 100 * sum(r["success"] for r in short if r["pitch_deg"] == p)
+                 / sum(1 for r in short if r["pitch_deg"] == p) for p in sorted({r["pitch_deg"] for r in short})}
+        row["pitch_sr_at_shortest"] = {p: round(v, 1) for p, v in pitch.items()}
+        row["pitch_spread_pp"] = round(max(pitch.values()) - min(pitch.values()), 1)
+        out[planner] = row
+    return out
+
+
+def open_loop(path: Path, data: str) -> dict:
+    d = json.loads(path.read_text())
+    return {"data": data, "samples": d["samples"], "command": "canonnav evaluate --model models/default --data DATA "
+            "--samples 256 --threads 1", "summary": d["summary"]}
+
+
+def evaluation() -> dict:
+    closed: dict = {"protocol": PROTOCOL}
+    for (label, family), paths in FILES.items():
+        results = []
+        for p in paths:
+            block = json.loads(p.read_text())["families"][family]
+            routes = block["config"]["routes"]  # --routes 3 and 10 lay other paths: route 0 of one is not the other's
+            results += [{**r, "route": f"{routes}:{r['route']}"} for r in block["results"]
+                        if label != "all_20m" or r["interval_m"] == 20.0]
+        closed.setdefault(label, {})[family] = cells(results)
+    return {
+        "open_loop": {
+            "training_rigs_unseen_worlds": open_loop(HERE / "hx_default.json", "canonnav sim generate --preset "
+                                                     "cross-platform --out HX --worlds 2 --samples-per-camera 16 "
+                                                     "--seed 901"),
+            "unseen_cameras": open_loop(HERE / "unseen_default.json", "canonnav sim generate --out UNSEEN --worlds 2 "
+                                        "--cameras-per-world 8 --samples-per-camera 8 --family outdoor indoor "
+                                        "--seed 902 --resolution 320x240 --hfov-range 55 110 --pitch-range -5 30 "
+                                        "--height-range 0.4 1.2"),
+        },
+        "closed_loop": closed,
+    }
+
+
+RECIPE = {
+    "generator_command": "canonnav sim generate --preset cross-platform --out XP --workers 2 && canonnav labels XP "
+                         "--workers 2",
+    "train_command": "OMP_NUM_THREADS=1 canonnav train --data XP --config tiny --epochs 70 --batch-size 32 --lr 1e-3 "
+                     "--backbone scratch --workers 1 --checkpoint-every 100 --diffusion-draws 8 --max-minutes 62 "
+                     "--waypoint-spacing-per-height 0.55 --out RUN; canonnav export --checkpoint RUN --out "
+                     "models/xp-hcanon --name canonnav-tiny-xp-hspacing",
+    "refit_commands": [
+        "canonnav refit-traversability --model models/xp-hcanon --data XP --out models/xp-hcanon-ring --ring 0.3 0.6 "
+        "--steps 6000 --threads 1",
+        "canonnav refit-traversability --model models/xp-hcanon-ring --data XP --out models/default --context 2 "
+        "--ring 0.3 0.6 --steps 6000 --cache paths.npz --threads 1",
+    ],
+    "training_machine": "2-core Intel Xeon, CPU only, OMP_NUM_THREADS=1; trained 62 min (1,463 steps) side by side "
+                        "with its no-canonicalization twin models/xp-htwin; head refits 6,000 steps each, one thread",
+    "shipped_as_default": "2026-12-18: the best canonical model measured (README, 'Measured benchmark of the default "
+                          "model'); it beats straight-to-goal at every interval of both families on the protocol "
+                          "in evaluation.closed_loop",
+}
+
+
+def provenance(current: dict) -> dict:
+    return {**current, **RECIPE, "evaluation": evaluation()}
+
+
+def main(argv: list[str]) -> int:
+    manifest = json.loads(MANIFEST.read_text())
+    new = {**manifest, "provenance": provenance(manifest["provenance"])}
+    if "--check" in argv:
+        return 0 if new == manifest else 1
+    MANIFEST.write_text(json.dumps(new, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
