@@ -62,7 +62,13 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     a = p.add_argument_group("ablations (paper Table 2) and embodiment")
     a.add_argument("--ablate", nargs="+", choices=tuple(ABLATIONS), default=[], metavar="PART",
                    help="switch off Table 2 components: " + "; ".join(f"{k} ({v})" for k, v in ABLATIONS.items()))
-    a.add_argument("--no-augment", action="store_true", help="no yaw / flip augmentation")
+    a.add_argument("--no-augment", action="store_true", help="no yaw / flip / crop augmentation")
+    a.add_argument("--crop-top", type=float, default=0.0, metavar="P",
+                   help="view-coverage augmentation: with probability P a sample's image loses top rows (the same "
+                        "lens on a smaller sensor), its top edge drawn between --crop-top-min-deg and its own "
+                        "(default 0: off)")
+    a.add_argument("--crop-top-min-deg", type=float, default=0.0, metavar="DEG",
+                   help="lowest top edge the crop draws, degrees above the horizon (default 0)")
     a.add_argument("--d-robot", type=float, default=0.25, help="robot radius for L_trav targets (m)")
     a.add_argument("--d-safe", type=float, default=0.75, help="safety margin of L_coll (m)")
     return p
@@ -93,7 +99,9 @@ def run(args: argparse.Namespace) -> int:
         num_workers=args.workers, seed=args.seed, max_steps=args.max_steps, max_minutes=args.max_minutes,
         log_every=args.log_every, allow_low_cameras=args.allow_low_cameras,
         fit_normalization=not args.fixed_diffusion_scale,
-        checkpoint_every=args.checkpoint_every, objective=objective, data=DataConfig(augment=not args.no_augment),
+        checkpoint_every=args.checkpoint_every, objective=objective,
+        data=DataConfig(augment=not args.no_augment, crop_top_probability=args.crop_top,
+                        crop_top_min_deg=args.crop_top_min_deg),
     )
     last = train(args.data, args.out, cfg, tc)
     print(last)

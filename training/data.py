@@ -16,6 +16,7 @@ deployment see identical images. Each item:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from functools import lru_cache
@@ -31,7 +32,7 @@ from canonnav.runtime import Camera
 from canonnav.runtime.canonicalize import CanonicalCamera, prepare_input
 from canonnav.runtime.geometry import goal_to_canonical
 
-from .augment import Augmentation, augment_points, flip_canonical, resample_waypoints
+from .augment import Augmentation, augment_points, crop_top, flip_canonical, resample_waypoints, top_edge_deg
 from .labels import load_labels
 
 __all__ = ["DataConfig", "TrainingDataset", "canonical_camera"]
@@ -44,12 +45,20 @@ class DataConfig:
     max_yaw_deg: float = 15.0
     flip_probability: float = 0.5
     augment: bool = True
+    # view coverage (``augment.crop_top``): with this probability a sample's image loses top rows, its top edge
+    # drawn uniformly between crop_top_min_deg above the horizon and the camera's own; 0 = off (the paper)
+    crop_top_probability: float = 0.0
+    crop_top_min_deg: float = 0.0
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.max_yaw_deg < 45.0:
             raise ValueError(f"max_yaw_deg must be in [0, 45), got {self.max_yaw_deg!r}")
         if not 0.0 <= self.flip_probability <= 1.0:
             raise ValueError(f"flip_probability must be in [0, 1], got {self.flip_probability!r}")
+        if not 0.0 <= self.crop_top_probability <= 1.0:
+            raise ValueError(f"crop_top_probability must be in [0, 1], got {self.crop_top_probability!r}")
+        if not -30.0 <= self.crop_top_min_deg <= 60.0:
+            raise ValueError(f"crop_top_min_deg must be in [-30, 60] deg, got {self.crop_top_min_deg!r}")
 
 
 def canonical_camera(cfg: ModelConfig) -> CanonicalCamera:
@@ -108,7 +117,18 @@ class TrainingDataset(Dataset):
         if not self.data.augment:
             return Augmentation()
         rng = np.random.default_rng((self.seed, self.epoch, index))
-        return Augmentation.draw(rng, self.data.max_yaw_deg, self.data.flip_probability)
+        return Augmentation.draw(rng, self.data.max_yaw_deg, self.data.flip_probability,
+                                 self.data.crop_top_probability)
+
+    def _cropped(self, sample, aug: Augmentation):
+        """The sample with its image's top rows cut as ``aug.top_crop`` says (``augment.crop_top``)."""
+        if aug.top_crop is None:
+            return sample
+        lo, own = self.data.crop_top_min_deg, top_edge_deg(sample.K, sample.pitch_deg)
+        if own <= lo:
+            return sample
+        image, K = crop_top(sample.image, sample.K, sample.pitch_deg, lo + aug.top_crop * (own - lo))
+        return dataclasses.replace(sample, image=image, K=K)
 
     def _image(self, image: np.ndarray, camera: Camera, aug: Augmentation) -> tuple[np.ndarray, np.ndarray, float]:
         """The runtime's own input preparation (warp or ablation resize, and the scale s), then the flip."""
@@ -123,8 +143,9 @@ class TrainingDataset(Dataset):
         sample = _shard(shard_path).sample(i)
         labels = _labels(self.index.label_path(shard_path))
         aug = self._augmentation(index)
-        if not self.cfg.canonicalize:
-            aug = Augmentation(0.0, aug.flip)  # yaw needs the rotation of Eq. 3; a flip of a resize is exact
+        if not self.cfg.canonicalize:  # yaw needs the rotation of Eq. 3; a flip (and a crop) of a resize is exact
+            aug = Augmentation(0.0, aug.flip, aug.top_crop)
+        sample = self._cropped(sample, aug)
         image, valid, scale = self._image(sample.image, camera_from_sample(sample), aug)
         cfg = self.cfg
         # resampled in the base frame (the path starts at the robot), then into the camera's ground frame
