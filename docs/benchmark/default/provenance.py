@@ -23,8 +23,8 @@ from cells import wilson  # noqa: E402
 PROTOCOL = ("canonnav sim eval --configs paper (the paper's 18 cameras per family) --routes 3 --route-length 30 "
             "(outdoor) / 24 (indoor) --recovery-backup 0.5 --threads 1, every planner alike; outdoor 20 m has 3 "
             "distinct subgoals there, so it is also run on --routes 10 --intervals 20 (other reference paths, 10 "
-            "subgoals, the 18 cameras as two files of nine), and outdoor 6 m on --routes 10 --intervals 6 (50 subgoals) for "
-            "the pitch spread; SR % with a 95 % Wilson interval over cases (the 18 "
+            "subgoals, the 18 cameras as two files of nine), and outdoor 6 m on --routes 10 --intervals 6 (50 "
+            "subgoals) for the pitch spread; SR % with a 95 % Wilson interval over cases (the 18 "
             "cameras of one subgoal are not independent: the real uncertainty is wider), collisions per 100 m")
 FILES = {  # (label, family) -> result files
     ("three_routes", "outdoor"): [BUMPER / "ctx_r3_out.json", BUMPER / "twin_r3_out.json"],
