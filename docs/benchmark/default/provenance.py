@@ -27,15 +27,18 @@ PROTOCOL = ("canonnav sim eval --configs paper (the paper's 18 cameras per famil
             "subgoals) for the pitch spread; SR % with a 95 % Wilson interval over cases (the 18 "
             "cameras of one subgoal are not independent: the real uncertainty is wider), collisions per 100 m")
 FILES = {  # (label, family) -> result files
-    ("three_routes", "outdoor"): [BUMPER / "ctx_r3_out.json", BUMPER / "twin_r3_out.json"],
-    ("three_routes", "indoor"): [BUMPER / "ctx_r3_in.json", BUMPER / "twin_r3_in.json"],
+    ("three_routes", "outdoor"): [BUMPER / "ctx_r3_out.json", BUMPER / "twin_r3_out.json",
+                                  HERE / "twinctx_r3_outdoor.json"],
+    ("three_routes", "indoor"): [BUMPER / "ctx_r3_in.json", BUMPER / "twin_r3_in.json",
+                                 HERE / "twinctx_r3_indoor.json"],
     ("ten_routes_20m", "outdoor"): [BUMPER / "ctx_r10_out20_h055.json", HERE / "ctx_r10_out20_h075.json",
                                     BUMPER / "twin_r10_out20_h055.json", HERE / "twin_r10_out20_h075.json"],
 }
 FILES[("ten_routes_6m", "outdoor")] = [HERE / "default_r10_out6.json"]  # the pitch spread on 50 subgoals
 FILES[("all_20m", "outdoor")] = FILES[("three_routes", "outdoor")] + FILES[("ten_routes_20m", "outdoor")]  # 13 subgoals
 NAMES = {"canonnav:xp-hcanon-ctx": "this model", "canonnav:default": "this model", "straight": "straight to goal",
-         "canonnav:xp-htwin-trav": "no-canonicalization twin (xp-htwin-trav, refit head)"}
+         "canonnav:xp-htwin-trav": "no-canonicalization twin (xp-htwin-trav, refit head)",
+         "canonnav:xp-htwin-ctx": "no-canonicalization twin with the same context head (xp-htwin-ctx)"}
 
 
 def cells(results: list[dict]) -> dict:
