@@ -129,12 +129,20 @@ def test_openapi_documents_the_contract(client: TestClient) -> None:
             "previous_path", "seed", "include_candidates"} <= set(form)
 
 
-def test_warnings_are_logged_per_request_not_printed(default_planner, example_png: bytes,
-                                                     example_form: dict[str, str],
+def test_warnings_are_logged_per_request_not_printed(example_png: bytes, example_form: dict[str, str],
                                                      caplog: pytest.LogCaptureFixture) -> None:
     """A camera below the model's range: every request gets the warning in its response and one WARNING log
-    record, and plan()'s CameraRangeWarning never reaches the warnings module's output."""
-    h_min = MANIFEST.trajectory_normalization.min_camera_height_m
+    record, and plan()'s CameraRangeWarning never reaches the warnings module's output. (On models/tiny-sim:
+    metric waypoints, so a lowest camera height; the default's are spaced by camera height and have none.)"""
+    from canonnav.runtime import Planner
+
+    metric = default_model_dir().parent / "tiny-sim"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        default_planner = Planner.load(metric, threads=2)
+    manifest = default_planner.manifest
+    h_min = manifest.trajectory_normalization.min_camera_height_m
+    assert h_min > 0
     low = {**example_form, "height_m": str(h_min / 2)}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")  # nothing hidden by the once-per-location registry
@@ -148,7 +156,7 @@ def test_warnings_are_logged_per_request_not_printed(default_planner, example_pn
     assert len(records) == 3 and all(r.levelno == logging.WARNING for r in records)
     assert all(r.getMessage().startswith("POST /v1/plan: ") for r in records)
     assert not [w for w in caught if issubclass(w.category, CameraRangeWarning)], [str(w.message) for w in caught]
-    assert fine.json()["warning"] is None if MANIFEST.trained else "untrained" in fine.json()["warning"]
+    assert fine.json()["warning"] is None if manifest.trained else "untrained" in fine.json()["warning"]
 
 
 def test_far_goal_says_beyond_horizon(client: TestClient, example_png: bytes, example_form: dict[str, str]) -> None:

@@ -51,7 +51,9 @@ def test_evaluate_matches_an_independent_computation(planner, synthetic_dataset)
     cam = Camera(fx=smp.K[0, 0], fy=smp.K[1, 1], cx=smp.K[0, 2], cy=smp.K[1, 2], pitch_deg=smp.pitch_deg,
                  height_m=smp.height_m, image_size=(w, h))
     plan = planner.plan(smp.image, cam, smp.goal, seed=0)
-    expert = resample_waypoints(smp.trajectory, planner.num_waypoints, planner.waypoint_spacing_m)
+    per_height = planner.manifest.waypoint_spacing_per_height  # the default's waypoints: 0.55 camera heights apart
+    spacing = per_height * smp.height_m if per_height is not None else planner.waypoint_spacing_m
+    expert = resample_waypoints(smp.trajectory, planner.num_waypoints, spacing)
     ade = [np.mean([np.hypot(*(c[k] - expert[k])) for k in range(len(expert))]) for c in plan.candidates]
     assert rows[0]["min_ade_m"] == pytest.approx(min(ade), rel=1e-6)
     assert rows[0]["selected_ade_m"] == pytest.approx(ade[plan.selected], rel=1e-6)
