@@ -83,6 +83,18 @@ def default_planner():
 
 
 @pytest.fixture(scope="session")
+def metric_planner():
+    """models/tiny-sim (the former default): metric waypoints, so its normalization has a lowest camera height
+    to warn below (the default's waypoints are spaced by camera height: every height holds the same range)."""
+    from canonnav.models import default_model_dir
+    from canonnav.runtime import Planner
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return Planner.load(default_model_dir().parent / "tiny-sim", threads=2)
+
+
+@pytest.fixture(scope="session")
 def fused_default_dir(tmp_path_factory):
     """A copy of the embedded default with planner.onnx added by ``canonnav fuse`` (needs the export extra)."""
     pytest.importorskip("torch")

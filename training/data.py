@@ -124,9 +124,8 @@ class TrainingDataset(Dataset):
         """The sample with its image's top rows cut as ``aug.top_crop`` says (``augment.crop_top``)."""
         if aug.top_crop is None:
             return sample
+        # an edge already at or below lo asks for a top edge above its own: crop_top cuts nothing
         lo, own = self.data.crop_top_min_deg, top_edge_deg(sample.K, sample.pitch_deg)
-        if own <= lo:
-            return sample
         image, K = crop_top(sample.image, sample.K, sample.pitch_deg, lo + aug.top_crop * (own - lo))
         return dataclasses.replace(sample, image=image, K=K)
 

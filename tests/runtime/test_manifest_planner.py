@@ -80,15 +80,6 @@ def test_untrained_model_warns(model_copy):
         Planner.load(model_copy, warmup=False)
 
 
-@pytest.fixture(scope="module")
-def metric_planner():
-    """models/tiny-sim: metric waypoints, so its normalization has a lowest camera height (the default's
-    waypoints are spaced by camera height: every height holds the same normalized range)."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        return Planner.load(default_model_dir().parent / "tiny-sim", threads=2)
-
-
 def test_camera_below_the_model_range_warns(metric_planner, default_planner, example_image):
     assert default_planner.manifest.trajectory_normalization.min_camera_height_m == 0.0
     assert default_planner.range_warning(Camera(500.0, 500.0, 320.0, 240.0, pitch_deg=10.0, height_m=0.05)) is None

@@ -129,17 +129,13 @@ def test_openapi_documents_the_contract(client: TestClient) -> None:
             "previous_path", "seed", "include_candidates"} <= set(form)
 
 
-def test_warnings_are_logged_per_request_not_printed(example_png: bytes, example_form: dict[str, str],
+def test_warnings_are_logged_per_request_not_printed(metric_planner, example_png: bytes,
+                                                     example_form: dict[str, str],
                                                      caplog: pytest.LogCaptureFixture) -> None:
     """A camera below the model's range: every request gets the warning in its response and one WARNING log
     record, and plan()'s CameraRangeWarning never reaches the warnings module's output. (On models/tiny-sim:
     metric waypoints, so a lowest camera height; the default's are spaced by camera height and have none.)"""
-    from canonnav.runtime import Planner
-
-    metric = default_model_dir().parent / "tiny-sim"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        default_planner = Planner.load(metric, threads=2)
+    default_planner = metric_planner
     manifest = default_planner.manifest
     h_min = manifest.trajectory_normalization.min_camera_height_m
     assert h_min > 0

@@ -18,7 +18,7 @@ HERE = Path(__file__).resolve().parent
 BUMPER = ROOT / "docs" / "benchmark" / "bumper"
 MANIFEST = ROOT / "models" / "default" / "manifest.json"
 sys.path.insert(0, str(BUMPER))
-from cells import wilson  # noqa: E402
+from cells import cell_figures  # noqa: E402
 
 PROTOCOL = ("canonnav sim eval --configs paper (the paper's 18 cameras per family) --routes 3 --route-length 30 "
             "(outdoor) / 24 (indoor) --recovery-backup 0.5 --threads 1, every planner alike; outdoor 20 m has 3 "
@@ -43,27 +43,20 @@ NAMES = {"canonnav:xp-hcanon-ctx": "this model", "canonnav:default": "this model
 
 def cells(results: list[dict]) -> dict:
     """Per planner and interval: SR, its Wilson interval, cases, distinct subgoals, collisions per 100 m,
-    recoveries per subgoal; per planner the SR over pitch at the shortest interval and its spread."""
+    recoveries per subgoal (``cells.cell_figures``, rounded); per planner the SR over pitch at the shortest
+    interval and its spread."""
     by = defaultdict(list)
     for r in results:
         by[NAMES.get(r["planner"], r["planner"])].append(r)
     out = {}
     for planner, rs in sorted(by.items()):
-        row, intervals = {}, sorted({r["interval_m"] for r in rs})
-        for d in intervals:
-            c = [r for r in rs if r["interval_m"] == d]
-            k, n = sum(r["success"] for r in c), len(c)
-            dist = sum(r["distance_m"] for r in c)
-            lo, hi = wilson(k, n)
-            row[f"{d:g}m"] = {"sr": round(100 * k / n, 1), "sr_95": [round(lo, 1), round(hi, 1)], "cases": n,
-                              "subgoals": len({(r["route"], r["index"]) for r in c}),
-                              "coll_per_100m": round(100 * sum(r["collisions"] for r in c) / dist, 1),
-                              "recoveries_per_subgoal": round(sum(r.get("recoveries", 0) for r in c) / n, 2)}
-        short = [r for r in rs if r["interval_m"] == intervals[0]]
-        pitch = {f"{p:g}": 100 * sum(r["success"] for r in short if r["pitch_deg"] == p)
-                 / sum(1 for r in short if r["pitch_deg"] == p) for p in sorted({r["pitch_deg"] for r in short})}
-        row["pitch_sr_at_shortest"] = {p: round(v, 1) for p, v in pitch.items()}
-        row["pitch_spread_pp"] = round(max(pitch.values()) - min(pitch.values()), 1)
+        f = cell_figures(rs)
+        row = {f"{d:g}m": {"sr": round(c["sr"], 1), "sr_95": [round(v, 1) for v in c["wilson"]], "cases": c["n"],
+                           "subgoals": c["subgoals"], "coll_per_100m": round(c["coll_per_100m"], 1),
+                           "recoveries_per_subgoal": round(c["recoveries_per_subgoal"], 2)}
+               for d, c in f["cells"].items()}
+        row["pitch_sr_at_shortest"] = {f"{p:g}": round(v, 1) for p, v in f["pitch"].items()}
+        row["pitch_spread_pp"] = round(f["spread"], 1)
         out[planner] = row
     return out
 
