@@ -27,16 +27,20 @@ PROTOCOL = ("canonnav sim eval --configs paper (the paper's 18 cameras per famil
             "subgoals) for the pitch spread; SR % with a 95 % Wilson interval over cases (the 18 "
             "cameras of one subgoal are not independent: the real uncertainty is wider), collisions per 100 m")
 FILES = {  # (label, family) -> result files
-    ("three_routes", "outdoor"): [BUMPER / "ctx_r3_out.json", BUMPER / "twin_r3_out.json",
-                                  HERE / "twinctx_r3_outdoor.json"],
-    ("three_routes", "indoor"): [BUMPER / "ctx_r3_in.json", BUMPER / "twin_r3_in.json",
-                                 HERE / "twinctx_r3_indoor.json"],
-    ("ten_routes_20m", "outdoor"): [BUMPER / "ctx_r10_out20_h055.json", HERE / "ctx_r10_out20_h075.json",
-                                    BUMPER / "twin_r10_out20_h055.json", HERE / "twin_r10_out20_h075.json"],
+    ("three_routes", "outdoor"): [HERE / "crop_r3_outdoor.json", BUMPER / "ctx_r3_out.json",
+                                  BUMPER / "twin_r3_out.json", HERE / "twinctx_r3_outdoor.json"],
+    ("three_routes", "indoor"): [HERE / "crop_r3_indoor.json", BUMPER / "ctx_r3_in.json",
+                                 BUMPER / "twin_r3_in.json", HERE / "twinctx_r3_indoor.json"],
+    ("ten_routes_20m", "outdoor"): [HERE / "crop_r10_out20.json", BUMPER / "ctx_r10_out20_h055.json",
+                                    HERE / "ctx_r10_out20_h075.json", BUMPER / "twin_r10_out20_h055.json",
+                                    HERE / "twin_r10_out20_h075.json"],
 }
-FILES[("ten_routes_6m", "outdoor")] = [HERE / "default_r10_out6.json"]  # the pitch spread on 50 subgoals
+FILES[("ten_routes_6m", "outdoor")] = [HERE / "crop_r10_out6.json", HERE / "default_r10_out6.json"]  # 50 subgoals
 FILES[("all_20m", "outdoor")] = FILES[("three_routes", "outdoor")] + FILES[("ten_routes_20m", "outdoor")]  # 13 subgoals
-NAMES = {"canonnav:xp-hcanon-ctx": "this model", "canonnav:default": "this model", "straight": "straight to goal",
+# default_r10_out6.json was run when the previous default (xp-hcanon-ctx) was models/default
+RELABEL = {"default_r10_out6.json": {"canonnav:default": "canonnav:xp-hcanon-ctx"}}
+NAMES = {"canonnav:xp-hcanon-crop-ctx": "this model", "canonnav:default": "this model", "straight": "straight to goal",
+         "canonnav:xp-hcanon-ctx": "previous default, trained without --crop-top (xp-hcanon-ctx)",
          "canonnav:xp-htwin-trav": "no-canonicalization twin (xp-htwin-trav, refit head)",
          "canonnav:xp-htwin-ctx": "no-canonicalization twin with the same context head (xp-htwin-ctx)"}
 
@@ -74,15 +78,17 @@ def evaluation() -> dict:
         for p in paths:
             block = json.loads(p.read_text())["families"][family]
             routes = block["config"]["routes"]  # --routes 3 and 10 lay other paths: route 0 of one is not the other's
-            results += [{**r, "route": f"{routes}:{r['route']}"} for r in block["results"]
+            rename = RELABEL.get(p.name, {})
+            results += [{**r, "route": f"{routes}:{r['route']}", "planner": rename.get(r["planner"], r["planner"])}
+                        for r in block["results"]
                         if label != "all_20m" or r["interval_m"] == 20.0]
         closed.setdefault(label, {})[family] = cells(results)
     return {
         "open_loop": {
-            "training_rigs_unseen_worlds": open_loop(HERE / "hx_default.json", "canonnav sim generate --preset "
+            "training_rigs_unseen_worlds": open_loop(HERE / "hx_cropctx.json", "canonnav sim generate --preset "
                                                      "cross-platform --out HX --worlds 2 --samples-per-camera 16 "
                                                      "--seed 901"),
-            "unseen_cameras": open_loop(HERE / "unseen_default.json", "canonnav sim generate --out UNSEEN --worlds 2 "
+            "unseen_cameras": open_loop(HERE / "unseen_cropctx.json", "canonnav sim generate --out UNSEEN --worlds 2 "
                                         "--cameras-per-world 8 --samples-per-camera 8 --family outdoor indoor "
                                         "--seed 902 --resolution 320x240 --hfov-range 55 110 --pitch-range -5 30 "
                                         "--height-range 0.4 1.2"),
@@ -95,20 +101,20 @@ RECIPE = {
     "generator_command": "canonnav sim generate --preset cross-platform --out XP --workers 2 && canonnav labels XP "
                          "--workers 2",
     "train_command": "OMP_NUM_THREADS=1 canonnav train --data XP --config tiny --epochs 70 --batch-size 32 --lr 1e-3 "
-                     "--backbone scratch --workers 1 --checkpoint-every 100 --diffusion-draws 8 --max-minutes 62 "
-                     "--waypoint-spacing-per-height 0.55 --out RUN; canonnav export --checkpoint RUN --out "
-                     "models/xp-hcanon --name canonnav-tiny-xp-hspacing",
+                     "--backbone scratch --workers 1 --checkpoint-every 100 --diffusion-draws 8 --max-steps 1463 "
+                     "--waypoint-spacing-per-height 0.55 --crop-top 0.5 --crop-top-min-deg 0 --out RUN; canonnav "
+                     "export --checkpoint RUN --out models/xp-hcanon-crop --name canonnav-tiny-xp-hspacing-crop",
     "refit_commands": [
-        "canonnav refit-traversability --model models/xp-hcanon --data XP --out models/xp-hcanon-ring --ring 0.3 0.6 "
-        "--steps 6000 --threads 1",
-        "canonnav refit-traversability --model models/xp-hcanon-ring --data XP --out models/default --context 2 "
+        "canonnav refit-traversability --model models/xp-hcanon-crop --data XP --out models/default --context 2 "
         "--ring 0.3 0.6 --steps 6000 --cache paths.npz --threads 1",
     ],
-    "training_machine": "2-core Intel Xeon, CPU only, OMP_NUM_THREADS=1; trained 62 min (1,463 steps) side by side "
-                        "with its no-canonicalization twin models/xp-htwin; head refits 6,000 steps each, one thread",
+    "training_machine": "2-core Intel Xeon, CPU only, OMP_NUM_THREADS=1; 1,463 steps (the step count the same recipe "
+                        "without --crop-top reached in 62 min; its no-crop twin xp-hcanon-ctx and the "
+                        "no-canonicalization twins xp-htwin (62 min, 1,443 steps) / xp-htwin-crop (1,463) had the same data), sharing "
+                        "the CPU with evaluations; head refit 6,000 steps, one thread, 12.9 + 54.2 min",
     "shipped_as_default": "2026-12-18: the best canonical model measured (README, 'Measured benchmark of the default "
                           "model'); it beats straight-to-goal at every interval of both families on the protocol "
-                          "in evaluation.closed_loop",
+                          "in evaluation.closed_loop; it replaced xp-hcanon-ctx (same recipe without --crop-top)",
 }
 
 
