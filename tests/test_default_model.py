@@ -19,13 +19,18 @@ def test_default_provenance_records_recipe_data_training_and_evaluation():
     assert {"generator_command", "train_command", "refit_commands", "training_machine", "training"} <= set(p)
     assert p["traversability_refit"]["head"]["trav_context"] == 2
     closed = p["evaluation"]["closed_loop"]
+    twin = "no-canonicalization twin (xp-htwin-trav, refit head)"
     for family, intervals in (("outdoor", ("6m", "12m")), ("indoor", ("6m", "9m", "12m"))):
         cells = closed["three_routes"][family]
-        for d in intervals:  # the claim the README makes: ahead of straight-to-goal at every interval
+        for d in intervals:  # the claims the README makes: ahead of straight-to-goal and the twin at every interval
             assert cells["this model"][d]["sr"] > cells["straight to goal"][d]["sr"], (family, d)
+            assert cells["this model"][d]["sr"] > cells[twin][d]["sr"], (family, d)
     far = closed["all_20m"]["outdoor"]
     assert far["this model"]["20m"]["subgoals"] == 13
-    assert far["this model"]["20m"]["sr"] > far["straight to goal"]["20m"]["sr"]
+    assert far["this model"]["20m"]["sr"] > max(far["straight to goal"]["20m"]["sr"], far[twin]["20m"]["sr"])
+    # outdoors the SR over pitch at 6 m varies by at most 5 pp (issue 10's bar), on 15 and on 50 subgoals
+    assert closed["three_routes"]["outdoor"]["this model"]["pitch_spread_pp"] <= 5.0
+    assert closed["ten_routes_6m"]["outdoor"]["this model"]["pitch_spread_pp"] <= 5.0
 
 
 def test_default_provenance_matches_the_committed_results():
