@@ -15,7 +15,7 @@ import math
 import random
 import sys
 from collections import defaultdict
-from typing import Callable
+from collections.abc import Callable
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -94,7 +94,7 @@ def main(paths: list[str]) -> None:
                   f"({c['subgoals']} subgoals) "
                   f"coll/100m {c['coll_per_100m']:.1f} rec/subgoal {c['recoveries_per_subgoal']:.1f}")
         print("    pitch at", f"{min(f['cells']):g} m:", " / ".join(f"{v:.1f}" for v in f["pitch"].values()),
-              f"-> spread {f['spread']:.1f} pp [subgoals {f['spread_bootstrap'][0]:.1f}-{f['spread_bootstrap'][1]:.1f}]")
+              f"-> spread {f['spread']:.1f} pp", "[subgoals {:.1f}-{:.1f}]".format(*f["spread_bootstrap"]))
 
 
 if __name__ == "__main__":

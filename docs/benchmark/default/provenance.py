@@ -110,7 +110,8 @@ RECIPE = {
     ],
     "training_machine": "2-core Intel Xeon, CPU only, OMP_NUM_THREADS=1; 1,463 steps (the step count the same recipe "
                         "without --crop-top reached in 62 min; its no-crop twin xp-hcanon-ctx and the "
-                        "no-canonicalization twins xp-htwin (62 min, 1,443 steps) / xp-htwin-crop (1,463) had the same data), sharing "
+                        "no-canonicalization twins xp-htwin (62 min, 1,443 steps) / xp-htwin-crop (1,463) had the "
+                        "same data), sharing "
                         "the CPU with evaluations; head refit 6,000 steps, one thread, 12.9 + 54.2 min",
     "shipped_as_default": "2026-12-18: the best canonical model measured (README, 'Measured benchmark of the default "
                           "model'); it beats straight-to-goal at every interval of both families on the protocol "
