@@ -35,7 +35,8 @@ FILES = {  # (label, family) -> result files
                                     HERE / "ctx_r10_out20_h075.json", BUMPER / "twin_r10_out20_h055.json",
                                     HERE / "twin_r10_out20_h075.json"],
 }
-FILES[("ten_routes_6m", "outdoor")] = [HERE / "crop_r10_out6.json", HERE / "default_r10_out6.json"]  # 50 subgoals
+FILES[("ten_routes_6m", "outdoor")] = [HERE / "crop_r10_out6.json", HERE / "default_r10_out6.json",
+                                       HERE / "twin_r10_out6.json"]  # 50 subgoals
 FILES[("all_20m", "outdoor")] = FILES[("three_routes", "outdoor")] + FILES[("ten_routes_20m", "outdoor")]  # 13 subgoals
 # default_r10_out6.json was run when the previous default (xp-hcanon-ctx) was models/default
 RELABEL = {"default_r10_out6.json": {"canonnav:default": "canonnav:xp-hcanon-ctx"}}
