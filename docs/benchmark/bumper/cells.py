@@ -78,12 +78,20 @@ def cell_figures(rs: list[dict]) -> dict:
             "spread_bootstrap": subgoal_bootstrap(short, pitch_spread)}
 
 
-def main(paths: list[str]) -> None:
-    rows = defaultdict(list)  # (family, planner) -> results
+def load(paths: list[str]) -> dict:
+    """files -> (family, planner) -> results, the route renamed by its layout (``--routes 3`` and ``--routes 10``
+    lay different paths: route 0 of one is not route 0 of the other)."""
+    rows = defaultdict(list)
     for path in paths:
         for family, block in json.load(open(path))["families"].items():
+            routes = block["config"]["routes"]
             for r in block["results"]:
-                rows[(family, r["planner"])].append(r)
+                rows[(family, r["planner"])].append({**r, "route": f"{routes}:{r['route']}"})
+    return rows
+
+
+def main(paths: list[str]) -> None:
+    rows = load(paths)
     for (family, planner), rs in sorted(rows.items()):
         f = cell_figures(rs)
         k, n = sum(c["k"] for c in f["cells"].values()), sum(c["n"] for c in f["cells"].values())

@@ -10,11 +10,9 @@ planners ran are compared (same family, interval, route layout, subgoal and came
 
 from __future__ import annotations
 
-import json
 import sys
-from collections import defaultdict
 
-from cells import pitch_spread, subgoal_bootstrap, success_rate
+from cells import load, pitch_spread, subgoal_bootstrap, success_rate
 
 
 def case_key(r: dict) -> tuple:
@@ -47,18 +45,6 @@ def paired(a: list[dict], b: list[dict]) -> dict:
                          "b": pitch_spread([{"success": r["b_success"], "pitch_deg": r["b_pitch"]} for r in short]),
                          "diff": spread_diff(short), "diff_95": subgoal_bootstrap(short, spread_diff)}
     return out
-
-
-def load(paths: list[str]) -> dict:
-    """files -> (family, planner) -> results, the route renamed by its layout (``--routes 3`` and ``--routes 10``
-    lay different paths: route 0 of one is not route 0 of the other)."""
-    rows = defaultdict(list)
-    for path in paths:
-        for family, block in json.load(open(path))["families"].items():
-            routes = block["config"]["routes"]
-            for r in block["results"]:
-                rows[(family, r["planner"])].append({**r, "route": f"{routes}:{r['route']}"})
-    return rows
 
 
 def main(argv: list[str]) -> None:
