@@ -47,12 +47,15 @@ def success_rate(rs: list[dict]) -> float:
     return 100 * sum(r["success"] for r in rs) / len(rs)
 
 
+def pitch_sr(rs: list[dict]) -> dict[float, float]:
+    """SR % per pitch (deg, ascending) of the results of one interval."""
+    return {p: success_rate([r for r in rs if r["pitch_deg"] == p]) for p in sorted({r["pitch_deg"] for r in rs})}
+
+
 def pitch_spread(rs: list[dict]) -> float:
     """max - min over pitch of the SR %, the results of one interval."""
-    by = defaultdict(list)
-    for r in rs:
-        by[r["pitch_deg"]].append(r["success"])
-    return 100 * (max(sum(v) / len(v) for v in by.values()) - min(sum(v) / len(v) for v in by.values()))
+    by = pitch_sr(rs).values()
+    return max(by) - min(by)
 
 
 def cell_figures(rs: list[dict]) -> dict:
@@ -70,11 +73,7 @@ def cell_figures(rs: list[dict]) -> dict:
                     "coll_per_100m": 100 * sum(r["collisions"] for r in c) / dist if dist else 0.0,
                     "recoveries_per_subgoal": sum(r.get("recoveries", 0) for r in c) / n}
     short = [r for r in rs if r["interval_m"] == intervals[0]]
-    by_pitch = {}
-    for p in sorted({r["pitch_deg"] for r in short}):
-        c = [r for r in short if r["pitch_deg"] == p]
-        by_pitch[p] = 100 * sum(r["success"] for r in c) / len(c)
-    return {"cells": cells, "pitch": by_pitch, "spread": pitch_spread(short),
+    return {"cells": cells, "pitch": pitch_sr(short), "spread": pitch_spread(short),
             "spread_bootstrap": subgoal_bootstrap(short, pitch_spread)}
 
 
