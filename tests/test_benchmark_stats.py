@@ -52,3 +52,18 @@ def test_paired_difference_matches_cases():
     assert lo == pytest.approx(0.0) and hi == pytest.approx(100.0)  # all-subgoal-0 and no-subgoal-0 resamples
     assert res["spread"]["diff"] == 0.0
     assert paired(a, a)[6.0]["diff_95"] == (0.0, 0.0)
+
+
+def test_open_loop_paired_difference():
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "docs" / "benchmark" / "default" / "open_loop_indoor"))
+    from open_loop_paired import paired as open_loop_paired
+
+    a = [{"shard": "s", "index": i, "selected_ade_m": v} for i, v in enumerate([1.0, 2.0, 3.0, 4.0])]
+    b = [{"shard": "s", "index": i, "selected_ade_m": v} for i, v in enumerate([1.5, 2.5, 2.0, 4.0])]
+    p = open_loop_paired(a, b, "selected_ade_m")
+    assert p["mean"] == pytest.approx((-0.5 - 0.5 + 1.0 + 0.0) / 4)
+    assert p["a_lower_share"] == 0.5
+    assert -0.5 <= p["ci95"][0] <= p["mean"] <= p["ci95"][1] <= 1.0  # the bootstrap mean lies within the extremes
+    assert open_loop_paired(a, a, "selected_ade_m")["ci95"] == (0.0, 0.0)
+    with pytest.raises(ValueError, match="same samples"):
+        open_loop_paired(a, b[::-1], "selected_ade_m")
