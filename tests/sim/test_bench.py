@@ -298,3 +298,20 @@ def test_recovery_and_interval_settings_round_trip(tmp_path, capsys) -> None:
     assert "--intervals must be among the indoor intervals 6 9 12, got 20" in capsys.readouterr().err
     assert main([*common, "--recovery-backup", "-0.5"]) == 2
     assert "--recovery-backup must be between 0 and 5 m, got -0.5" in capsys.readouterr().err
+
+
+def test_a_camera_pitched_up_runs_and_level_or_down_cases_keep_their_seeds(blocked) -> None:
+    from canonnav.sim.bench import case_entropy, wide_cameras
+
+    # the seed words as they were before pitched-up cameras were allowed: committed results stay reproducible
+    assert case_entropy(0, 2, 6.0, CameraConfig(80.0, 10.0, 0.55)) == [0, 2, 600, 800, 100, 55]
+    up = case_entropy(0, 2, 6.0, CameraConfig(80.0, -5.0, 0.55))
+    down = case_entropy(0, 2, 6.0, CameraConfig(80.0, 5.0, 0.55))
+    assert up[4] == (1 << 32) - 50 and down[4] == 50 and min(up) >= 0
+    assert any(c.pitch_deg < 0 for c in wide_cameras("outdoor"))  # --configs wide has one: it must run
+    world, path, first = blocked
+    cfg = BenchConfig(family="outdoor", cameras=(CameraConfig(80.0, -5.0, 0.55),), intervals_m=(first,), routes=1)
+    context = setup(cfg, need_images=False, world=world, paths=[path])
+    res = run_benchmark(cfg, [make_planner("straight")], progress=False, record_episode=False, context=context)
+    assert len(res["results"]) == 2
+

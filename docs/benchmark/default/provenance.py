@@ -23,9 +23,10 @@ from cells import cell_figures  # noqa: E402
 PROTOCOL = ("canonnav sim eval --configs paper (the paper's 18 cameras per family) --routes 3 --route-length 30 "
             "(outdoor) / 24 (indoor) --recovery-backup 0.5 --threads 1, every planner alike; outdoor 20 m has 3 "
             "distinct subgoals there, so it is also run on --routes 10 --intervals 20 (other reference paths, 10 "
-            "subgoals, the 18 cameras as two files of nine), and outdoor 6 m on --routes 10 --intervals 6 (50 "
-            "subgoals) for the pitch spread; SR % with a 95 % Wilson interval over cases (the 18 "
-            "cameras of one subgoal are not independent: the real uncertainty is wider), collisions per 100 m")
+            "subgoals, the 18 cameras as two files of nine), and 6 m on --routes 10 --intervals 6 (outdoor 50 "
+            "subgoals, indoor 40 with --route-length 24) for the pitch spread; SR % with a 95 % Wilson interval "
+            "over cases (the 18 cameras of one subgoal are not independent: the real uncertainty is wider), "
+            "collisions per 100 m")
 FILES = {  # (label, family) -> result files
     ("three_routes", "outdoor"): [HERE / "crop_r3_outdoor.json", BUMPER / "ctx_r3_out.json",
                                   BUMPER / "twin_r3_out.json", HERE / "twinctx_r3_outdoor.json"],
@@ -37,13 +38,17 @@ FILES = {  # (label, family) -> result files
 }
 FILES[("ten_routes_6m", "outdoor")] = [HERE / "crop_r10_out6.json", HERE / "default_r10_out6.json",
                                        HERE / "twin_r10_out6.json"]  # 50 subgoals
+FILES[("ten_routes_6m", "indoor")] = [HERE / "crop_r10_in6.json", HERE / "ctx_r10_in6.json",
+                                      HERE / "twin_r10_in6.json", HERE / "twincropctx_r10_in6.json"]  # 40 subgoals
 FILES[("all_20m", "outdoor")] = FILES[("three_routes", "outdoor")] + FILES[("ten_routes_20m", "outdoor")]  # 13 subgoals
 # default_r10_out6.json was run when the previous default (xp-hcanon-ctx) was models/default
 RELABEL = {"default_r10_out6.json": {"canonnav:default": "canonnav:xp-hcanon-ctx"}}
 NAMES = {"canonnav:xp-hcanon-crop-ctx": "this model", "canonnav:default": "this model", "straight": "straight to goal",
          "canonnav:xp-hcanon-ctx": "previous default, trained without --crop-top (xp-hcanon-ctx)",
          "canonnav:xp-htwin-trav": "no-canonicalization twin (xp-htwin-trav, refit head)",
-         "canonnav:xp-htwin-ctx": "no-canonicalization twin with the same context head (xp-htwin-ctx)"}
+         "canonnav:xp-htwin-ctx": "no-canonicalization twin with the same context head (xp-htwin-ctx)",
+         "canonnav:xp-htwin-crop-ctx": "no-canonicalization twin with the same crop and context head "
+                                       "(xp-htwin-crop-ctx)"}
 
 
 def cells(results: list[dict]) -> dict:

@@ -1,10 +1,10 @@
 """Two models' ``canonnav evaluate --json`` files on the same samples: per figure, the mean of A - B over
 samples with a 95 % bootstrap interval (resampling samples), and the share of samples where A is lower.
 
-    python docs/benchmark/default/open_loop_indoor/open_loop_paired.py A.json B.json [--figures min_ade_m selected_ade_m]
+    python docs/benchmark/default/open_loop_indoor/open_loop_paired.py A.json B.json [--figures F ...]
 
-The two files must hold the same samples in the same order (same data, same ``--samples``: ``canonnav evaluate``
-picks them deterministically); a mismatch is refused.
+F defaults to min_ade_m selected_ade_m. The two files must hold the same samples in the same order (same
+data, same ``--samples``: ``canonnav evaluate`` picks them deterministically); a mismatch is refused.
 """
 
 from __future__ import annotations
