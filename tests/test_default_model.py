@@ -28,9 +28,14 @@ def test_default_provenance_records_recipe_data_training_and_evaluation():
     far = closed["all_20m"]["outdoor"]
     assert far["this model"]["20m"]["subgoals"] == 13
     assert far["this model"]["20m"]["sr"] > max(far["straight to goal"]["20m"]["sr"], far[twin]["20m"]["sr"])
-    # outdoors the SR over pitch at 6 m varies by at most 5 pp (issue 10's bar), on 15 and on 50 subgoals
+    # the SR over pitch at 6 m varies by at most 5 pp (issue 10's bar): outdoors on 15 and on 50 subgoals,
+    # indoors on 40 (on the 12 of three routes it is 9.7 pp, inside that cell's wide bootstrap interval)
     assert closed["three_routes"]["outdoor"]["this model"]["pitch_spread_pp"] <= 5.0
     assert closed["ten_routes_6m"]["outdoor"]["this model"]["pitch_spread_pp"] <= 5.0
+    indoor = closed["ten_routes_6m"]["indoor"]
+    assert indoor["this model"]["6m"]["subgoals"] == 40 and indoor["this model"]["pitch_spread_pp"] <= 5.0
+    for other in (twin, "no-canonicalization twin with the same crop and context head (xp-htwin-crop-ctx)"):
+        assert indoor["this model"]["6m"]["sr"] > indoor[other]["6m"]["sr"], other
 
 
 def test_default_provenance_matches_the_committed_results():
