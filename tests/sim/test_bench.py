@@ -315,3 +315,17 @@ def test_a_camera_pitched_up_runs_and_level_or_down_cases_keep_their_seeds(block
     res = run_benchmark(cfg, [make_planner("straight")], progress=False, record_episode=False, context=context)
     assert len(res["results"]) == 2
 
+
+
+@pytest.mark.parametrize("family", ["outdoor", "indoor"])
+def test_the_checked_in_wide_grid_files_are_the_wide_presets_unseen_cameras(family) -> None:
+    """``docs/benchmark/wide/cameras_<family>.json`` (what the wide-grid runs pass to ``--cameras``) hold exactly
+    the eight cameras ``wide_cameras`` adds to the paper's 18: the files cannot drift from the preset."""
+    from pathlib import Path
+
+    from canonnav.sim.bench import wide_cameras
+    from canonnav.sim.camera import parse_cameras
+
+    path = Path(__file__).resolve().parents[2] / "docs" / "benchmark" / "wide" / f"cameras_{family}.json"
+    assert tuple(parse_cameras(json.loads(path.read_text()))) == wide_cameras(family)[18:]
+    assert wide_cameras(family)[:18] == paper_cameras(family)
