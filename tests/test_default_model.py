@@ -34,8 +34,13 @@ def test_default_provenance_records_recipe_data_training_and_evaluation():
     assert closed["ten_routes_6m"]["outdoor"]["this model"]["pitch_spread_pp"] <= 5.0
     indoor = closed["ten_routes_6m"]["indoor"]
     assert indoor["this model"]["6m"]["subgoals"] == 40 and indoor["this model"]["pitch_spread_pp"] <= 5.0
-    for other in (twin, "no-canonicalization twin with the same crop and context head (xp-htwin-crop-ctx)"):
-        assert indoor["this model"]["6m"]["sr"] > indoor[other]["6m"]["sr"], other
+    exact = "no-canonicalization twin with the same crop and context head (xp-htwin-crop-ctx)"
+    for family in ("outdoor", "indoor"):  # ahead of both twins on the ten-route 6 m slice and the wide grid
+        for label, others in (("ten_routes_6m", (twin, exact)), ("wide_grid_6m", (exact,))):
+            cells = closed[label][family]
+            for other in others:
+                assert cells["this model"]["6m"]["sr"] > cells[other]["6m"]["sr"], (label, family, other)
+    assert closed["wide_grid_6m"]["outdoor"]["this model"]["6m"]["subgoals"] == 50
 
 
 def test_default_provenance_matches_the_committed_results():

@@ -24,9 +24,9 @@ PROTOCOL = ("canonnav sim eval --configs paper (the paper's 18 cameras per famil
             "(outdoor) / 24 (indoor) --recovery-backup 0.5 --threads 1, every planner alike; outdoor 20 m has 3 "
             "distinct subgoals there, so it is also run on --routes 10 --intervals 20 (other reference paths, 10 "
             "subgoals, the 18 cameras as two files of nine), and 6 m on --routes 10 --intervals 6 (outdoor 50 "
-            "subgoals, indoor 40 with --route-length 24) for the pitch spread, and indoors the wide grid's eight "
-            "cameras outside the rigs' range (docs/benchmark/wide) the same way; SR % with a 95 % Wilson interval "
-            "over cases (the 18 cameras of one subgoal are not independent: the real uncertainty is wider), "
+            "subgoals, indoor 40 with --route-length 24) for the pitch spread, and the wide grid's eight cameras "
+            "outside the rigs' range (docs/benchmark/wide) the same way in both families; SR % with a 95 % Wilson "
+            "interval over cases (the 18 cameras of one subgoal are not independent: the real uncertainty is wider), "
             "collisions per 100 m")
 FILES = {  # (label, family) -> result files
     ("three_routes", "outdoor"): [HERE / "crop_r3_outdoor.json", BUMPER / "ctx_r3_out.json",
@@ -38,10 +38,11 @@ FILES = {  # (label, family) -> result files
                                     HERE / "twin_r10_out20_h075.json"],
 }
 FILES[("ten_routes_6m", "outdoor")] = [HERE / "crop_r10_out6.json", HERE / "default_r10_out6.json",
-                                       HERE / "twin_r10_out6.json"]  # 50 subgoals
+                                       HERE / "twin_r10_out6.json", HERE / "twincropctx_r10_out6.json"]  # 50 subgoals
 FILES[("ten_routes_6m", "indoor")] = [HERE / "crop_r10_in6.json", HERE / "ctx_r10_in6.json",
                                       HERE / "twin_r10_in6.json", HERE / "twincropctx_r10_in6.json"]  # 40 subgoals
-WIDE = ROOT / "docs" / "benchmark" / "wide"  # eight cameras outside every training rig's range, 6 m, 40 subgoals
+WIDE = ROOT / "docs" / "benchmark" / "wide"  # eight cameras outside every training rig's range, 6 m, 50 / 40 subgoals
+FILES[("wide_grid_6m", "outdoor")] = [WIDE / "crop_out6.json", WIDE / "twincropctx_out6.json"]
 FILES[("wide_grid_6m", "indoor")] = [WIDE / "crop_in6.json", WIDE / "twincropctx_in6.json"]
 FILES[("all_20m", "outdoor")] = FILES[("three_routes", "outdoor")] + FILES[("ten_routes_20m", "outdoor")]  # 13 subgoals
 # default_r10_out6.json was run when the previous default (xp-hcanon-ctx) was models/default
