@@ -77,15 +77,20 @@ def cell_figures(rs: list[dict]) -> dict:
             "spread_bootstrap": subgoal_bootstrap(short, pitch_spread)}
 
 
+def laid_out(block: dict) -> list[dict]:
+    """One family block's results with each route renamed by its layout (``--routes 3`` and ``--routes 10`` lay
+    different paths: route 0 of one is not route 0 of the other)."""
+    routes = block["config"]["routes"]
+    return [{**r, "route": f"{routes}:{r['route']}"} for r in block["results"]]
+
+
 def load(paths: list[str]) -> dict:
-    """files -> (family, planner) -> results, the route renamed by its layout (``--routes 3`` and ``--routes 10``
-    lay different paths: route 0 of one is not route 0 of the other)."""
+    """files -> (family, planner) -> results, routes renamed by ``laid_out``."""
     rows = defaultdict(list)
     for path in paths:
         for family, block in json.load(open(path))["families"].items():
-            routes = block["config"]["routes"]
-            for r in block["results"]:
-                rows[(family, r["planner"])].append({**r, "route": f"{routes}:{r['route']}"})
+            for r in laid_out(block):
+                rows[(family, r["planner"])].append(r)
     return rows
 
 

@@ -18,7 +18,7 @@ HERE = Path(__file__).resolve().parent
 BUMPER = ROOT / "docs" / "benchmark" / "bumper"
 MANIFEST = ROOT / "models" / "default" / "manifest.json"
 sys.path.insert(0, str(BUMPER))
-from cells import cell_figures  # noqa: E402
+from cells import cell_figures, laid_out  # noqa: E402
 
 PROTOCOL = ("canonnav sim eval --configs paper (the paper's 18 cameras per family) --routes 3 --route-length 30 "
             "(outdoor) / 24 (indoor) --recovery-backup 0.5 --threads 1, every planner alike; outdoor 20 m has 3 "
@@ -86,11 +86,9 @@ def evaluation() -> dict:
     for (label, family), paths in FILES.items():
         results = []
         for p in paths:
-            block = json.loads(p.read_text())["families"][family]
-            routes = block["config"]["routes"]  # --routes 3 and 10 lay other paths: route 0 of one is not the other's
             rename = RELABEL.get(p.name, {})
-            results += [{**r, "route": f"{routes}:{r['route']}", "planner": rename.get(r["planner"], r["planner"])}
-                        for r in block["results"]
+            results += [{**r, "planner": rename.get(r["planner"], r["planner"])}
+                        for r in laid_out(json.loads(p.read_text())["families"][family])
                         if label != "all_20m" or r["interval_m"] == 20.0]
         closed.setdefault(label, {})[family] = cells(results)
     return {
