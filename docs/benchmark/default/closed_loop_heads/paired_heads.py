@@ -30,7 +30,7 @@ CASES = [(1, 3, "hfov80_pitch0_h0.45"), (1, 3, "hfov70_pitch10_h0.65"), (4, 2, "
          (9, 2, "hfov70_pitch10_h0.45"), (0, 1, "hfov80_pitch10_h0.45"), (2, 2, "hfov80_pitch10_h0.45"),
          (7, 1, "hfov80_pitch10_h0.45")]
 CONTROL = {(0, 1), (2, 2), (7, 1)}
-FAR = 2  # waypoints from this index on lie >= ~0.66 m ahead: in view for every camera
+FAR = 2  # the first two waypoints (within ~1.1 camera heights) can lie below the view; "far" counts the rest
 
 
 def judge(plan, pose, world, radius: float, params) -> dict:
@@ -64,7 +64,7 @@ class Paired(CanonNavPlanner):
                                         seed=obs.seed)
             self.rows.append({**self.target["key"], "t": self.target["n"],
                               "drive": judge(a, obs.pose, self.world, self.radius, self.planner.selection),
-                              "other": judge(b, obs.pose, self.world, self.radius, self.planner.selection)})
+                              "other": judge(b, obs.pose, self.world, self.radius, self.other.planner.selection)})
             self.target["n"] += 1
         return Decision(path=a.path, candidates=a.candidates, traversability=a.traversability)
 
