@@ -40,6 +40,8 @@ def test_default_provenance_records_recipe_data_training_and_evaluation():
             cells = closed[label][family]
             for other in others:
                 assert cells["this model"]["6m"]["sr"] > cells[other]["6m"]["sr"], (label, family, other)
+        ten = closed["ten_routes_6m"][family]
+        assert ten["this model"]["6m"]["sr"] > ten["straight to goal"]["6m"]["sr"], family
     assert closed["wide_grid_6m"]["outdoor"]["this model"]["6m"]["subgoals"] == 50
 
 

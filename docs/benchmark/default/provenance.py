@@ -40,7 +40,8 @@ FILES = {  # (label, family) -> result files
 FILES[("ten_routes_6m", "outdoor")] = [HERE / "crop_r10_out6.json", HERE / "default_r10_out6.json",
                                        HERE / "twin_r10_out6.json", HERE / "twincropctx_r10_out6.json"]  # 50 subgoals
 FILES[("ten_routes_6m", "indoor")] = [HERE / "crop_r10_in6.json", HERE / "ctx_r10_in6.json",
-                                      HERE / "twin_r10_in6.json", HERE / "twincropctx_r10_in6.json"]  # 40 subgoals
+                                      HERE / "twin_r10_in6.json", HERE / "twincropctx_r10_in6.json",
+                                      HERE / "straight_r10_in6.json"]  # 40 subgoals
 WIDE = ROOT / "docs" / "benchmark" / "wide"  # eight cameras outside every training rig's range, 6 m, 50 / 40 subgoals
 FILES[("wide_grid_6m", "outdoor")] = [WIDE / "crop_out6.json", WIDE / "twincropctx_out6.json"]
 FILES[("wide_grid_6m", "indoor")] = [WIDE / "crop_in6.json", WIDE / "twincropctx_in6.json"]
