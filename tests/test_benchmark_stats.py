@@ -67,3 +67,22 @@ def test_open_loop_paired_difference():
     assert open_loop_paired(a, a, "selected_ade_m")["ci95"] == (0.0, 0.0)
     with pytest.raises(ValueError, match="same samples"):
         open_loop_paired(a, b[::-1], "selected_ade_m")
+
+
+def test_recovery_head_result_as_reported():
+    """``docs/benchmark/recovery_head/README.md``'s figures come from its committed files: the recovery-start head
+    is behind the default indoors (resolved) and not resolved outdoors, on the same cases."""
+    from cells import load
+
+    root = Path(__file__).resolve().parents[1] / "docs" / "benchmark"
+    rec, default = root / "recovery_head", root / "default"
+    rows = load([str(rec / "rec_r10_in6.json"), str(rec / "rec_r10_out6.json"),
+                 str(default / "crop_r10_in6.json"), str(default / "crop_r10_out6.json")])
+    new = "canonnav:xp-hcanon-crop-rec"
+    indoor = paired(rows[("indoor", new)], rows[("indoor", "canonnav:default")])[6.0]
+    outdoor = paired(rows[("outdoor", new)], rows[("outdoor", "canonnav:xp-hcanon-crop-ctx")])[6.0]
+    assert (indoor["n"], indoor["subgoals"], outdoor["n"], outdoor["subgoals"]) == (720, 40, 900, 50)
+    assert round(indoor["a"], 1) == 64.0 and round(indoor["b"], 1) == 80.1
+    assert round(indoor["diff"], 1) == -16.1 and indoor["diff_95"][1] < 0
+    assert round(outdoor["a"], 1) == 91.0 and round(outdoor["diff"], 1) == 1.7
+    assert outdoor["diff_95"][0] < 0 < outdoor["diff_95"][1]
