@@ -82,16 +82,53 @@ def default_planner():
         return Planner.load(threads=2)
 
 
-@pytest.fixture(scope="session")
-def metric_planner():
-    """models/tiny-sim (the former default): metric waypoints, so its normalization has a lowest camera height
-    to warn below (the default's waypoints are spaced by camera height: every height holds the same range)."""
+def derive_model(out: Path, name: str, **changes) -> Path:
+    """A copy of the embedded default at ``out`` whose manifest differs by ``changes`` (fields of ``Manifest``),
+    written through ``Manifest``: the graphs are the default's, so their sha256 entries stay valid."""
+    import dataclasses
+    import shutil
+
     from canonnav.models import default_model_dir
+    from canonnav.runtime.manifest import load_manifest
+
+    src = default_model_dir()
+    manifest = load_manifest(src)
+    out.mkdir(parents=True, exist_ok=True)
+    for entry in manifest.graphs.values():
+        shutil.copy2(src / entry.file, out / entry.file)
+    dataclasses.replace(manifest, name=name, **changes).write(out)
+    return out
+
+
+@pytest.fixture(scope="session")
+def metric_model_dir(tmp_path_factory) -> Path:
+    """The default's graphs behind a manifest of metric waypoints (0.33 m apart at every camera height) with a
+    lowest camera height of 0.4 m, as models trained before height-spaced waypoints have: a model to warn below.
+    (The default's waypoints are spaced by camera height, so every height holds the same normalized range.)"""
+    import dataclasses
+
+    from canonnav.models import default_model_dir
+    from canonnav.runtime.manifest import load_manifest
+
+    norm = load_manifest(default_model_dir()).trajectory_normalization
+    return derive_model(tmp_path_factory.mktemp("metric") / "model", "test-metric", waypoint_spacing_per_height=None,
+                        trajectory_normalization=dataclasses.replace(norm, min_camera_height_m=0.4))
+
+
+@pytest.fixture(scope="session")
+def twin_model_dir(tmp_path_factory) -> Path:
+    """The default's graphs declared a no-canonicalization ablation (input resized, metric trajectories)."""
+    return derive_model(tmp_path_factory.mktemp("twin") / "model", "test-no-canonicalization", canonicalize=False)
+
+
+@pytest.fixture(scope="session")
+def metric_planner(metric_model_dir):
+    """A planner on ``metric_model_dir``: it warns on cameras below 0.4 m."""
     from canonnav.runtime import Planner
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return Planner.load(default_model_dir().parent / "tiny-sim", threads=2)
+        return Planner.load(metric_model_dir, threads=2)
 
 
 @pytest.fixture(scope="session")

@@ -213,11 +213,10 @@ def test_bench_times_the_fused_graph_beside_the_four_graphs(fused_default_dir, t
     assert result["same_selection"] == 1.0 and result["four_graph"]["p50"] > 0 and result["fused"]["p50"] > 0
 
 
-def test_fuse_refuses_an_ablation_model_and_bench_a_model_without_it(tmp_path, capsys) -> None:
+def test_fuse_refuses_an_ablation_model_and_bench_a_model_without_it(tmp_path, capsys, twin_model_dir) -> None:
     from canonnav.cli import main
 
-    twin = Path(__file__).resolve().parents[2] / "models" / "xp-twin"
-    assert main(["fuse", "--model", str(twin), "--out", str(tmp_path / "t")]) == 2
+    assert main(["fuse", "--model", str(twin_model_dir), "--out", str(tmp_path / "t")]) == 2
     assert "no-canonicalization" in capsys.readouterr().err
     assert main(["bench", "--fused", "--runs", "1", "--warmup", "0"]) == 2
     assert "no fused planner.onnx" in capsys.readouterr().err

@@ -38,11 +38,6 @@ BLOCK = textwrap.dedent("""
 
 
 DEFAULT = json.loads((default_model_dir() / "manifest.json").read_text())
-# models/tiny-sim: metric waypoints, so a lowest camera height to warn below (the default's waypoints are spaced by
-# camera height: every height holds the same normalized range)
-METRIC_DIR = default_model_dir().parent / "tiny-sim"
-METRIC = json.loads((METRIC_DIR / "manifest.json").read_text())
-LOW_CAMERA_M = METRIC["trajectory_normalization"]["min_camera_height_m"] / 2
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -69,10 +64,13 @@ def wait_ready(proc: subprocess.Popen, url: str, timeout_s: float = 90.0) -> Non
     raise AssertionError("server not ready in time")
 
 
-def test_serve_plans_over_http(example_png: bytes, example_form: dict[str, str]) -> None:
+def test_serve_plans_over_http(example_png: bytes, example_form: dict[str, str], metric_model_dir: Path) -> None:
+    """On a model with metric waypoints (conftest ``metric_model_dir``): a lowest camera height to warn below."""
+    metric = json.loads((metric_model_dir / "manifest.json").read_text())
+    low_camera_m = metric["trajectory_normalization"]["min_camera_height_m"] / 2
     port = free_port()
     url = f"http://127.0.0.1:{port}"
-    proc = subprocess.Popen([*SERVE, "--model", str(METRIC_DIR), "--port", str(port), "--threads", "2",
+    proc = subprocess.Popen([*SERVE, "--model", str(metric_model_dir), "--port", str(port), "--threads", "2",
                              "--max-concurrency", "1"],
                             env=clean_env(CANONNAV_MAX_QUEUE="3", CANONNAV_ACCESS_LOG="false"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -80,17 +78,17 @@ def test_serve_plans_over_http(example_png: bytes, example_form: dict[str, str])
         wait_ready(proc, url)
         with httpx.Client(base_url=url, timeout=30) as client:
             assert client.get("/healthz").json() == {"status": "ok"}
-            assert client.get("/v1/model").json()["name"] == METRIC["name"]
+            assert client.get("/v1/model").json()["name"] == metric["name"]
             r = client.post("/v1/plan", files={"image": ("scene.png", example_png, "image/png")}, data=example_form)
             assert r.status_code == 200, r.text
             out = r.json()
-            assert np.asarray(out["candidates"]).shape[1:] == (16, 2) and out["model"]["trained"] is METRIC["trained"]
+            assert np.asarray(out["candidates"]).shape[1:] == (16, 2) and out["model"]["trained"] is metric["trained"]
             bad = client.post("/v1/plan", files={"image": ("scene.png", example_png, "image/png")},
                               data={**example_form, "pitch_deg": "85"})
             assert bad.status_code == 422 and bad.json()["field"] == "pitch_deg"
             metrics = client.get("/metrics").text
             assert 'canonnav_http_requests_total{method="POST",route="/v1/plan",status="200"} 1.0' in metrics
-            low = {**example_form, "height_m": str(LOW_CAMERA_M)}  # below the model's min_camera_height_m
+            low = {**example_form, "height_m": str(low_camera_m)}  # below the model's min_camera_height_m
             for _ in range(2):
                 r = client.post("/v1/plan", files={"image": ("scene.png", example_png, "image/png")}, data=low)
                 assert r.status_code == 200 and "min_camera_height_m" in r.json()["warning"], r.text
@@ -98,7 +96,7 @@ def test_serve_plans_over_http(example_png: bytes, example_form: dict[str, str])
         proc.send_signal(signal.SIGINT)
         _, err = proc.communicate(timeout=30)
     assert proc.returncode == 0 and "Traceback" not in err, err  # Ctrl-C: graceful shutdown, nothing more
-    assert ("untrained" in err) is not METRIC["trained"]  # an untrained model's warning, once at startup
+    assert ("untrained" in err) is not metric["trained"]  # an untrained model's warning, once at startup
     assert "1 plan slot(s), queue 3" in err  # flags and CANONNAV_* variables both reached the settings
     # the low camera: one log line per request, at WARNING, and no raw `warnings` line (path:line: Category: ...)
     low_lines = [line for line in err.splitlines() if "min_camera_height_m" in line]

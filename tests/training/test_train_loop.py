@@ -259,9 +259,9 @@ def test_waypoint_spacing_per_height(labelled, canonicalize):
     assert build_manifest(cfg, [], labelled, name="t", trained=False).to_dict()["waypoint_spacing_per_height"] == k
     from canonnav.models import default_model_dir
 
-    # models/tiny-sim (the default before models/default was trained height-spaced) was written before the field
-    legacy = json.loads((default_model_dir().parent / "tiny-sim" / "manifest.json").read_text())
-    assert "waypoint_spacing_per_height" not in legacy
+    # a manifest written before the field (every model before height-spaced waypoints): the default's without it
+    legacy = json.loads((default_model_dir() / "manifest.json").read_text())
+    del legacy["waypoint_spacing_per_height"]
     assert Manifest.from_dict(legacy).waypoint_spacing(0.8) == legacy["waypoint_spacing_m"]
     again = Manifest.from_dict({**legacy, "waypoint_spacing_per_height": k})
     assert again.waypoint_spacing_per_height == k and again.waypoint_spacing(0.8) == pytest.approx(0.4)
