@@ -29,9 +29,10 @@ from .robot import Robot, RobotConfig, to_robot_frame, to_world_frame
 from .routes import Subgoal, reference_paths, split_subgoals
 from .worlds import World, make_world
 
-__all__ = ["INTERVALS_M", "HEIGHTS_M", "BenchCase", "BenchConfig", "SubgoalResult", "EpisodeFrame", "bench_cases",
-           "comparable_settings", "merge_results", "paper_cameras", "quick_cameras", "wide_cameras", "preset_config",
-           "setup", "run_benchmark", "run_route", "summarize", "sr_by"]
+__all__ = ["INTERVALS_M", "HEIGHTS_M", "BenchCase", "BenchConfig", "BenchContext", "BumperRecovery", "SubgoalOutcome",
+           "SubgoalResult", "EpisodeFrame", "bench_cases", "comparable_settings", "merge_results", "paper_cameras",
+           "quick_cameras", "wide_cameras", "preset_config", "setup", "run_benchmark", "run_route", "run_subgoal",
+           "summarize", "sr_by"]
 
 log = logging.getLogger(__name__)
 
@@ -197,14 +198,109 @@ class EpisodeFrame:
 
 
 @dataclass
-class _Context:
+class BenchContext:
+    """What every route run of one benchmark config shares, built once by ``setup``.
+
+    Args:
+        world: the benchmark world (``make_world(cfg.family, cfg.world_seed)`` unless given to ``setup``).
+        expert: the world's expert (oracle paths, reference paths).
+        cfg: the benchmark config the context was built for.
+        renderer: a ``render.WorldRenderer`` of ``world`` at ``cfg.resolution``, or None when no planner needs
+            images and no episode is recorded.
+    """
+
     world: World
     expert: Expert
     cfg: BenchConfig
-    renderer: Any  # render.WorldRenderer or None
+    renderer: Any
 
 
-def _plan_once(ctx: _Context, planner, robot: Robot, sg: Subgoal, cam, prev_world, seed: int, record):
+@dataclass(frozen=True)
+class SubgoalOutcome:
+    """How one drive toward a subgoal ended (``run_subgoal``); ``run_route`` adds the case to make a
+    ``SubgoalResult``.
+
+    Args:
+        success: came within ``success_radius_m`` of the goal before the timeout.
+        collisions: contact events on the way.
+        distance_m: distance driven (backing up included).
+        time_s: control steps taken times the control period.
+        recoveries: bumper back-ups (0 with the recovery off).
+    """
+
+    success: bool
+    collisions: int
+    distance_m: float
+    time_s: float
+    recoveries: int
+
+
+RECOVERY_MIN_MOVE_M = 0.05
+"""Contact with less net motion than this over ``recovery_after_s`` is wedged (sliding along moves more)."""
+RECOVERY_SPEED_FRAC = 0.5
+"""Backing-up speed as a fraction of the robot's top speed."""
+
+
+@dataclass
+class BumperRecovery:
+    """The bumper back-up of one subgoal drive (``BenchConfig.recovery_backup_m`` > 0): detects a wedged robot
+    and counts down the control steps of backing straight up.
+
+    Args:
+        wedge_steps: control steps of unbroken contact after which the net motion is checked.
+        backup_steps: control steps of one back-up.
+        speed: backing-up speed, m/s (negative: backwards).
+        contact_since: (step, x, y) where the current contact window began; None out of contact.
+        left: control steps of backing up left (0: driving).
+        count: back-ups so far.
+    """
+
+    wedge_steps: int
+    backup_steps: int
+    speed: float
+    contact_since: tuple[int, float, float] | None = None
+    left: int = 0
+    count: int = 0
+
+    @classmethod
+    def from_config(cls, cfg: BenchConfig) -> BumperRecovery | None:
+        """The recovery ``cfg`` asks for; None when it is off."""
+        if cfg.recovery_backup_m <= 0:
+            return None
+        speed, dt = -RECOVERY_SPEED_FRAC * cfg.robot.max_speed, 1.0 / cfg.control_hz
+        return cls(wedge_steps=max(1, round(cfg.recovery_after_s * cfg.control_hz)),
+                   backup_steps=max(1, math.ceil(cfg.recovery_backup_m / (-speed * dt))), speed=speed)
+
+    @property
+    def backing(self) -> bool:
+        return self.left > 0
+
+    def observe(self, k: int, in_contact: bool, x: float, y: float) -> bool:
+        """After drive step ``k`` at (x, y): start a back-up (True) if the robot has been in contact for
+        ``wedge_steps`` and moved less than ``RECOVERY_MIN_MOVE_M``; sliding along restarts the window."""
+        if not in_contact:
+            self.contact_since = None
+        elif self.contact_since is None:
+            self.contact_since = (k, x, y)
+        elif k - self.contact_since[0] >= self.wedge_steps:
+            if math.hypot(x - self.contact_since[1], y - self.contact_since[2]) < RECOVERY_MIN_MOVE_M:
+                self.left, self.count = self.backup_steps, self.count + 1
+                return True
+            self.contact_since = (k, x, y)
+        return False
+
+    def back_up(self, robot: Robot, dt: float) -> bool:
+        """One control step straight back; True when the back-up is over (its distance done, or the robot
+        touched something behind it)."""
+        robot.step(self.speed, 0.0, dt)
+        self.left = 0 if robot.in_contact else self.left - 1
+        if self.left == 0:
+            self.contact_since = None
+            return True
+        return False
+
+
+def _plan_once(ctx: BenchContext, planner, robot: Robot, sg: Subgoal, cam, prev_world, seed: int, record):
     pose = robot.pose
     needs = planner.needs_image or (record is not None and ctx.renderer is not None)
     image = ctx.renderer.render(pose, cam, mask=False).rgb if needs else None
@@ -219,66 +315,69 @@ def _plan_once(ctx: _Context, planner, robot: Robot, sg: Subgoal, cam, prev_worl
     return to_world_frame(dec.path, pose)
 
 
-RECOVERY_MIN_MOVE_M = 0.05
-"""Contact with less net motion than this over ``recovery_after_s`` is wedged (sliding along moves more)."""
-RECOVERY_SPEED_FRAC = 0.5
-"""Backing-up speed as a fraction of the robot's top speed."""
+@dataclass
+class _Pursuit:
+    """Replanning every ``every`` control steps and pure pursuit of the selected path in between."""
+
+    ctx: BenchContext
+    planner: Any
+    sg: Subgoal
+    cam: Any
+    rng: np.random.Generator
+    record: Callable[[EpisodeFrame], None] | None
+    every: int
+    next_plan: int = 0  # the control step of the next replan
+    path_world: np.ndarray | None = None  # (M, 2) the selected path, world frame
+
+    def replan(self, robot: Robot, k: int) -> None:
+        """A new path at step ``k`` (one draw of ``rng``: the planner's seed), the next due ``every`` later."""
+        seed = int(self.rng.integers(2**31))
+        self.path_world = _plan_once(self.ctx, self.planner, robot, self.sg, self.cam, self.path_world, seed,
+                                     self.record)
+        self.next_plan = k + self.every
+
+    def drive(self, robot: Robot, k: int, dt: float) -> None:
+        """Control step ``k``: replan if due, then one pure-pursuit step along the selected path."""
+        if k >= self.next_plan:
+            self.replan(robot, k)
+        rc = self.ctx.cfg.robot
+        v, w = pure_pursuit(to_robot_frame(self.path_world, robot.pose), self.ctx.cfg.lookahead_m, rc.max_speed,
+                            rc.max_turn)
+        robot.step(v, w, dt)
 
 
-def run_subgoal(ctx: _Context, planner, robot: Robot, sg: Subgoal, cam, rng: np.random.Generator,
+def run_subgoal(ctx: BenchContext, planner, robot: Robot, sg: Subgoal, cam, rng: np.random.Generator,
                 record: Callable[[EpisodeFrame], None] | None = None,
-                trace: list | None = None) -> tuple[bool, int, float, float, int]:
-    """Drive toward one subgoal: (success, collisions, distance m, time s, recoveries).
+                trace: list | None = None) -> SubgoalOutcome:
+    """Drive toward one subgoal until it is reached or the timeout.
 
     Replans every ``control_hz / replan_hz`` control steps. With ``recovery_backup_m`` > 0 a wedged robot
     (in contact for ``recovery_after_s`` without moving ``RECOVERY_MIN_MOVE_M``) backs straight up and
     replans at once; the time spent backing up counts toward the timeout."""
     cfg = ctx.cfg
-    dt, every = 1.0 / cfg.control_hz, max(1, round(cfg.control_hz / cfg.replan_hz))
-    wedge_steps = max(1, round(cfg.recovery_after_s * cfg.control_hz))
-    back_v = -RECOVERY_SPEED_FRAC * cfg.robot.max_speed
+    dt = 1.0 / cfg.control_hz
+    steps = int(math.ceil(cfg.timeout_s(sg.interval_m) / dt))
+    pursuit = _Pursuit(ctx, planner, sg, cam, rng, record, every=max(1, round(cfg.control_hz / cfg.replan_hz)))
+    recovery = BumperRecovery.from_config(cfg)
     c0, d0 = robot.collisions, robot.distance_m
-    goal = np.array(sg.goal)
-    path_world, steps = None, int(math.ceil(cfg.timeout_s(sg.interval_m) / dt))
-    success, k, next_plan, recoveries = False, 0, 0, 0
-    contact_since: tuple[int, float, float] | None = None  # (step, x, y) where the current contact began
-    backing = 0  # control steps of backing up left
+    success = False
     for k in range(steps + 1):
-        if math.hypot(robot.pose[0] - goal[0], robot.pose[1] - goal[1]) <= cfg.success_radius_m:
+        if math.hypot(robot.pose[0] - sg.goal[0], robot.pose[1] - sg.goal[1]) <= cfg.success_radius_m:
             success = True
             break
         if k == steps:
             break
-        if backing > 0:
-            robot.step(back_v, 0.0, dt)
-            backing -= 1
-            if robot.in_contact:  # touched something behind: stop backing up
-                backing = 0
-            if backing == 0:
-                next_plan, contact_since = k + 1, None
+        if recovery is not None and recovery.backing:
+            if recovery.back_up(robot, dt):
+                pursuit.next_plan = k + 1  # replan at once
         else:
-            if k >= next_plan:
-                path_world = _plan_once(ctx, planner, robot, sg, cam, path_world, int(rng.integers(2**31)),
-                                        record)
-                next_plan = k + every
-            v, w = pure_pursuit(to_robot_frame(path_world, robot.pose), cfg.lookahead_m, cfg.robot.max_speed,
-                                cfg.robot.max_turn)
-            robot.step(v, w, dt)
-            if cfg.recovery_backup_m > 0:
-                if not robot.in_contact:
-                    contact_since = None
-                elif contact_since is None:
-                    contact_since = (k, robot.pose[0], robot.pose[1])
-                elif k - contact_since[0] >= wedge_steps:
-                    moved = math.hypot(robot.pose[0] - contact_since[1], robot.pose[1] - contact_since[2])
-                    if moved < RECOVERY_MIN_MOVE_M:
-                        backing = max(1, math.ceil(cfg.recovery_backup_m / (-back_v * dt)))
-                        recoveries += 1
-                    else:  # sliding along: measure the next window from here
-                        contact_since = (k, robot.pose[0], robot.pose[1])
+            pursuit.drive(robot, k, dt)
+            if recovery is not None:
+                recovery.observe(k, robot.in_contact, robot.pose[0], robot.pose[1])
         if trace is not None:
             trace.append(robot.pose[:2])
-    return success, robot.collisions - c0, robot.distance_m - d0, k * dt, recoveries
+    return SubgoalOutcome(success=success, collisions=robot.collisions - c0, distance_m=robot.distance_m - d0,
+                          time_s=k * dt, recoveries=recovery.count if recovery is not None else 0)
 
 
 def case_entropy(seed: int, route: int, interval_m: float, camera: CameraConfig) -> list[int]:
@@ -293,7 +392,7 @@ def case_entropy(seed: int, route: int, interval_m: float, camera: CameraConfig)
     return [w if w >= 0 else (1 << 32) + w for w in words]
 
 
-def run_route(ctx: _Context, planner, path: np.ndarray, route: int, interval_m: float, camera: CameraConfig,
+def run_route(ctx: BenchContext, planner, path: np.ndarray, route: int, interval_m: float, camera: CameraConfig,
               seed: int, record: Callable[[EpisodeFrame], None] | None = None,
               trace: list | None = None) -> list[SubgoalResult]:
     """All subgoals of one reference path at one interval, with respawns after failures."""
@@ -305,12 +404,12 @@ def run_route(ctx: _Context, planner, path: np.ndarray, route: int, interval_m: 
     robot = Robot(ctx.world, (x, y, yaw + math.radians(rng.normal(0.0, cfg.start_jitter_deg))), cfg.robot)
     out = []
     for sg in subgoals:
-        ok, coll, dist, t, rec = run_subgoal(ctx, planner, robot, sg, cam, rng, record, trace)
+        outcome = run_subgoal(ctx, planner, robot, sg, cam, rng, record, trace)
         out.append(SubgoalResult(planner=planner.name, family=cfg.family, camera=camera.label,
                                  hfov_deg=camera.hfov_deg, pitch_deg=camera.pitch_deg, height_m=camera.height_m,
-                                 interval_m=interval_m, route=route, index=sg.index, seed=seed, success=ok,
-                                 collisions=coll, distance_m=dist, time_s=t, recoveries=rec))
-        if not ok:
+                                 interval_m=interval_m, route=route, index=sg.index, seed=seed,
+                                 **dataclasses.asdict(outcome)))
+        if not outcome.success:
             robot.reset(sg.respawn)
             if trace is not None:
                 trace.append(None)  # a respawn: the drawn trajectory breaks here
@@ -318,7 +417,7 @@ def run_route(ctx: _Context, planner, path: np.ndarray, route: int, interval_m: 
 
 
 def setup(cfg: BenchConfig, need_images: bool, world: World | None = None,
-          paths: list[np.ndarray] | None = None) -> tuple[_Context, list[np.ndarray]]:
+          paths: list[np.ndarray] | None = None) -> tuple[BenchContext, list[np.ndarray]]:
     """World (``make_world(cfg.family, cfg.world_seed)`` unless given), expert, reference paths (laid by
     ``reference_paths`` unless given) and, if needed, a renderer."""
     world = world or make_world(cfg.family, cfg.world_seed)
@@ -331,7 +430,7 @@ def setup(cfg: BenchConfig, need_images: bool, world: World | None = None,
         from .render import WorldRenderer
 
         renderer = WorldRenderer(world, *cfg.resolution)
-    return _Context(world, expert, cfg, renderer), paths
+    return BenchContext(world, expert, cfg, renderer), paths
 
 
 @dataclass(frozen=True)
@@ -356,7 +455,7 @@ def bench_cases(cfg: BenchConfig, planners: list[str], paths: list[np.ndarray]) 
 
 
 def run_benchmark(cfg: BenchConfig, planners: list, progress: bool = True, record_episode: bool = True,
-                  context: tuple[_Context, list[np.ndarray]] | None = None) -> dict[str, Any]:
+                  context: tuple[BenchContext, list[np.ndarray]] | None = None) -> dict[str, Any]:
     """Every planner x interval x reference path x camera x seed. Returns results, one recorded episode
     (the first image planner, else the oracle, else the first; camera 0, path 0, the longest interval), the
     world, its paths and the wall time."""

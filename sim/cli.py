@@ -57,7 +57,7 @@ def _positive(text: str) -> int:
 def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the ``eval`` and ``generate`` subcommands to ``parser``."""
     sub = parser.add_subparsers(dest="sim_command", required=True)
-    e = sub.add_parser("eval", help="closed-loop benchmark (paper Sec. 4.1-4.3)")
+    e = sub.add_parser("eval", help="closed-loop benchmark (paper Sec. 4.1-4.3)", allow_abbrev=False)
     e.add_argument("--model", nargs="+", default=[None], help="model directories for --planner canonnav "
                    "(default: the embedded model); each becomes a row")
     e.add_argument("--family", nargs="+", choices=["outdoor", "indoor"], default=["outdoor"])
@@ -90,12 +90,12 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     e.add_argument("--resume", type=Path, default=None, metavar="DIR",
                    help="with --ray: keep each finished case in DIR and skip those already there")
     r = sub.add_parser("report", help="merge eval --json files of runs made separately (e.g. a model and its "
-                                      "twin) into one report")
+                                      "twin) into one report", allow_abbrev=False)
     r.add_argument("json_files", type=Path, nargs="+", metavar="EVAL.json")
     r.add_argument("--out", type=Path, default=None,
                    help="folder for table.md, cameras.md, delta_sr_hfov.png, delta_sr_pitch.png")
     r.add_argument("--json", type=Path, default=None, help="write the merged summary and results")
-    g = sub.add_parser("generate", help="write a demonstration dataset (canonnav-dataset v1)")
+    g = sub.add_parser("generate", help="write a demonstration dataset (canonnav-dataset v1)", allow_abbrev=False)
     g.add_argument("--out", type=Path, required=True)
     g.add_argument("--preset", choices=sorted(PRESETS), default=None,
                    help="a named recipe (cross-platform: 4 fixed training rigs x 12 worlds x 2 families); "
@@ -250,7 +250,7 @@ def _maybe_ray(args: argparse.Namespace):
     if args.ray is None:
         yield None
         return
-    from canonnav.dataset.cluster import ray_session
+    from canonnav.cluster import ray_session
 
     try:
         session = ray_session(_ray_address(args))
@@ -363,7 +363,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser(argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n")[0]))
+    parser = build_parser(argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n")[0], allow_abbrev=False))
     return run(parser.parse_args(argv))
 
 

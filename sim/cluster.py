@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from canonnav.dataset.cluster import ray_get, ray_map
+from canonnav.cluster import ray_get, ray_map
 
 __all__ = ["PlannerSpec", "model_files", "run_benchmark_ray"]
 

@@ -227,8 +227,8 @@ def _worker(job: tuple[GenerateConfig, str, int, str]) -> dict[str, Any]:
 def generate_dataset(cfg: GenerateConfig, out: str | Path, workers: int = 1, progress: bool = True,
                      overwrite: bool = False, use_ray: bool = False) -> dict[str, Any]:
     """Write ``out/shards/*.npz`` and ``out/dataset.json``; returns the generator record kept in the index.
-    ``use_ray``: one Ray task per world in the connected Ray session (``cluster.ray_session``), whose workers
-    must see ``out`` (a shared filesystem on a cluster); the shards equal the serial run's."""
+    ``use_ray``: one Ray task per world in the connected Ray session (``canonnav.cluster.ray_session``), whose
+    workers must see ``out`` (a shared filesystem on a cluster); the shards equal the serial run's."""
     out = Path(out)
     if (out / "dataset.json").exists() and not overwrite:
         raise FileExistsError(f"{out}/dataset.json exists (pass overwrite=True / --overwrite to replace it)")
@@ -242,7 +242,7 @@ def generate_dataset(cfg: GenerateConfig, out: str | Path, workers: int = 1, pro
     records = []
     with tqdm(total=total, desc="generate", unit="sample", disable=not progress) as bar:
         if use_ray:
-            from canonnav.dataset.cluster import ray_map
+            from canonnav.cluster import ray_map
 
             for _, rec in ray_map(_worker, [(job,) for job in jobs], "generate (ray)", "world", progress=False):
                 records.append(rec)

@@ -13,10 +13,11 @@ ROOT = Path(__file__).resolve().parents[1]
 ALLOWED = {
     "models": set(),
     "runtime": {"models"},
+    "cluster": set(),  # Ray plumbing: knows nothing of what it runs
     "dataset": {"runtime", "models"},
     "export": {"runtime", "models", "dataset"},
-    "training": {"runtime", "models", "dataset", "export"},
-    "sim": {"runtime", "models", "dataset"},
+    "training": {"runtime", "models", "dataset", "export", "cluster"},
+    "sim": {"runtime", "models", "dataset", "cluster"},
     "server": {"runtime", "models"},
     "cli": {"runtime"},
 }

@@ -44,7 +44,7 @@ def _positive_int(text: str) -> int:
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = parser or argparse.ArgumentParser(prog="canonnav labels", description=__doc__)
+    p = parser or argparse.ArgumentParser(prog="canonnav labels", description=__doc__, allow_abbrev=False)
     p.add_argument("dataset", type=Path, help="dataset root (holds dataset.json)")
     p.add_argument("--workers", type=_positive_int, default=1, help="worker processes (default 1: in this process)")
     p.add_argument("--shard", type=parse_shard_spec, default=(0, 1), metavar="I/N",
@@ -82,7 +82,7 @@ def label_or_error(shard: Path, out: Path, config: LabelConfig) -> tuple[int | N
 
 
 def _label_ray(index: DatasetIndex, todo: list[Path], config: LabelConfig) -> dict[Path, str]:
-    from canonnav.dataset.cluster import ray_map
+    from canonnav.cluster import ray_map
 
     jobs = [(shard, index.label_path(shard), config) for shard in todo]
     return {todo[i]: message for i, (_, message) in ray_map(label_or_error, jobs, "labels (ray)", "shard")
@@ -126,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
           f"{len(todo)} to label", file=sys.stderr)
     start = time.perf_counter()
     if args.ray is not None:
-        from canonnav.dataset.cluster import ray_session
+        from canonnav.cluster import ray_session
 
         try:
             with ray_session(None if args.ray == "local" else args.ray):

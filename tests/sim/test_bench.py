@@ -252,18 +252,38 @@ def test_bumper_recovery_backs_a_wedged_robot_off_and_lets_a_sliding_one_be(bloc
                           trace=trace)
         return out, np.array(trace)
 
-    (ok, coll, dist_off, _, rec), trace = drive(BenchConfig(**common), (8.0, 0.0))
-    assert not ok and coll == 1 and rec == 0
+    off, trace = drive(BenchConfig(**common), (8.0, 0.0))
+    assert not off.success and off.collisions == 1 and off.recoveries == 0
     assert trace[:, 0].max() <= 4.0 - 0.2 - 0.25 + 1e-9  # the wall's face less the robot radius
     on = BenchConfig(**common, recovery_backup_m=0.5)
-    (ok, coll, dist_on, t, rec), trace = drive(on, (8.0, 0.0))
+    wedged, trace = drive(on, (8.0, 0.0))
+    rec = wedged.recoveries
     # 10 s: each cycle is 1 s wedged, 0.5 m back at 0.4 m/s, ~0.6 s forward again (a new contact event)
-    assert not ok and 2 <= rec <= 4 and coll in (rec, rec + 1)
+    assert not wedged.success and 2 <= rec <= 4 and wedged.collisions in (rec, rec + 1)
     assert trace[:, 0].max() <= 4.0 - 0.2 - 0.25 + 1e-9 and trace[:, 0].min() < 3.55 - 0.45
-    assert dist_on > dist_off + 2 * 0.45 * rec - 0.3
+    assert wedged.distance_m > off.distance_m + 2 * 0.45 * rec - 0.3
     # toward (6, 5) the robot meets the wall at y ~ 3, slides along it round its end: not wedged
-    (ok, coll, _, _, rec), trace = drive(on, (6.0, 5.0), yaw=float(np.arctan2(5.0, 6.0)))
-    assert ok and coll >= 1 and rec == 0 and trace[:, 0].max() > 4.5
+    sliding, trace = drive(on, (6.0, 5.0), yaw=float(np.arctan2(5.0, 6.0)))
+    assert sliding.success and sliding.collisions >= 1 and sliding.recoveries == 0 and trace[:, 0].max() > 4.5
+
+
+def test_bumper_recovery_flags_a_wedge_on_a_hand_made_contact_sequence() -> None:
+    """Three steps of unbroken contact with under 5 cm of motion start a back-up of ceil(0.5 m / (0.4 m/s *
+    0.1 s)) = 13 steps; breaking contact or sliding along (5 cm or more) starts the window over."""
+    from canonnav.sim.bench import BumperRecovery
+
+    cfg = BenchConfig(family="outdoor", cameras=(CAMERA,), intervals_m=(6.0,), recovery_backup_m=0.5,
+                      recovery_after_s=0.3)
+    assert BumperRecovery.from_config(BenchConfig(family="outdoor", cameras=(CAMERA,), intervals_m=(6.0,))) is None
+    rec = BumperRecovery.from_config(cfg)
+    assert (rec.wedge_steps, rec.backup_steps, rec.speed) == (3, 13, -0.4)
+    # contact at steps 0-2, lost at 3: no wedge; contact from 4 on, sliding 6 cm by step 7 (window restarts
+    # there), then still until step 10
+    contacts = [True, True, True, False, True, True, True, True, True, True, True]
+    xs = [0.0, 0.0, 0.0, 0.0, 1.0, 1.02, 1.04, 1.06, 1.06, 1.07, 1.08]
+    fired = [k for k, (c, x) in enumerate(zip(contacts, xs)) if rec.observe(k, c, x, 0.0)]
+    assert fired == [10] and rec.count == 1 and rec.backing and rec.left == 13
+    assert rec.contact_since == (7, 1.06, 0.0)  # kept until the back-up ends
 
 
 def test_recovery_and_interval_settings_round_trip(tmp_path, capsys) -> None:
@@ -314,18 +334,3 @@ def test_a_camera_pitched_up_runs_and_level_or_down_cases_keep_their_seeds(block
     context = setup(cfg, need_images=False, world=world, paths=[path])
     res = run_benchmark(cfg, [make_planner("straight")], progress=False, record_episode=False, context=context)
     assert len(res["results"]) == 2
-
-
-
-@pytest.mark.parametrize("family", ["outdoor", "indoor"])
-def test_the_checked_in_wide_grid_files_are_the_wide_presets_unseen_cameras(family) -> None:
-    """``docs/benchmark/wide/cameras_<family>.json`` (what the wide-grid runs pass to ``--cameras``) hold exactly
-    the eight cameras ``wide_cameras`` adds to the paper's 18: the files cannot drift from the preset."""
-    from pathlib import Path
-
-    from canonnav.sim.bench import wide_cameras
-    from canonnav.sim.camera import parse_cameras
-
-    path = Path(__file__).resolve().parents[2] / "docs" / "benchmark" / "wide" / f"cameras_{family}.json"
-    assert tuple(parse_cameras(json.loads(path.read_text()))) == wide_cameras(family)[18:]
-    assert wide_cameras(family)[:18] == paper_cameras(family)

@@ -10,7 +10,7 @@ import pytest
 pytest.importorskip("ray")
 pytest.importorskip("mujoco")
 
-from canonnav.dataset.cluster import CRASH_ONCE_ENV  # noqa: E402
+from canonnav.cluster import CRASH_ONCE_ENV  # noqa: E402
 from canonnav.sim.cli import main  # noqa: E402
 from canonnav.training.labels_cli import main as labels_main  # noqa: E402
 

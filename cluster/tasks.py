@@ -1,10 +1,8 @@
-"""Ray plumbing shared by the data tools and the benchmark (extra ``[cluster]``): a session and a task map.
+"""A Ray session and a task map that retries a task whose worker died (extra ``[cluster]``).
 
-``canonnav sim generate --ray`` (one task per world), ``canonnav labels --ray`` (one per shard) and
-``canonnav sim eval --ray`` (one per benchmark case) run their units as Ray tasks through :func:`ray_map`:
-each task is retried when its worker process dies (a crash, a lost node, a kill), results come back as
-they finish, with a progress bar and an ETA. Ray is imported inside the functions, so the package imports
-without it; a missing install is one line naming the extra.
+:func:`ray_map` runs ``fn(*job)`` per job as a Ray task, retried when its worker process dies (a crash, a
+lost node, a kill), and yields results as they finish, with a progress bar and an ETA. Ray is imported inside
+the functions, so the module imports without it; a missing install is one line naming the extra.
 """
 
 from __future__ import annotations
