@@ -44,7 +44,43 @@ class BackboneConfig:
 
 @dataclass(frozen=True)
 class ModelConfig:
-    """Whole-network configuration. Field groups follow the data path."""
+    """Whole-network configuration. Field groups follow the data path.
+
+    Args:
+        name: the configuration's name (``paper``, ``tiny``), written to the manifest.
+        canonical_fx, canonical_fy, canonical_cx, canonical_cy: intrinsics of the canonical camera K~ (Eq. 3), px.
+        canonical_width, canonical_height: size of the canonical image the encoder takes, px.
+        image_mean, image_std: RGB normalization applied inside the encoder graph (DINOv3 / ImageNet statistics).
+        canonicalize: False only for the Table 2 "no canonicalization" ablation (resized image, metric goals).
+        backbone: the DINOv3 ViT that produces the block outputs f_I is built from.
+        lora_rank, lora_alpha, lora_targets: the LoRA adapters fine-tuning the frozen backbone's attention.
+        layer_channels: width each selected block's output is projected to (1x1 conv) before they are fused.
+        image_channels: C_I, the channels of f_I.
+        goal_channels: C_G, the channels of f_G and f_A.
+        attention_heads: heads of the goal-to-image cross-attention that gives f_A.
+        sor_hidden: hidden width of the Scope-of-Reach head.
+        sor_min_std: floor on the SoR head's std (softplus + min_std), so it stays strictly positive.
+        unet_channels, unet_kernel, unet_groups: the denoiser's conditional 1D U-Net (NoMaD / Diffusion Policy).
+        step_embed_dim: width of the denoiser's diffusion-step embedding.
+        trav_hidden, trav_kernel: hidden width and 1D kernel along the path of the traversability head.
+        trav_out_of_view: q given to waypoints behind the camera or outside the canonical view.
+        trav_min_depth: Eq. 5's in-front test x~ > trav_min_depth in the graph (the runtime's IN_FRONT_EPS).
+        trav_ring: radii of rings of extra f_I samples around each waypoint, trajectory units (empty: paper head).
+        trav_ring_points: f_I samples per ring.
+        trav_context: residual 3x3 convolutions over f_I inside the head, for image context (0: the paper's head).
+        num_waypoints: N, waypoints per path.
+        num_candidates: B, candidate paths the sampler draws per plan.
+        waypoint_spacing_m: arc length between the demonstrations' waypoints, m.
+        waypoint_spacing_per_height: when set, waypoints every k camera heights instead (height-invariant in Eq. 4).
+        min_camera_height_m: lowest camera the fixed diffusion range covers; sets the fixed trajectory scale.
+        trajectory_representation: what the diffusion space holds per waypoint (``runtime.sampler.REPRESENTATIONS``).
+        diffusion_center, diffusion_scale: data-fitted diffusion normalization (None: ``normalization()``'s fixed).
+        num_diffusion_steps: denoising steps of the DDPM schedule and the sampler.
+        beta_schedule: the DDPM noise schedule.
+        clip_sample_range: x_0 is clipped to +-clip_sample_range in diffusion space.
+        rho_goal_m, rho_disp_m, phi_temp_rad: the goal, displacement and temporal scales of S1.1's path scores.
+        lambda_goal, lambda_disp, lambda_temp: the weights of S1.1's goal, displacement and temporal scores.
+    """
 
     name: str = "paper"
     # --- canonical camera (Eq. 3; values of Sec. 3.4 "Implementation details" and Table S2) ---
@@ -57,8 +93,6 @@ class ModelConfig:
     # --- image normalization applied inside the encoder graph (DINOv3 / ImageNet statistics) ---
     image_mean: tuple[float, float, float] = (0.485, 0.456, 0.406)
     image_std: tuple[float, float, float] = (0.229, 0.224, 0.225)
-    # Table 2 ablation "no canonicalization": the raw image is resized to the input size and goals and
-    # trajectories stay metric. The runtime follows the manifest's "input" block.
     canonicalize: bool = True
     # --- backbone and LoRA ---
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
@@ -66,13 +100,13 @@ class ModelConfig:
     lora_alpha: float = 3.0
     lora_targets: tuple[str, ...] = ("q_proj", "k_proj", "v_proj", "o_proj")
     # --- feature aggregation and conditioning (Table S1) ---
-    layer_channels: int = 96  # each selected block: 1x1 conv hidden -> layer_channels
-    image_channels: int = 256  # C_I of f_I
-    goal_channels: int = 256  # C_G of f_G and f_A
+    layer_channels: int = 96
+    image_channels: int = 256
+    goal_channels: int = 256
     attention_heads: int = 8
     # --- Scope-of-Reach head ---
     sor_hidden: int = 256
-    sor_min_std: float = 1e-3  # std = softplus(.) + min_std, strictly positive (height-normalized units / scale)
+    sor_min_std: float = 1e-3
     # --- denoiser: conditional 1D U-Net (NoMaD / Diffusion Policy layout) ---
     unet_channels: tuple[int, ...] = (128, 256, 512)
     unet_kernel: int = 5
@@ -81,52 +115,18 @@ class ModelConfig:
     # --- traversability head ---
     trav_hidden: int = 128
     trav_kernel: int = 3
-    trav_out_of_view: float = 0.5  # q for waypoints behind the camera or outside the canonical view
-    # Eq. 5's "in front of the camera" test, x~ > trav_min_depth, inside the traversability graph; the same
-    # value as the runtime's numpy projection (runtime.geometry.IN_FRONT_EPS), written to the manifest as
-    # traversability.min_depth. Models exported before used 1e-3: with this canonical camera every x~ below
-    # f~y / (H~ - c~y) = 1.31 projects below the image, so both values give the same in-view flags and q.
+    trav_out_of_view: float = 0.5
     trav_min_depth: float = IN_FRONT_EPS
-    # Rings of extra f_I samples around each waypoint: radii in the head's trajectory units (height-normalized;
-    # metres in the no-canonicalization ablation), trav_ring_points samples per ring. Empty: the paper's head,
-    # f_I at the waypoint only. The robot is a disc, so a waypoint 0.2 m from an obstacle is blocked while
-    # its own pixel shows ground: measured in the closed loop (models/xp-hcanon refit), waypoints at a box's
-    # base got q 0.97 from the point feature while the box face was one ring radius away in the image.
     trav_ring: tuple[float, ...] = ()
     trav_ring_points: int = 6
-    # 3x3 convolutions over f_I inside the head (residual, ReLU between) before it is sampled: each adds one
-    # patch of image context around every waypoint's feature, learned for traversability (the encoder's f_I
-    # is trained through the denoiser's conditioning, and L_trav does not reach it). 0: the paper's head.
     trav_context: int = 0
     # --- trajectories and diffusion ---
-    num_waypoints: int = 16  # N
-    num_candidates: int = 30  # B
+    num_waypoints: int = 16
+    num_candidates: int = 30
     waypoint_spacing_m: float = 0.33
-    # Waypoints every k * camera height metres of arc instead (None: every waypoint_spacing_m metres). With a
-    # fixed metric spacing a height-normalized trajectory's step is 0.33 / h: 0.79 units for a 0.42 m camera,
-    # 0.35 for 0.95 m, and nothing in the canonical view (Eq. 3-5 make it the same for every h) tells the two
-    # apart. Measured on models/xp-canon (trained on four rigs): its candidates came out 0.73x the expert's
-    # length at 0.42 m and 1.11x at 0.95 m (the twin: 0.98-0.99 at every height). k * h makes the
-    # demonstrations height-invariant in Eq. 4's units, so a tall camera plans further, as it sees further.
     waypoint_spacing_per_height: float | None = None
-    # Fixed scaling of height-normalized waypoints for unit-noise diffusion: z = (tau~ - center) / scale,
-    # clipped to [-1, 1]. scale = N * spacing / min_height covers robots down to min_height metres.
-    # 0.4 m, measured: with 0.15 m (scale 35.2) real trajectories used |z| < ~0.3 of the range, and the
-    # sampler's fixed-small posterior noise (std 0.14 at t = 1, ~3 m at h = 0.6) left the candidates
-    # jagged (min-ADE 3.31 m vs 1.16 m at scale 10.6, same data and step). All benchmark cameras fit. The
-    # simulator draws no camera below it by default (sim.generate.MIN_CAMERA_HEIGHT_M), and ``canonnav train``
-    # refuses a dataset with lower cameras unless --allow-low-cameras (the shipped default was trained on
-    # 0.3-1.0 m data: 3 % of its demonstrations had far waypoints clipped).
     min_camera_height_m: float = 0.4
-    # What the diffusion space holds (``runtime.sampler.REPRESENTATIONS``). "positions" (the waypoints; every
-    # model before 0.3) put the whole path's range, 13.2 height units, behind one unit of z: the denoiser's
-    # residual error at the last step (x0 error ~0.17 x eps error) moved single waypoints by ~1 m, and the
-    # candidates came out jagged (roughness 0.26 m vs the expert's 0.03 m). "increments" (waypoint minus the
-    # previous one, as NoMaD diffuses) puts one step's range behind a unit: the same error moves a waypoint
-    # ~20x less, and the path stays the cumulative sum of bounded steps.
     trajectory_representation: str = "positions"
-    # Data-fitted diffusion normalization (``training.normalization.fit_normalization``, set by ``canonnav
-    # train``); None: the fixed defaults of ``normalization()``.
     diffusion_center: tuple[float, float] | None = None
     diffusion_scale: tuple[float, float] | None = None
     num_diffusion_steps: int = 10

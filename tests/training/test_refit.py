@@ -16,6 +16,7 @@ from canonnav.cli import main as canonnav_main  # noqa: E402
 from canonnav.export.config import ModelConfig  # noqa: E402
 from canonnav.models import default_model_dir  # noqa: E402
 from canonnav.runtime import Camera, Planner  # noqa: E402
+from canonnav.runtime.manifest import load_manifest, sha256_file  # noqa: E402
 from canonnav.runtime.planner import UntrainedModelWarning  # noqa: E402
 from canonnav.training.refit import (  # noqa: E402
     HeadData,
@@ -24,6 +25,7 @@ from canonnav.training.refit import (  # noqa: E402
     collect,
     fit_head,
     head_metrics,
+    head_q,
     probe_arcs,
     write_model,
 )
@@ -94,9 +96,7 @@ def test_refit_head_exports_with_parity_and_learns(planner, labelled, tmp_path):
     assert fit["steps"] == 150
     train = hd.select(False)
     with torch.no_grad():
-        from canonnav.training.refit import _forward
-
-        q = _forward(head, hd, train).numpy()
+        q = head_q(head, hd, train).numpy()
     m = head_metrics(q, hd.targets[train], hd.kind[train])
     assert m["all"]["bce"] < np.log(2)  # better than the constant 0.5 on its own training paths
     out = write_model(default_model_dir(), tmp_path / "refit", head, {"note": "test"})
@@ -113,6 +113,11 @@ def test_refit_head_exports_with_parity_and_learns(planner, labelled, tmp_path):
                    .state_dict())
     for g in ("encoder", "sor_head", "denoiser"):  # untouched
         assert (out / f"{g}.onnx").read_bytes() == (default_model_dir() / f"{g}.onnx").read_bytes()
+    typed = load_manifest(out)  # the typed reader takes it, and every graph's sha256 and size match its file
+    for entry in typed.graphs.values():
+        assert entry.sha256 == sha256_file(out / entry.file) and entry.size_bytes == (out / entry.file).stat().st_size
+    assert typed.graphs["traversability"].sha256 != load_manifest(default_model_dir()).graphs["traversability"].sha256
+    assert (out / "manifest.json").read_text() == json.dumps(typed.to_dict(), indent=2) + "\n"  # Manifest.write's
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UntrainedModelWarning)
         new = Planner.load(out, threads=1)  # the manifest's new hash checks out
