@@ -6,7 +6,11 @@ onnxruntime + OpenCV) answers ``canonnav export`` with one line naming the extra
 
 User errors (bad camera values, unreadable files, a broken model directory, a missing extra) exit with
 status 2 and one ``canonnav: error: ...`` line on stderr. Warnings (an untrained model, a camera below the
-model's height range) are logged once per command as ``canonnav: warning: ...``.
+model's height range) are logged once per command as ``canonnav: warning: ...`` (``canonnav plan``'s summary
+lists its own instead).
+
+``--help`` is plain text: the descriptions are the ``Command`` entries' own, never a docstring (which may hold
+reStructuredText), and no parser takes abbreviated options (``--pitch`` is not ``--pitch-deg``).
 """
 
 from __future__ import annotations
@@ -16,11 +20,11 @@ import importlib
 import importlib.util
 import logging
 import sys
-import types
 import warnings
 from dataclasses import dataclass
 
 from canonnav.runtime import CliError, InputError, ModelError, __version__
+from canonnav.runtime.argtypes import new_parser
 
 __all__ = ["COMMANDS", "Command", "export_main", "main"]
 
@@ -43,19 +47,21 @@ def _installed(module: str) -> bool:
 
 @dataclass(frozen=True)
 class Command:
-    """A subcommand: where it lives, the extra that installs what it needs, and its one-line help.
+    """A subcommand: where it lives, the extra that installs what it needs, and its help.
 
     Args:
         target: ``module`` or ``module:object``; the object (or module) has ``build_parser`` and ``run``.
         help: the line ``canonnav --help`` shows.
         extra: the optional dependency group it needs (None: the base install).
         needs: top-level modules that extra provides, checked before the command is imported.
+        description: plain text atop ``canonnav <command> --help`` (default: ``help``).
     """
 
     target: str
     help: str
     extra: str | None = None
     needs: tuple[str, ...] = ()
+    description: str | None = None
 
     def missing(self) -> list[str]:
         """The modules of ``needs`` that are not installed (or cannot be found)."""
@@ -67,11 +73,31 @@ class Command:
         return getattr(module, attr) if attr else module
 
 
+PLAN_HELP = """Plan a path from one image and its camera, and print a short summary.
+
+The camera comes from --camera FILE.json (as in examples/) and/or flags, which override the file; give the
+intrinsics as --fx --fy --cx --cy or as --hfov DEG. --json prints the whole plan as JSON instead of the
+summary (--json OUT writes it to a file); --viz OUT.png draws your frame with the plan projected back into
+it, beside the canonical view the model plans in.
+
+examples:
+  canonnav plan --image examples/outdoor_path.png --camera examples/outdoor_path.json --viz plan.png
+  canonnav plan --image frame.png --hfov 80 --pitch-deg 12 --height 0.6 --goal 8 0.5 --json plan.json"""
+SERVE_HELP = """Run the HTTP planning service (FastAPI + uvicorn, the server extra; no torch).
+
+Settings not given as flags come from CANONNAV_* environment variables (flags win); docs/server.md lists
+every one. A model that cannot be loaded, a setting out of range or an address that cannot be bound exits
+with status 2 and one error line; Ctrl-C and SIGTERM shut down gracefully."""
+
 COMMANDS: dict[str, Command] = {
-    "plan": Command("canonnav.runtime.cli:plan", "plan a path from one image and print it as JSON"),
+    "plan": Command("canonnav.runtime.cli:plan", "plan a path from one image and print a summary (--json: all of it)",
+                    description=PLAN_HELP),
     "info": Command("canonnav.runtime.cli:info", "print the model manifest summary as JSON"),
-    "bench": Command("canonnav.runtime.cli:bench", "per-stage latency percentiles over repeated plans"),
-    "serve": Command("canonnav.server.cli", "run the HTTP planning service", "server", _SERVER),
+    "bench": Command("canonnav.runtime.cli:bench", "per-stage latency percentiles over repeated plans",
+                     description="Per-stage latency percentiles over repeated plans, on --image with its camera "
+                                 "(flags as for plan)\nor on a synthetic 640x480 frame."),
+    "serve": Command("canonnav.server.cli", "run the HTTP planning service", "server", _SERVER,
+                     description=SERVE_HELP),
     "export": Command("canonnav.export.cli", "export a model directory (torch)", "export", _EXPORT),
     "optimize": Command("canonnav.export.optimize", "add the fused sampler graph / INT8 to a model directory, "
                         "gated against fp32", "export", _EXPORT),
@@ -100,12 +126,13 @@ def extra_hint(command: str, extra: str, missing: list[str]) -> str:
 
 
 def _top_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = new_parser(PROG, "canonnav <command> ...: plan paths from one camera image with a CanonNav model, "
+                              "and the tools\naround it (each command's --help says more).")
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, cmd in COMMANDS.items():
-        sub.add_parser(name, help=cmd.help + (f" (the {cmd.extra} extra)" if cmd.extra else ""), add_help=False)
+        sub.add_parser(name, help=cmd.help + (f" (the {cmd.extra} extra)" if cmd.extra else ""), add_help=False,
+                       allow_abbrev=False)
     return parser
 
 
@@ -146,9 +173,7 @@ def _run(name: str, argv: list[str]) -> int:
         target = cmd.load()
     except ImportError as exc:  # installed but broken, or an import the extra's list does not name
         raise CliError(extra_hint(name, cmd.extra or "base", [exc.name or str(exc)])) from None
-    description = target.__doc__ if isinstance(target, types.ModuleType) else cmd.help
-    parser = target.build_parser(argparse.ArgumentParser(prog=f"{PROG} {name}", description=description,
-                                                         formatter_class=argparse.RawDescriptionHelpFormatter))
+    parser = target.build_parser(new_parser(f"{PROG} {name}", cmd.description or cmd.help))
     args = parser.parse_args(argv)
     verbose = getattr(args, "verbose", 0)
     # plan / info / bench print JSON or a table (-v: info, -vv: debug); the extras' commands log progress.

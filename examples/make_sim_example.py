@@ -28,7 +28,8 @@ GOAL_AHEAD_M = 7.0
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                     allow_abbrev=False)
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent, help="output directory")
     args = parser.parse_args(argv)
 

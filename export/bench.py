@@ -226,7 +226,7 @@ def format_table(r: dict[str, Any]) -> str:
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = parser or argparse.ArgumentParser(prog="canonnav-export bench", description=__doc__)
+    p = parser or argparse.ArgumentParser(prog="canonnav-export bench", description=__doc__, allow_abbrev=False)
     p.add_argument("--config", choices=CONFIG_NAMES, default="tiny", help="random-init network (without --model)")
     p.add_argument("--model", type=Path, default=None, help="a model directory instead (e.g. models/default)")
     p.add_argument("--runs", type=int, default=20)

@@ -14,7 +14,7 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = parser or argparse.ArgumentParser(prog="canonnav-export", description=__doc__)
+    p = parser or argparse.ArgumentParser(prog="canonnav-export", description=__doc__, allow_abbrev=False)
     p.add_argument("--config", choices=CONFIG_NAMES, default="tiny", help="network configuration")
     p.add_argument("--out", type=Path, required=True, help="model directory to write")
     p.add_argument("--name", default=None, help="model name in the manifest (default canonnav-<config>)")

@@ -192,7 +192,7 @@ def fuse_model_dir(model_dir: Path, out: Path | None = None) -> Manifest:
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = parser or argparse.ArgumentParser(prog="canonnav fuse", description=__doc__)
+    p = parser or argparse.ArgumentParser(prog="canonnav fuse", description=__doc__, allow_abbrev=False)
     p.add_argument("--model", type=Path, default=None, help="model directory (default: the embedded model)")
     p.add_argument("--out", type=Path, default=None,
                    help="write a copy of the model directory with planner.onnx here instead of adding it in place")

@@ -23,8 +23,9 @@ from typing import Any
 import numpy as np
 
 from canonnav.dataset import Shard, camera_from_sample, open_dataset
-from canonnav.runtime import Camera, Planner
-from canonnav.runtime.cli import read_camera_file, read_image
+from canonnav.runtime import Camera, InputError, Planner
+from canonnav.runtime.camera_file import load_camera_file
+from canonnav.runtime.imagefile import read_frame
 
 __all__ = ["GateThresholds", "Scene", "compare_planners", "gate_scenes", "passes"]
 
@@ -54,16 +55,18 @@ class GateThresholds:
 
 
 def example_scenes() -> list[Scene]:
-    """The shipped examples (``examples/*.png`` with their ``.json`` camera and goal)."""
+    """The shipped examples (``examples/*.png`` with their ``.json`` camera and goal; every field of the
+    camera file, lens model and mount included)."""
     out = []
     for cam_path in sorted(EXAMPLES.glob("*.json")):
         image_path = cam_path.with_suffix(".png")
         if not image_path.is_file():
             continue
-        c = read_camera_file(cam_path)
-        camera = Camera(c["fx"], c["fy"], c["cx"], c["cy"], c["pitch_deg"], c["height_m"], dist=c.get("dist"))
-        image = read_image(image_path)
-        out.append(Scene(image_path.stem, image, camera, tuple(c["goal"])))
+        image = read_frame(image_path)
+        camera, goal = load_camera_file(cam_path, frame_size=(image.shape[1], image.shape[0]))
+        if goal is None:
+            raise InputError("goal", f"{cam_path}: an example needs a goal")
+        out.append(Scene(image_path.stem, image, camera, goal))
     return out
 
 

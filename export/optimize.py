@@ -48,7 +48,7 @@ sampler convolutions."""
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = parser or argparse.ArgumentParser(prog="canonnav optimize", description=__doc__)
+    p = parser or argparse.ArgumentParser(prog="canonnav optimize", description=__doc__, allow_abbrev=False)
     p.add_argument("--model", type=Path, default=None, help="source model directory (default: the embedded model)")
     p.add_argument("--out", type=Path, required=True, help="directory to write (must not be the source)")
     p.add_argument("--precision", choices=PRECISIONS, default="fp32",

@@ -2,8 +2,12 @@
 
     canonnav plan --image examples/outdoor_path.png --camera examples/outdoor_path.json --viz plan.png
     canonnav plan --image F --fx 381 --fy 381 --cx 319.5 --cy 239.5 --pitch-deg 12 --height 0.6 --goal 8 0.5
+    canonnav plan --image F --hfov 80 --pitch-deg 12 --height 0.6 --goal 8 0.5 --json plan.json
     canonnav info [--model DIR]
     canonnav bench [--model DIR] [--runs 20] [--warmup 3] [--profile prof.json]
+
+``plan`` prints a short summary for a person (its warnings included); ``--json`` prints the whole plan as JSON
+instead (its warnings then go to stderr), ``--json OUT`` writes it to OUT beside the summary.
 
 Each is an object with ``build_parser(parser)`` and ``run(args)``; the ``canonnav`` front door
 (``canonnav.cli``) collects them with the other packages' subcommands. This module imports nothing of the
@@ -15,64 +19,33 @@ from __future__ import annotations
 import argparse
 import json
 import tempfile
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 
+from .argtypes import at_least, provider_options
 from .bench import compare_fused, enable_profiling, format_fused, format_report, run_bench, system_info, write_profile
 from .camera import CAMERA_MODELS, Camera
+from .camera_file import INTRINSICS, MissingCameraFields, camera_from_dict, goal_from_dict, read_camera_file
 from .errors import CliError, InputError
 from .imagefile import read_frame
 from .manifest import load_manifest
-from .planner import Planner
-from .viz import draw_plan, write_image
+from .planner import Plan, Planner
+from .viz import write_image
+from .viz_source import draw_plan_views
 
-__all__ = ["at_least", "bench", "camera_from_args", "info", "plan", "read_camera_file", "read_image"]
+__all__ = ["bench", "camera_from_args", "format_summary", "info", "plan", "read_image"]
 
 PROG = "canonnav"
-CAMERA_FIELDS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "pitch_deg": "--pitch-deg",
-                 "height_m": "--height", "dist": "--dist", "roll_deg": "--roll-deg", "yaw_deg": "--yaw-deg",
-                 "x_m": "--camera-x", "y_m": "--camera-y", "camera_model": "--camera-model"}
-OPTIONAL_CAMERA_FIELDS = ("dist", "roll_deg", "yaw_deg", "x_m", "y_m", "camera_model")
+CAMERA_FIELDS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "hfov_deg": "--hfov",
+                 "pitch_deg": "--pitch-deg", "height_m": "--height", "dist": "--dist", "roll_deg": "--roll-deg",
+                 "yaw_deg": "--yaw-deg", "x_m": "--camera-x", "y_m": "--camera-y", "camera_model": "--camera-model"}
+"""Camera file key -> the flag that overrides it."""
 BENCH_CAMERA = {"width": 640, "height": 480, "hfov_deg": 80.0, "pitch_deg": 12.0, "height_m": 0.6}
 BENCH_GOAL = (4.0, 0.0)
-
-
-def at_least(minimum: int) -> Callable[[str], int]:
-    """argparse type: an int >= minimum."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
-        return value
-
-    return parse
-
-
-def _goal(value: Any, where: str) -> tuple[float, float]:
-    """A goal ``[x, y]`` (metres, robot frame) from a flag or the camera file."""
-    try:
-        x, y = (float(v) for v in value)
-    except (TypeError, ValueError):
-        raise CliError(f"goal from {where} must be [x, y] in metres, got {value!r}") from None
-    return x, y
-
-
-def _provider_options(text: str) -> list[dict[str, Any]]:
-    """argparse type: a JSON list with one object of onnxruntime provider options per provider."""
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise argparse.ArgumentTypeError(f"not valid JSON ({exc}): {text!r}") from None
-    if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
-        raise argparse.ArgumentTypeError(f"expected a JSON list of objects, one per provider, got {text!r}")
-    return value
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -83,7 +56,7 @@ def _common(p: argparse.ArgumentParser) -> None:
                         "those not available here are dropped with a warning")
     p.add_argument("--strict-providers", action="store_true",
                    help="refuse (exit 2) instead when a listed provider is not available")
-    p.add_argument("--provider-options", type=_provider_options, default=None, metavar="JSON",
+    p.add_argument("--provider-options", type=provider_options, default=None, metavar="JSON",
                    help="a JSON list, one object of onnxruntime provider options per provider (e.g. OpenVINO's "
                         "device_type and load_config; README 'Speed')")
     p.add_argument("--sampler", choices=("auto", "graph", "loop"), default="auto",
@@ -95,10 +68,13 @@ def _camera_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("camera", "intrinsics in pixels, pitch in degrees (down positive), height in m; "
                                        "flags override --camera FILE.json")
     g.add_argument("--camera", type=Path, default=None, metavar="FILE.json",
-                   help="JSON with fx, fy, cx, cy, pitch_deg, height_m and optional camera_model, dist, image_size, "
-                        "roll_deg, yaw_deg, x_m, y_m, goal")
-    for name in ("fx", "fy", "cx", "cy"):
+                   help="JSON with fx, fy, cx, cy (or hfov_deg), pitch_deg, height_m and optional camera_model, dist, "
+                        "image_size, roll_deg, yaw_deg, x_m, y_m, goal")
+    for name in INTRINSICS:
         g.add_argument(f"--{name}", type=float, default=None)
+    g.add_argument("--hfov", dest="hfov_deg", type=float, default=None, metavar="DEG",
+                   help="horizontal field of view of the image edge to edge, degrees, instead of --fx --fy --cx --cy "
+                        "(a pinhole with square pixels and the principal point at the image centre)")
     g.add_argument("--pitch-deg", dest="pitch_deg", type=float, default=None)
     g.add_argument("--height", dest="height_m", type=float, default=None, help="above the ground, m")
     g.add_argument("--roll-deg", dest="roll_deg", type=float, default=None,
@@ -122,10 +98,11 @@ def _plan_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     _camera_args(p)
     _common(p)
     p.add_argument("--seed", type=int, default=0, help="sampler seed (default 0: reproducible)")
-    p.add_argument("--json", type=Path, default=None, metavar="OUT",
-                   help="write the whole plan as JSON (candidates, traversability, scores) to OUT, '-' for stdout; "
-                        "without it a summary is printed")
-    p.add_argument("--viz", type=Path, default=None, metavar="OUT.png", help="write a visualization")
+    p.add_argument("--json", type=Path, nargs="?", const=Path("-"), default=None, metavar="OUT",
+                   help="the whole plan as JSON (candidates, traversability, scores): alone, on stdout instead of "
+                        "the summary; --json OUT writes it to OUT ('-': stdout)")
+    p.add_argument("--viz", type=Path, default=None, metavar="OUT.png",
+                   help="draw the plan: your frame with the candidates projected back, beside the canonical view")
     p.add_argument("--no-candidates", action="store_true", help="leave the B candidates out of the --json output")
     return p
 
@@ -160,42 +137,40 @@ def read_image(path: Path) -> np.ndarray:
         raise CliError(f"--image {exc}") from None
 
 
-def read_camera_file(path: Path) -> dict[str, Any]:
-    """A camera JSON object (fx, fy, cx, cy, pitch_deg, height_m, optional dist, image_size, goal); CliError
-    naming ``--camera`` when it cannot be read or is not an object."""
+def _camera_file(path: Path) -> dict[str, Any]:
     try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise CliError(f"--camera {path}: {exc.strerror or exc}") from exc
-    except json.JSONDecodeError as exc:
-        raise CliError(f"--camera {path}: not valid JSON ({exc})") from exc
-    if not isinstance(data, dict):
-        raise CliError(f"--camera {path}: expected a JSON object, got {type(data).__name__}")
-    return data
+        return read_camera_file(path)
+    except InputError as exc:
+        raise CliError(f"--camera {exc}") from None
 
 
-def camera_from_args(args: argparse.Namespace) -> tuple[Camera, tuple[float, float] | None]:
-    """Camera from ``--camera FILE.json`` overridden by explicit flags; plus the goal (flag, else file)."""
-    data = read_camera_file(args.camera) if args.camera is not None else {}
+def camera_from_args(args: argparse.Namespace, frame_size: tuple[int, int] | None = None
+                     ) -> tuple[Camera, tuple[float, float] | None]:
+    """Camera from ``--camera FILE.json`` overridden by explicit flags; plus the goal (flag, else file).
+
+    ``frame_size`` (width, height) of the image is the size ``--hfov`` spans. A flag of one kind of intrinsics
+    (``--hfov``, or ``--fx``...) replaces the file's other kind; both kinds as flags are refused."""
+    data = _camera_file(args.camera) if args.camera is not None else {}
     source = {key: f"{args.camera}" for key in data}
-    for key, flag in CAMERA_FIELDS.items():
-        if getattr(args, key) is not None:
-            data[key], source[key] = getattr(args, key), flag
-    missing = [CAMERA_FIELDS[k] for k in CAMERA_FIELDS if k not in OPTIONAL_CAMERA_FIELDS and data.get(k) is None]
-    if missing:
-        raise CliError(f"missing camera parameters {' '.join(missing)} (flags or --camera FILE.json)")
-    size = data.get("image_size")
+    given = [key for key in CAMERA_FIELDS if getattr(args, key, None) is not None]
+    pinhole = [CAMERA_FIELDS[k] for k in INTRINSICS if k in given]
+    if "hfov_deg" in given and pinhole:
+        raise CliError(f"--hfov and {' '.join(pinhole)} both given: give the horizontal field of view or the "
+                       "intrinsics --fx --fy --cx --cy, not both")
+    for key in (INTRINSICS if "hfov_deg" in given else ("hfov_deg",) if pinhole else ()):
+        data.pop(key, None)
+    for key in given:
+        data[key], source[key] = getattr(args, key), CAMERA_FIELDS[key]
     try:
-        camera = Camera(*(data[k] for k in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m")),
-                        dist=data.get("dist"), image_size=tuple(size) if size is not None else None,
-                        roll_deg=data.get("roll_deg", 0.0), yaw_deg=data.get("yaw_deg", 0.0),
-                        x_m=data.get("x_m", 0.0), y_m=data.get("y_m", 0.0),
-                        camera_model=data.get("camera_model", "pinhole"))
+        camera = camera_from_dict(data, frame_size)
+    except MissingCameraFields as exc:
+        flags = [CAMERA_FIELDS[k] + (" (or --hfov)" if k == "cy" and "fx" in exc.fields else "") for k in exc.fields]
+        raise CliError(f"missing camera parameters {' '.join(flags)} (flags or --camera FILE.json)") from None
     except InputError as exc:
         raise CliError(f"{exc} (from {source[exc.field]})" if exc.field in source else str(exc)) from exc
     if args.goal is not None:
-        return camera, _goal(args.goal, "--goal")
-    return camera, None if data.get("goal") is None else _goal(data["goal"], str(args.camera))
+        return camera, (float(args.goal[0]), float(args.goal[1]))
+    return camera, goal_from_dict(data, source=None if args.camera is None else str(args.camera))
 
 
 def load_planner(args: argparse.Namespace) -> Planner:
@@ -212,27 +187,56 @@ def model_block(planner: Planner) -> dict[str, Any]:
             "trained": planner.trained}
 
 
+def format_summary(plan: Plan, model: dict[str, Any], warned: list[str], viz: Path | None = None,
+                   json_out: Path | None = None) -> str:
+    """The few lines ``canonnav plan`` prints for a person: model, selected candidate, path end, goal, warnings,
+    and where the picture and the JSON went."""
+    sel, end = plan.selected, plan.path[-1]
+    tied = f" ({plan.num_tied} tied)" if plan.num_tied > 1 else ""
+    horizon = ("beyond the planning horizon: the plan is a step toward it" if plan.goal_beyond_horizon
+               else "within the planning horizon")
+    lines = [f"model     {model['name']}" + ("" if model["trained"] else " (UNTRAINED: plans are not meaningful)"),
+             f"selected  candidate {sel} of {len(plan.scores)}, score {plan.scores[sel]:.3f}{tied}",
+             f"path end  ({end[0]:.2f}, {end[1]:.2f}) m (x forward, y left), {len(plan.path)} waypoints",
+             f"goal      ({plan.goal[0]:.2f}, {plan.goal[1]:.2f}) m, {horizon}"]
+    lines += [f"warning   {text}" for text in warned] or ["warnings  none"]
+    lines.append(f"picture   {viz}" if viz is not None else "picture   none (--viz OUT.png draws one)")
+    if json_out is not None:
+        lines.append(f"json      {json_out}")
+    return "\n".join(lines)
+
+
+def _replay(caught: list[warnings.WarningMessage]) -> None:
+    """Show recorded warnings the usual way (the front door logs them as ``canonnav: warning: ...``)."""
+    for w in caught:
+        warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+
+
 def cmd_plan(args: argparse.Namespace) -> int:
     image = read_image(args.image)
-    camera, goal = camera_from_args(args)
+    camera, goal = camera_from_args(args, frame_size=(image.shape[1], image.shape[0]))
     if goal is None:
         raise CliError("no goal: give --goal X Y or a \"goal\" in the --camera file")
-    planner = load_planner(args)
-    plan = planner.plan(image, camera, goal, seed=args.seed)
+    caught: list[warnings.WarningMessage] = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:  # the summary lists them; --json: stderr
+            planner = load_planner(args)
+            plan = planner.plan(image, camera, goal, seed=args.seed)
+    except BaseException:
+        _replay(caught)
+        raise
     model = model_block(planner)
     if args.viz is not None:
-        write_image(args.viz, draw_plan(plan, camera.height_m, planner.canonical, trained=planner.trained,
-                                        camera_xy=(camera.x_m, camera.y_m),
-                                        unknown_q=planner.manifest.traversability["out_of_view_value"]))
-    if args.json is None:
-        print(json.dumps({**plan.to_dict(include_candidates=False), "model": model}))
-        return 0
-    text = json.dumps({**plan.to_dict(include_candidates=not args.no_candidates), "model": model})
-    if str(args.json) == "-":
-        print(text)
-    else:
+        write_image(args.viz, draw_plan_views(plan, image, camera, planner.canonical, trained=planner.trained,
+                                              unknown_q=planner.manifest.traversability["out_of_view_value"]))
+    if args.json is not None:
+        text = json.dumps({**plan.to_dict(include_candidates=not args.no_candidates), "model": model})
+        if str(args.json) == "-":
+            _replay(caught)
+            print(text)
+            return 0
         args.json.write_text(text + "\n")
-        print(json.dumps({**plan.to_dict(include_candidates=False), "model": model, "json": str(args.json)}))
+    print(format_summary(plan, model, [str(w.message) for w in caught], args.viz, args.json))
     return 0
 
 
@@ -255,7 +259,7 @@ def _bench_inputs(args: argparse.Namespace) -> tuple[np.ndarray, Camera, tuple[f
         camera = Camera.from_hfov(c["width"], c["height"], c["hfov_deg"], c["pitch_deg"], c["height_m"])
         return image, camera, tuple(args.goal) if args.goal is not None else BENCH_GOAL
     image = read_image(args.image)
-    camera, goal = camera_from_args(args)
+    camera, goal = camera_from_args(args, frame_size=(image.shape[1], image.shape[0]))
     return image, camera, goal if goal is not None else BENCH_GOAL
 
 

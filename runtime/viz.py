@@ -9,7 +9,8 @@ canonical view) and a legend. Ground geometry is clipped exactly: segments and p
 ground plane at a near distance whose image row lies far below the view (projection keeps lines
 straight), then projected with Eq. 5 of the paper (Sec. 3.2, with the sign of v corrected, see
 ``geometry``) and cut again at the image border. Images are RGB uint8 throughout; :func:`write_image`
-converts to BGR for ``cv2.imwrite``.
+converts to BGR for ``cv2.imwrite``. The picture ``canonnav plan --viz`` writes sets the user's own frame, with
+the plan projected back into it, beside this view (``viz_source.draw_plan_views``).
 """
 
 from __future__ import annotations
@@ -29,14 +30,17 @@ from .errors import InputError
 from .geometry import normalize_by_height, project_canonical, to_camera_ground
 from .planner import Plan
 
-__all__ = ["HATCH", "SCALE", "UNKNOWN", "Inset", "draw_inset", "draw_plan", "format_header", "ground_footprint",
-           "project_to_view", "q_colours", "unknown_mask", "upscale", "write_image"]
+__all__ = ["HATCH", "REACH", "SCALE", "SOR", "UNKNOWN", "WHITE", "Inset", "check_unknown_q", "draw_inset", "draw_path",
+           "draw_plan", "draw_segments", "format_header", "goal_ring", "ground_footprint", "project_to_view",
+           "q_colours", "sor_boundary", "unknown_mask", "upscale", "write_image"]
 
 SCALE = 2
 """The canonical image is upscaled this many times before drawing."""
 INSET_PX = 230
 SHIFT = 3  # sub-pixel bits for cv2 drawing
 WHITE, RED, SOR = (255, 255, 255), (235, 40, 40), (225, 90, 235)  # SoR magenta: apart from the q colours
+REACH = (60, 200, 255)
+"""Light blue of the selected path's expected reach point p-bar (where the source-frame panel marks it)."""
 UNKNOWN = (160, 160, 160)
 """Grey of waypoints whose q is the model's "unknown" value, drawn dashed: never a colour of the q scale."""
 HATCH = (96, 96, 96)
@@ -64,7 +68,8 @@ def unknown_mask(q: np.ndarray, unknown_q: float) -> np.ndarray:
     return np.asarray(q, np.float32) == np.float32(unknown_q)
 
 
-def _check_unknown_q(unknown_q: object) -> float:
+def check_unknown_q(unknown_q: object) -> float:
+    """The model's "unknown" q as a float in [0, 1] (InputError ``unknown_q`` otherwise)."""
     value = finite_float("unknown_q", unknown_q)
     if not 0.0 <= value <= 1.0:
         raise InputError("unknown_q", f"unknown_q must be within [0, 1], got {unknown_q!r}")
@@ -153,8 +158,8 @@ def _dashes(a: np.ndarray, b: np.ndarray, thickness: int) -> tuple[np.ndarray, n
     return a[src] + lo[:, None] * d, a[src] + hi[:, None] * d, src
 
 
-def _segments(canvas: np.ndarray, a: np.ndarray, b: np.ndarray, colours: np.ndarray, thickness: int,
-              dashed: bool = False) -> None:
+def draw_segments(canvas: np.ndarray, a: np.ndarray, b: np.ndarray, colours: np.ndarray, thickness: int,
+                  dashed: bool = False) -> None:
     """Draw pixel segments (M, 2) -> (M, 2) clipped to the canvas; colours (M, 3) or (3,); dashed or solid."""
     a, b, keep = clip_segments(a, b, _rect(canvas.shape[1], canvas.shape[0]))
     colours = np.broadcast_to(np.asarray(colours), (len(a), 3))[keep]
@@ -179,7 +184,7 @@ def _polygon(canvas: np.ndarray, poly: np.ndarray, colour: tuple[int, int, int],
         layer = canvas.copy()
         cv2.fillPoly(layer, [np.array([_fix(p) for p in clipped], np.int32)], colour, cv2.LINE_AA, SHIFT)
         cv2.addWeighted(layer, alpha, canvas, 1.0 - alpha, 0.0, dst=canvas)
-    _segments(canvas, poly, np.roll(poly, -1, axis=0), np.asarray(colour), 2)
+    draw_segments(canvas, poly, np.roll(poly, -1, axis=0), np.asarray(colour), 2)
 
 
 def _with_origin(paths: np.ndarray) -> np.ndarray:
@@ -204,7 +209,7 @@ class _View:
                  dashed: bool = False) -> None:
         a, b, keep = clip_segments(a, b, self.near)
         pa, pb = project_to_view(a, self.h, self.canonical), project_to_view(b, self.h, self.canonical)
-        _segments(canvas, pa[keep], pb[keep], np.broadcast_to(colours, (len(a), 3))[keep], t, dashed)
+        draw_segments(canvas, pa[keep], pb[keep], np.broadcast_to(colours, (len(a), 3))[keep], t, dashed)
 
     def polygon(self, canvas: np.ndarray, poly_m: np.ndarray, colour: tuple[int, int, int]) -> None:
         cut = clip_polygon(poly_m, self.near)
@@ -245,8 +250,8 @@ class Inset:
         return self.origin + self.px_per_m * np.stack([-p[..., 1], -p[..., 0]], axis=-1)
 
 
-def _path_segments(draw: DrawSegments, canvas: np.ndarray, path: np.ndarray, q: np.ndarray, bold: bool,
-                   unknown_q: float) -> None:
+def draw_path(draw: DrawSegments, canvas: np.ndarray, path: np.ndarray, q: np.ndarray, bold: bool,
+              unknown_q: float) -> None:
     """One path (N, 2) from the robot; segment p_{i-1} -> p_i coloured by q_i (Supplementary S1.1), or grey
     and dashed where q_i is the model's unknown value."""
     pts = _with_origin(path[None])[0]
@@ -265,7 +270,7 @@ def _draw_grid(canvas: np.ndarray, inset: Inset) -> None:
     step = 1.0 if inset.range_m <= 6 else 2.0 if inset.range_m <= 12 else 5.0
     for d in np.arange(-20.0, 21.0, step):
         grid_colour = np.asarray((90, 90, 90) if d else (130, 130, 130))
-        _segments(canvas, inset(np.array([[d, -30.0], [-30.0, d]])), inset(np.array([[d, 30.0], [30.0, d]])),
+        draw_segments(canvas, inset(np.array([[d, -30.0], [-30.0, d]])), inset(np.array([[d, 30.0], [30.0, d]])),
                   grid_colour, 1)
         if 0 < d <= inset.range_m:
             cv2.putText(canvas, f"{d:g}", (3, int(inset([d, 0.0])[1]) - 3), font, 0.33, grey, 1, cv2.LINE_AA)
@@ -280,7 +285,7 @@ def _draw_grid(canvas: np.ndarray, inset: Inset) -> None:
 def draw_inset(plan: Plan, canonical: CanonicalCamera, camera_height_m: float, unknown_q: float) -> np.ndarray:
     """(INSET_PX, INSET_PX, 3) uint8 RGB bird's-eye view of the plan (pixels of ``Inset(plan)``), the ground
     out of the canonical view hatched; arguments as in :func:`draw_plan`."""
-    unknown_q = _check_unknown_q(unknown_q)
+    unknown_q = check_unknown_q(unknown_q)
     inset = Inset(plan)
     canvas = np.full((inset.size, inset.size, 3), 32, np.uint8)
     seen = np.zeros(canvas.shape[:2], np.uint8)
@@ -289,16 +294,16 @@ def draw_inset(plan: Plan, canonical: CanonicalCamera, camera_height_m: float, u
         cv2.fillPoly(seen, [np.array([_fix(p) for p in footprint], np.int32)], 1, cv2.LINE_8, SHIFT)
     _hatch(canvas, seen == 0)
     _draw_grid(canvas, inset)
-    _segments(canvas, footprint, np.roll(footprint, -1, axis=0), np.asarray((120, 160, 200)), 1)
+    draw_segments(canvas, footprint, np.roll(footprint, -1, axis=0), np.asarray((120, 160, 200)), 1)
     _polygon(canvas, inset(sor_boundary(plan.sor_mean, plan.sor_std)), SOR, 0.2)
 
     def draw(c: np.ndarray, a: np.ndarray, b: np.ndarray, col: np.ndarray, t: int, dashed: bool = False) -> None:
-        _segments(c, inset(a), inset(b), col, t, dashed)
+        draw_segments(c, inset(a), inset(b), col, t, dashed)
 
     for i in np.argsort(plan.scores):  # best last, on top
         if i != plan.selected:
-            _path_segments(draw, canvas, plan.candidates[i], plan.traversability[i], False, unknown_q)
-    _path_segments(draw, canvas, plan.path, plan.traversability[plan.selected], True, unknown_q)
+            draw_path(draw, canvas, plan.candidates[i], plan.traversability[i], False, unknown_q)
+    draw_path(draw, canvas, plan.path, plan.traversability[plan.selected], True, unknown_q)
     _goal_marker(canvas, inset(np.zeros(2)), inset(plan.goal))
     robot = inset(np.array([[0.35, 0.0], [-0.15, 0.18], [-0.15, -0.18]]))
     cv2.fillPoly(canvas, [np.array([_fix(p) for p in robot], np.int32)], (80, 170, 255), cv2.LINE_AA, SHIFT)
@@ -308,7 +313,7 @@ def draw_inset(plan: Plan, canonical: CanonicalCamera, camera_height_m: float, u
     return canvas
 
 
-def _ring(canvas: np.ndarray, p: np.ndarray) -> None:
+def goal_ring(canvas: np.ndarray, p: np.ndarray) -> None:
     """The goal marker: a red ring with a white outline at pixel p (2,)."""
     cv2.circle(canvas, _fix(p), 7 << SHIFT, WHITE, 4, cv2.LINE_AA, SHIFT)
     cv2.circle(canvas, _fix(p), 7 << SHIFT, RED, 2, cv2.LINE_AA, SHIFT)
@@ -318,7 +323,7 @@ def _goal_marker(canvas: np.ndarray, robot_px: np.ndarray, goal_px: np.ndarray) 
     """Goal ring, or an arrow at the border pointing at it when it lies outside the canvas."""
     _, tip, keep = clip_segments(robot_px[None], goal_px[None], _rect(canvas.shape[1], canvas.shape[0], 6.0))
     if not keep[0] or np.allclose(tip[0], goal_px):
-        _ring(canvas, goal_px)
+        goal_ring(canvas, goal_px)
         return
     direction = (goal_px - robot_px) / np.linalg.norm(goal_px - robot_px)
     cv2.arrowedLine(canvas, _fix(tip[0] - 22.0 * direction), _fix(tip[0]), RED, 2, cv2.LINE_AA, SHIFT, 0.4)
@@ -345,7 +350,7 @@ def _key(canvas: np.ndarray, y: int) -> None:
     x = text("q  0", 8, y)
     canvas[y - 10:y, x:x + 100] = q_colours(np.linspace(0.0, 1.0, 100))[None]
     x = text("1", x + 106, y) + 10
-    _segments(canvas, np.array([[x, y - 5.0]]), np.array([[x + 40.0, y - 5.0]]), np.asarray(UNKNOWN), 3, True)
+    draw_segments(canvas, np.array([[x, y - 5.0]]), np.array([[x + 40.0, y - 5.0]]), np.asarray(UNKNOWN), 3, True)
     text("unknown q (out of view)", x + 46, y)
     y += 20
     swatch = np.zeros((12, 26, 3), np.uint8)
@@ -354,7 +359,7 @@ def _key(canvas: np.ndarray, y: int) -> None:
     x = text("unseen", 40, y) + 8
     cv2.rectangle(canvas, (x, y - 11), (x + 22, y), SOR, 2, t)
     x = text("SoR 1-sigma", x + 28, y) + 8
-    _ring(canvas, np.array([x + 8.0, y - 5.0]))
+    goal_ring(canvas, np.array([x + 8.0, y - 5.0]))
     x = text("goal", x + 20, y) + 8
     cv2.line(canvas, (x, y - 5), (x + 26, y - 5), WHITE, 6, t)
     text("selected", x + 32, y)
@@ -400,7 +405,7 @@ def draw_plan(plan: Plan, camera_height_m: float, canonical: CanonicalCamera, tr
     ``camera_xy``: the camera's position in the base frame (``Camera.x_m``, ``y_m``), the plan's points are
     drawn from where the camera is.
     """
-    unknown_q = _check_unknown_q(unknown_q)
+    unknown_q = check_unknown_q(unknown_q)
     plan = _in_camera_ground(plan, camera_xy)
     view = _View(camera_height_m, canonical)
     canvas = upscale(plan.canonical_image)
@@ -409,12 +414,12 @@ def draw_plan(plan: Plan, camera_height_m: float, canonical: CanonicalCamera, tr
     view.polygon(canvas, sor_boundary(plan.sor_mean, plan.sor_std), SOR)
     for i in np.argsort(plan.scores):
         if i != plan.selected:
-            _path_segments(view.segments, canvas, plan.candidates[i], plan.traversability[i], False, unknown_q)
-    _path_segments(view.segments, canvas, plan.path, plan.traversability[plan.selected], True, unknown_q)
+            draw_path(view.segments, canvas, plan.candidates[i], plan.traversability[i], False, unknown_q)
+    draw_path(view.segments, canvas, plan.path, plan.traversability[plan.selected], True, unknown_q)
     goal_px = project_to_view(plan.goal, camera_height_m, canonical)
     _, _, goal_in_view = clip_segments(goal_px[None], goal_px[None], _rect(canvas.shape[1], canvas.shape[0]))
     if goal_in_view[0]:
-        _ring(canvas, goal_px)
+        goal_ring(canvas, goal_px)
     inset = draw_inset(plan, canonical, camera_height_m, unknown_q)
     y0, x0 = 8, canvas.shape[1] - inset.shape[1] - 8
     roi = canvas[y0:y0 + inset.shape[0], x0:x0 + inset.shape[1]]

@@ -17,7 +17,7 @@ import logging
 from pathlib import Path
 
 from canonnav.runtime import CliError
-from canonnav.runtime.cli import at_least
+from canonnav.runtime.argtypes import at_least
 
 __all__ = ["build_parser", "run"]
 

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from canonnav.runtime import Camera, CliError, InputError, Planner
-from canonnav.runtime.cli import read_camera_file
+from canonnav.runtime.camera_file import MissingCameraFields, camera_from_dict, goal_from_dict, read_camera_file
 from canonnav.runtime.imagefile import decode_frame
 
 try:
@@ -101,22 +101,27 @@ def load_scene(image: Path | None, camera: Path | None, goal: list[float] | None
         rgb = None
     if rgb is None:
         raise CliError(f"--image {path}: not a PNG or JPEG that OpenCV can decode")
-    c = read_camera_file(camera_path)
-    missing = [k for k in CAMERA_KEYS if c.get(k) is None]
-    goal = goal if goal is not None else c.get("goal")
-    if missing or goal is None:
-        raise CliError(f"--camera {camera_path}: missing {' '.join(missing + ([] if goal else ['goal']))}")
     try:
-        mount = {k: c[k] for k in MOUNT_KEYS if c.get(k) is not None}
-        cam = Camera(*(float(c[k]) for k in CAMERA_KEYS), dist=c.get("dist"),
-                     image_size=(rgb.shape[1], rgb.shape[0]), **mount)
-        gx, gy = (float(v) for v in goal)
-    except (TypeError, ValueError) as exc:
-        raise CliError(f"--camera {camera_path}: {exc}") from None
-    form = {k: str(c[k]) for k in CAMERA_KEYS} | {k: str(v) for k, v in mount.items()} | {
+        c = read_camera_file(camera_path)
+    except InputError as exc:
+        raise CliError(f"--camera {exc}") from None
+    where, (w, h) = f"--camera {camera_path}", (rgb.shape[1], rgb.shape[0])
+    goal = goal if goal is not None else c.get("goal")
+    try:
+        try:
+            cam, missing = camera_from_dict(c, (w, h), source=where).with_image_size(w, h), []
+        except MissingCameraFields as exc:
+            missing = list(exc.fields)
+        if missing or goal is None:
+            raise CliError(f"{where}: missing {' '.join(missing + ([] if goal else ['goal']))}")
+        gx, gy = goal_from_dict({"goal": goal}, source=where)  # type: ignore[misc]  # not None
+    except InputError as exc:
+        raise CliError(str(exc)) from None
+    mount = {k: getattr(cam, k) for k in MOUNT_KEYS if c.get(k) is not None}
+    form = {k: str(getattr(cam, k)) for k in CAMERA_KEYS} | {k: str(v) for k, v in mount.items()} | {
         "goal_x": str(gx), "goal_y": str(gy), "seed": "0"}
-    if c.get("dist") is not None:
-        form["dist"] = json.dumps(c["dist"])
+    if cam.dist is not None:
+        form["dist"] = json.dumps(list(cam.dist))
     return Scene(path, camera_path, data, part, cam, (gx, gy), form)
 
 
@@ -233,7 +238,8 @@ def throughput_phase(url: str, scene: Scene, clients: int, duration_s: float) ->
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+                                allow_abbrev=False)
     p.add_argument("--image", type=Path, default=None, metavar="FILE",
                    help=f"PNG or JPEG to plan on (default: the clone's {EXAMPLE})")
     p.add_argument("--camera", type=Path, default=None, metavar="FILE",

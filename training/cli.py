@@ -23,7 +23,7 @@ ABLATIONS = {
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = parser or argparse.ArgumentParser(prog="canonnav train", description=__doc__)
+    p = parser or argparse.ArgumentParser(prog="canonnav train", description=__doc__, allow_abbrev=False)
     p.add_argument("--data", type=Path, required=True, help="canonnav-dataset root (labels computed)")
     p.add_argument("--out", type=Path, required=True, help="run directory (resumes if it has checkpoints)")
     p.add_argument("--config", choices=CONFIG_NAMES, default="tiny")

@@ -91,7 +91,7 @@ def evaluate(planner: Planner, data: Path, samples: int = 256, progress: bool = 
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = parser or argparse.ArgumentParser(prog="canonnav evaluate", description=__doc__)
+    p = parser or argparse.ArgumentParser(prog="canonnav evaluate", description=__doc__, allow_abbrev=False)
     p.add_argument("--model", type=Path, default=None, help="model directory (default: the embedded model)")
     p.add_argument("--data", type=Path, required=True, help="canonnav-dataset root")
     p.add_argument("--samples", type=int, default=256, help="samples evenly spread over the dataset (default 256)")

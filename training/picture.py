@@ -84,7 +84,7 @@ def draw_labels(sample: Sample, labels_row: Mapping[str, np.ndarray], config: La
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = parser or argparse.ArgumentParser(prog="canonnav labels-picture", description=__doc__)
+    p = parser or argparse.ArgumentParser(prog="canonnav labels-picture", description=__doc__, allow_abbrev=False)
     p.add_argument("dataset", type=Path, help="dataset root (holds dataset.json)")
     p.add_argument("--shard", required=True, help="shard name (file name or stem, e.g. ep000)")
     p.add_argument("--index", type=int, default=0, help="sample index in the shard")

@@ -165,7 +165,7 @@ def validate_dataset(root: str | Path) -> list[Problem]:
 
 
 def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
-    p = parser or argparse.ArgumentParser(prog="canonnav validate", description=__doc__)
+    p = parser or argparse.ArgumentParser(prog="canonnav validate", description=__doc__, allow_abbrev=False)
     p.add_argument("dataset", type=Path, help="dataset root (holds dataset.json)")
     return p
 

@@ -16,6 +16,7 @@ import pytest
 
 from canonnav.cli import COMMANDS, main
 from canonnav.models import default_model_dir
+from canonnav.runtime.viz_source import CAPTION_PX
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES = ROOT / "examples"
@@ -43,14 +44,27 @@ def camera_flags(path: Path = CAMERA) -> list[str]:
     return flags + (["--dist", *map(str, c["dist"])] if c["dist"] else [])
 
 
+def summary_lines(out: str) -> dict[str, str]:
+    """``canonnav plan``'s human summary: {first word: the rest of the line} (warning lines collected)."""
+    rows: dict[str, str] = {}
+    for line in out.splitlines():
+        key, _, rest = line.partition(" ")
+        rows[key] = (rows[key] + "\n" if key in rows else "") + rest.strip()
+    return rows
+
+
 def test_plan_example(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out_json, viz = tmp_path / "plan.json", tmp_path / "plan.png"
     code, out, err = run(["plan", "--image", str(IMAGE), "--camera", str(CAMERA), "--json", str(out_json),
                           "--viz", str(viz)], capsys)
     assert code == 0, err
-    summary, result = json.loads(out), json.loads(out_json.read_text())
-    assert summary["json"] == str(out_json) and "candidates" not in summary and len(out) < 4000
-    assert summary["path"] == result["path"] and summary["model"] == result["model"]
+    summary, result = summary_lines(out), json.loads(out_json.read_text())
+    assert summary["json"] == str(out_json) and summary["picture"] == str(viz) and len(out.splitlines()) <= 8
+    assert summary["model"] == result["model"]["name"]
+    assert summary["selected"] == f"candidate {result['selected']} of {B}, score {result['score']:.3f}"
+    end = result["path"][-1]
+    assert summary["path"].startswith(f"end  ({end[0]:.2f}, {end[1]:.2f}) m")
+    assert ("beyond the planning horizon" in summary["goal"]) is result["goal_beyond_horizon"]
     assert np.asarray(result["path"]).shape == (N, 2)
     assert np.asarray(result["candidates"]).shape == (B, N, 2)
     assert np.asarray(result["traversability"]).shape == (B, N)
@@ -59,15 +73,17 @@ def test_plan_example(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     assert set(result["model"]) == {"name", "schema_version", "manifest_sha256", "trained"}
     assert result["model"]["trained"] is DEFAULT_TRAINED and len(result["model"]["manifest_sha256"]) == 64
     assert set(STAGES) - {"denoise_all"} == set(result["timings_ms"])
-    code, out, err = run(["plan", "--image", str(IMAGE), "--camera", str(CAMERA), "--json", "-"], capsys)
-    whole = json.loads(out)
-    assert code == 0 and whole.pop("timings_ms") and result.pop("timings_ms")
-    assert whole == result  # the whole plan on stdout, same seed, same plan
+    for flag in (["--json"], ["--json", "-"]):  # the whole plan on stdout, same seed, same plan
+        code, out, err = run(["plan", "--image", str(IMAGE), "--camera", str(CAMERA), *flag], capsys)
+        whole = json.loads(out)
+        assert code == 0 and whole.pop("timings_ms")
+        assert whole == {k: v for k, v in result.items() if k != "timings_ms"}
     image = cv2.imread(str(viz))
-    assert image is not None and image.shape == (2 * CANON["height"], 2 * CANON["width"], 3)
+    panel = round(640 * 2 * CANON["height"] / 480)  # the 640x480 frame at the canonical panel's height
+    assert image is not None and image.shape == (2 * CANON["height"] + CAPTION_PX, panel + 2 * CANON["width"], 3)
     warnings = [line for line in err.splitlines() if "untrained" in line]
     if DEFAULT_TRAINED:
-        assert warnings == []
+        assert warnings == [] and summary["warnings"] == "none"
     else:
         assert len(warnings) == 1 and warnings[0].startswith("canonnav: warning:")
 
@@ -84,7 +100,7 @@ def test_flags_equal_camera_file(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_flags_override_camera_file(capsys: pytest.CaptureFixture[str]) -> None:
-    base = ["plan", "--image", str(IMAGE), "--camera", str(CAMERA), "--no-candidates"]
+    base = ["plan", "--image", str(IMAGE), "--camera", str(CAMERA), "--no-candidates", "--json"]
     _, ref, _ = run(base, capsys)
     code, moved, err = run([*base, "--goal", "2", "-3", "--height", "1.2"], capsys)
     assert code == 0, err
@@ -95,7 +111,7 @@ def test_flags_override_camera_file(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_distorted_example(capsys: pytest.CaptureFixture[str]) -> None:
     assert json.loads(DISTORTED_CAMERA.read_text())["dist"]
-    code, out, err = run(["plan", "--image", str(DISTORTED), *camera_flags(DISTORTED_CAMERA)], capsys)
+    code, out, err = run(["plan", "--image", str(DISTORTED), *camera_flags(DISTORTED_CAMERA), "--json"], capsys)
     assert code == 0, err
     assert np.asarray(json.loads(out)["path"]).shape == (N, 2)
     code, _, err = run(["plan", "--image", str(DISTORTED), "--camera", str(DISTORTED_CAMERA),
@@ -107,7 +123,7 @@ def test_plan_subprocess_no_torch(tmp_path: Path) -> None:
     """``python -m canonnav.cli`` plans (an untrained model warns once, a trained one is silent);
     the CLI never imports torch."""
     proc = subprocess.run([sys.executable, "-m", "canonnav.cli", "plan", "--image", str(IMAGE),
-                           "--camera", str(CAMERA)],
+                           "--camera", str(CAMERA), "--json"],
                           capture_output=True, text=True, timeout=120, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert np.asarray(json.loads(proc.stdout)["path"]).shape == (N, 2)
@@ -311,15 +327,18 @@ def test_example_ground_homography_matches_project_points(mk) -> None:
     assert far[1] == pytest.approx(horizon_v, abs=0.1)
 
 
-def test_warnings_are_one_log_line(capsys: pytest.CaptureFixture[str]) -> None:
+def test_warnings_are_one_log_line(capsys: pytest.CaptureFixture[str], metric_model_dir: Path) -> None:
     """A camera below the model's height range plans, and says so in one ``canonnav: warning:`` line."""
-    metric = default_model_dir().parent / "tiny-sim"  # metric waypoints: a lowest camera height (the default has none)
-    code, out, err = run(["plan", "--model", str(metric), "--image", str(IMAGE), "--camera", str(CAMERA), "--height",
-                          "0.2"], capsys)
+    metric = metric_model_dir  # metric waypoints: a lowest camera height (the default has none)
+    argv = ["plan", "--model", str(metric), "--image", str(IMAGE), "--camera", str(CAMERA), "--height", "0.2"]
+    code, out, err = run([*argv, "--json"], capsys)
     assert code == 0 and json.loads(out)["path"]
     lines = err.splitlines()
     assert len(lines) == 1 and lines[0].startswith("canonnav: warning: camera height_m 0.2 is below"), err
     assert ".py:" not in err and "CameraRangeWarning" not in err
+    code, out, err = run(argv, capsys)  # the summary lists the warning itself, once
+    assert code == 0 and err == "", err
+    assert summary_lines(out)["warning"].startswith("camera height_m 0.2 is below"), out
 
 
 @pytest.mark.skipif(importlib.util.find_spec("torch") is None, reason="needs the export extra")
@@ -334,3 +353,71 @@ def test_export_subprocess_is_quiet_and_loadable(tmp_path: Path) -> None:
     info = subprocess.run([sys.executable, "-m", "canonnav.cli", "info", "--model", str(model)],
                           capture_output=True, text=True, timeout=120)
     assert info.returncode == 0 and json.loads(info.stdout)["trained"] is False
+
+
+def test_hfov_plans_like_the_equivalent_intrinsics(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--hfov (and hfov_deg in the camera file) is fx = fy = (W / 2) / tan(hfov / 2), the centre as principal point."""
+    c = json.loads(CAMERA.read_text())
+    width, height = c["image_size"]
+    hfov = float(np.degrees(2.0 * np.arctan(0.5 * width / c["fx"])))
+    assert c["fx"] == c["fy"] and (c["cx"], c["cy"]) == ((width - 1) / 2, (height - 1) / 2) and c["dist"] is None
+    base = ["plan", "--image", str(IMAGE), "--json", "--no-candidates", "--pitch-deg", str(c["pitch_deg"]),
+            "--height", str(c["height_m"]), "--goal", *map(str, c["goal"])]
+    code, by_fx, err = run([*base, "--fx", str(c["fx"]), "--fy", str(c["fy"]), "--cx", str(c["cx"]),
+                            "--cy", str(c["cy"])], capsys)
+    assert code == 0, err
+    code, by_hfov, err = run([*base, "--hfov", repr(hfov)], capsys)
+    assert code == 0, err
+    np.testing.assert_allclose(json.loads(by_hfov)["path"], json.loads(by_fx)["path"], atol=1e-5)
+    in_file = tmp_path / "cam.json"
+    in_file.write_text(json.dumps({k: v for k, v in c.items() if k not in ("fx", "fy", "cx", "cy")}
+                                  | {"hfov_deg": hfov}))
+    code, by_file, err = run(["plan", "--image", str(IMAGE), "--camera", str(in_file), "--json"], capsys)
+    assert code == 0, err
+    np.testing.assert_allclose(json.loads(by_file)["path"], json.loads(by_fx)["path"], atol=1e-5)
+    # --hfov replaces the file's fx, fy, cx, cy (flags override the file); --hfov with --fx is refused
+    code, over_file, err = run(["plan", "--image", str(IMAGE), "--camera", str(CAMERA), "--json", "--hfov",
+                                repr(hfov)], capsys)
+    assert code == 0, err
+    np.testing.assert_allclose(json.loads(over_file)["path"], json.loads(by_fx)["path"], atol=1e-5)
+    code, out, err = run([*base, "--hfov", "80", "--fx", "381"], capsys)
+    assert code == 2 and out == "" and "--hfov and --fx both given" in err and "Traceback" not in err
+    code, _, err = run([*base, "--hfov", "200"], capsys)
+    assert code == 2 and "hfov_deg" in err and "--hfov" in err
+    code, _, err = run(["bench", "--hfov", "80"], capsys)
+    assert code == 2 and "--hfov given without --image" in err
+
+
+def test_plan_json_to_a_file_with_the_summary(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out_json = tmp_path / "p.json"
+    code, out, err = run(["plan", "--image", str(IMAGE), "--camera", str(CAMERA), "--json", str(out_json),
+                          "--no-candidates"], capsys)
+    assert code == 0, err
+    rows = summary_lines(out)
+    assert rows["json"] == str(out_json) and rows["picture"].startswith("none")
+    saved = json.loads(out_json.read_text())
+    assert "candidates" not in saved and np.asarray(saved["path"]).shape == (N, 2)
+
+
+def test_abbreviated_options_are_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    """--pitch is not --pitch-deg: no parser completes a prefix."""
+    code, out, err = run(["plan", "--image", str(IMAGE), "--camera", str(CAMERA), "--pitch", "12"], capsys)
+    assert code == 2 and out == "" and "unrecognized arguments: --pitch 12" in err
+    code, _, err = run(["bench", "--run", "2"], capsys)
+    assert code == 2 and "unrecognized arguments: --run" in err
+    assert run(["--vers"], capsys)[0] == 2
+
+
+RST = ("``", ":class:", ":func:", ":mod:", ":meth:", ":attr:", ":data:")
+
+
+def test_help_is_plain_text(capsys: pytest.CaptureFixture[str]) -> None:
+    """``canonnav --help`` and every installed command's --help: no reStructuredText from docstrings."""
+    code, out, _ = run(["--help"], capsys)
+    assert code == 0 and "plan" in out and not [m for m in RST if m in out], out
+    for name, cmd in COMMANDS.items():
+        if cmd.missing():
+            continue  # its extra is not installed here: it answers with the one line that names it
+        code, out, err = run([name, "--help"], capsys)
+        assert code == 0, (name, err)
+        assert f"canonnav {name}" in out and not [m for m in RST if m in out], (name, out)

@@ -65,7 +65,7 @@ def test_cli_refuses_a_truncated_jpeg_and_plans_a_tagged_one_as_the_sensor_saw_i
     tagged.write_bytes(with_exif_orientation(jpeg, 3))
     paths = []
     for image in (plain, tagged):
-        assert main(["plan", "--image", str(image), "--camera", str(CAMERA), "--seed", "0"]) == 0
+        assert main(["plan", "--image", str(image), "--camera", str(CAMERA), "--seed", "0", "--json"]) == 0
         paths.append(json.loads(capsys.readouterr().out)["path"])
     assert paths[0] == paths[1]
 

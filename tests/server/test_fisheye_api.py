@@ -104,7 +104,8 @@ def test_navdp_settings_refuse_a_fisheye_without_four_coefficients() -> None:
 def test_cli_plans_the_fisheye_example_and_names_a_bad_lens(tmp_path, capsys) -> None:
     from canonnav.cli.main import main
 
-    args = ["plan", "--image", str(FISHEYE_PNG), "--camera", str(EXAMPLES / "rolled_fisheye.json"), "--seed", "0"]
+    args = ["plan", "--image", str(FISHEYE_PNG), "--camera", str(EXAMPLES / "rolled_fisheye.json"), "--seed", "0",
+            "--json"]
     assert main(args) == 0
     path = json.loads(capsys.readouterr().out)["path"]
     assert len(path) == 16
