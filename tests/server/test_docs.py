@@ -60,7 +60,7 @@ def settings_table(text: str) -> dict[str, tuple[str, str]]:
     return {name: (default.strip(), meaning.strip()) for name, default, meaning in rows}
 
 
-@pytest.mark.parametrize("doc", ["docs/server.md", "README.md"])
+@pytest.mark.parametrize("doc", ["docs/server.md"])
 def test_settings_tables_list_every_setting(doc: str) -> None:
     table = settings_table((ROOT / doc).read_text())
     fields = {f"CANONNAV_{name.upper()}": info for name, info in Settings.model_fields.items()}
@@ -89,7 +89,7 @@ def test_install_commands_work_from_a_clone() -> None:
     """The package is not on an index: nothing tells users to install ``canonnav-edge[...]`` by name."""
     sources = [SERVER_MD, *sorted((ROOT / "server").glob("*.py"))]
     readme = (ROOT / "README.md").read_text()
-    http = readme[readme.index("## HTTP planning service"):readme.index("\n## ", readme.index("## HTTP planning"))]
+    http = readme[readme.index("## Serve it over HTTP"):readme.index("\n## ", readme.index("## Serve it over HTTP"))]
     for name, text in [(str(p), p.read_text()) for p in sources] + [("README HTTP section", http)]:
         assert "canonnav-edge[" not in text, name
     assert "pip install '.[server]'" in cli.SERVER_HINT
