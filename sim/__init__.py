@@ -15,7 +15,7 @@ _EXPORTS = {
     "Expert": "expert", "ExpertConfig": "expert",
     "Robot": "robot", "RobotConfig": "robot",
     "GenerateConfig": "generate", "generate_dataset": "generate",
-    "BenchConfig": "bench", "preset_config": "bench", "run_benchmark": "bench", "summarize": "bench",
+    "BenchConfig": "protocol", "preset_config": "protocol", "run_benchmark": "bench", "summarize": "results",
     "make_planner": "planners",
 }
 __all__ = sorted(_EXPORTS)

@@ -169,7 +169,7 @@ def _planners(args: argparse.Namespace) -> list:
 
 
 def _family_config(args: argparse.Namespace, family: str, cameras):
-    from .bench import INTERVALS_M, preset_config
+    from .protocol import INTERVALS_M, preset_config
 
     overrides: dict[str, Any] = {"resolution": args.resolution}
     if args.routes:
@@ -195,8 +195,9 @@ def _family_config(args: argparse.Namespace, family: str, cameras):
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from .bench import run_benchmark, sr_by, summarize
+    from .bench import run_benchmark
     from .report import draw_episode_strip
+    from .results import sr_by, summarize
 
     if args.resume is not None and args.ray is None:
         raise CliError("--resume needs --ray")
@@ -284,7 +285,8 @@ def _write_report(args: argparse.Namespace, summaries: dict, by_hfov: dict, by_p
 
 def _report(args: argparse.Namespace) -> int:
     """Merge the results of several ``eval --json`` files; a family's benchmark settings must agree."""
-    from .bench import SubgoalResult, comparable_settings, merge_results, sr_by, summarize
+    from .protocol import comparable_settings
+    from .results import SubgoalResult, merge_results, sr_by, summarize
 
     merged: dict[str, dict[str, Any]] = {}
     for path in args.json_files:
@@ -307,7 +309,7 @@ def _report(args: argparse.Namespace) -> int:
             m["sources"].append(str(path))
     summaries, by_hfov, by_pitch, report = {}, {}, {}, {"families": {}}
     for family, m in merged.items():
-        try:  # the same merge as a Ray run's cases (bench.merge_results)
+        try:  # the same merge as a Ray run's cases (results.merge_results)
             rows = merge_results([SubgoalResult(**r) for r in group] for group in m.pop("groups"))
         except ValueError as exc:
             raise CliError(f"{family}: {exc}; rename one planner's row or drop a file") from None

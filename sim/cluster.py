@@ -7,7 +7,7 @@
 A benchmark case is one route run: planner x interval x reference path x camera x repeat
 (``bench.BenchCase``). Its subgoals are driven one after another by the same robot (a failure respawns it
 at the next subgoal's start), so the route, not the subgoal, is the unit a worker runs alone. Each case
-seeds its own generator from the case (``bench.run_route``), so the merged result equals the serial run's
+seeds its own generator from the case (``route_run.run_route``), so the merged result equals the serial run's
 case for case, whatever the order the workers finish in (with the same onnxruntime ``--threads``; each
 worker defaults to 1). Each task is retried by Ray when its worker process dies (``max_retries``); a
 ``--resume`` folder keeps every finished case, so an interrupted run redoes only the unfinished ones. The
@@ -93,7 +93,7 @@ def _context(cfg):
 
 
 def _run_case(cfg, spec: PlannerSpec, models: dict[str, Any], case) -> list[dict[str, Any]]:
-    from .bench import run_route
+    from .route_run import run_route
 
     ctx, paths = _context(cfg)
     planner = _planner(spec, models)
@@ -109,7 +109,8 @@ def run_benchmark_ray(cfg, specs: list[PlannerSpec], models: dict[str, Any], res
     model_key to its files' object ref. Returns the results in the serial run's order and the wall time."""
     import time
 
-    from .bench import SubgoalResult, bench_cases, merge_results, setup
+    from .bench import bench_cases, setup
+    from .results import SubgoalResult, merge_results
 
     _, paths = setup(cfg, need_images=False)
     cases = bench_cases(cfg, [s.row for s in specs], paths)

@@ -17,7 +17,7 @@ TRAINING_RIGS = {
 }
 """The cross-platform split's training robots: four fixed rigs with distinct hFoV / pitch / height, none equal
 to a benchmark camera (paper: 70/80/90 deg x 0/10/20 deg x 0.45-0.75 m), and the ``wide`` benchmark grid
-(``sim.bench.wide_cameras``) adds hFoV, pitch and height values outside every rig's."""
+(``sim.protocol.wide_cameras``) adds hFoV, pitch and height values outside every rig's."""
 
 
 PRESETS = {

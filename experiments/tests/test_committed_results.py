@@ -33,8 +33,8 @@ def test_recovery_head_result_as_reported():
 def test_the_wide_grid_camera_files_are_the_wide_presets_unseen_cameras(family) -> None:
     """``wide/cameras_<family>.json`` (what the wide-grid runs passed to ``--cameras``) hold exactly the eight
     cameras ``wide_cameras`` adds to the paper's 18: the files cannot drift from the preset."""
-    from canonnav.sim.bench import paper_cameras, wide_cameras
     from canonnav.sim.camera import parse_cameras
+    from canonnav.sim.protocol import paper_cameras, wide_cameras
 
     path = BENCHMARK / "wide" / f"cameras_{family}.json"
     assert tuple(parse_cameras(json.loads(path.read_text()))) == wide_cameras(family)[18:]

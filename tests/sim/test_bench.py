@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 from canonnav.runtime import Planner
-from canonnav.sim.bench import BenchConfig, paper_cameras, preset_config, run_benchmark, setup, summarize
+from canonnav.sim.bench import run_benchmark, setup
 from canonnav.sim.camera import CameraConfig
 from canonnav.sim.cli import main
 from canonnav.sim.expert import Expert, polyline_length, resample_polyline
 from canonnav.sim.planners import Decision, Observation, make_planner, model_horizon, straight_path, true_traversability
+from canonnav.sim.protocol import BenchConfig, paper_cameras, preset_config
+from canonnav.sim.results import summarize
 from canonnav.sim.routes import split_subgoals
 from canonnav.sim.worlds import Obstacle, World
 
@@ -233,7 +235,7 @@ def test_bumper_recovery_backs_a_wedged_robot_off_and_lets_a_sliding_one_be(bloc
     """Head-on into the wall, straight-to-goal wedges: without recovery it pushes until the timeout (one contact
     event); with it, it backs up 0.5 m after 1 s of contact and tries again, each retry a new contact event,
     never inside the wall. Aimed past the wall's end it slides along the wall and no recovery fires."""
-    from canonnav.sim.bench import run_subgoal
+    from canonnav.sim.drive import run_subgoal
     from canonnav.sim.robot import Robot
     from canonnav.sim.routes import Subgoal
 
@@ -270,7 +272,7 @@ def test_bumper_recovery_backs_a_wedged_robot_off_and_lets_a_sliding_one_be(bloc
 def test_bumper_recovery_flags_a_wedge_on_a_hand_made_contact_sequence() -> None:
     """Three steps of unbroken contact with under 5 cm of motion start a back-up of ceil(0.5 m / (0.4 m/s *
     0.1 s)) = 13 steps; breaking contact or sliding along (5 cm or more) starts the window over."""
-    from canonnav.sim.bench import BumperRecovery
+    from canonnav.sim.drive import BumperRecovery
 
     cfg = BenchConfig(family="outdoor", cameras=(CAMERA,), intervals_m=(6.0,), recovery_backup_m=0.5,
                       recovery_after_s=0.3)
@@ -289,7 +291,7 @@ def test_bumper_recovery_flags_a_wedge_on_a_hand_made_contact_sequence() -> None
 def test_recovery_and_interval_settings_round_trip(tmp_path, capsys) -> None:
     """Off, the settings write no recovery keys (older runs compare equal); on, they do and do not merge with
     an off run; --intervals runs one interval on the same subgoals as the full run; bad values name the flag."""
-    from canonnav.sim.bench import comparable_settings
+    from canonnav.sim.protocol import comparable_settings
 
     cfg = preset_config("outdoor", "quick")
     assert not any(k.startswith(("recovery_", "only_")) for k in cfg.to_json())
@@ -321,7 +323,8 @@ def test_recovery_and_interval_settings_round_trip(tmp_path, capsys) -> None:
 
 
 def test_a_camera_pitched_up_runs_and_level_or_down_cases_keep_their_seeds(blocked) -> None:
-    from canonnav.sim.bench import case_entropy, wide_cameras
+    from canonnav.sim.protocol import wide_cameras
+    from canonnav.sim.route_run import case_entropy
 
     # the seed words as they were before pitched-up cameras were allowed: committed results stay reproducible
     assert case_entropy(0, 2, 6.0, CameraConfig(80.0, 10.0, 0.55)) == [0, 2, 600, 800, 100, 55]

@@ -124,8 +124,8 @@ def test_preset_refuses_camera_ranges_and_plain_generation_needs_counts(tmp_path
 
 
 def test_training_rigs_are_not_benchmark_cameras_and_the_wide_grid_leaves_their_range() -> None:
-    from canonnav.sim.bench import paper_cameras, preset_config, wide_cameras
     from canonnav.sim.presets import TRAINING_RIGS
+    from canonnav.sim.protocol import paper_cameras, preset_config, wide_cameras
 
     rigs = list(TRAINING_RIGS.values())
     for family in ("outdoor", "indoor"):

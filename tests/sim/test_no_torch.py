@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-SIM_MODULES = ("bench", "camera", "cli", "control", "expert", "generate", "layouts", "planners", "render", "report",
-               "robot", "routes", "scene", "worlds")
+SIM_MODULES = ("bench", "camera", "cli", "control", "drive", "expert", "generate", "layouts", "planners", "protocol",
+               "render", "report", "results", "robot", "route_run", "routes", "scene", "worlds")
 
 
 def test_sim_and_dataset_modules_import_without_torch(run_without_torch, tmp_path) -> None:

@@ -18,8 +18,11 @@ import sys
 
 import numpy as np
 
-from canonnav.sim.bench import CameraConfig, preset_config, run_route, setup
+from canonnav.sim.bench import setup
+from canonnav.sim.camera import CameraConfig
 from canonnav.sim.planners import CanonNavPlanner, true_traversability
+from canonnav.sim.protocol import preset_config
+from canonnav.sim.route_run import run_route
 
 
 def main(argv: list[str]) -> None:

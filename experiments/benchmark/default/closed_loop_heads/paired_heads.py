@@ -19,8 +19,11 @@ import json
 import numpy as np
 
 from canonnav.runtime.selection import select_path
-from canonnav.sim.bench import preset_config, run_route, setup, split_subgoals
+from canonnav.sim.bench import setup
 from canonnav.sim.planners import CanonNavPlanner, Decision, Observation, true_traversability
+from canonnav.sim.protocol import preset_config
+from canonnav.sim.route_run import run_route
+from canonnav.sim.routes import split_subgoals
 
 # (route, subgoal, camera): the five subgoals where the default trails the previous default most (two cameras where
 # it fails and the previous default succeeds), then three subgoals both always reach.
