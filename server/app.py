@@ -31,7 +31,7 @@ from .apidocs import install_api_docs
 from .concurrency import PlanLimiter
 from .errors import ErrorResponse, install_error_handlers
 from .metrics import Metrics, MetricsMiddleware
-from .middleware import OPEN_PATHS, AuthMiddleware, BodyLimitMiddleware, TrustedHostMiddleware
+from .middleware import OPEN_PATHS, AuthMiddleware, BodyLimitMiddleware, HeadMiddleware, TrustedHostMiddleware
 from .page import PAGE_PATHS, install_page
 from .protocol import header_deadline_protocol
 from .service import Service
@@ -95,7 +95,8 @@ def create_app(settings: Settings | None = None, planner: Planner | None = None)
     app = FastAPI(title="CanonNav Edge planning service", version=__version__, lifespan=lifespan,
                   docs_url=None, redoc_url=None,  # install_api_docs serves both without a CDN
                   description="Monocular-RGB diffusion navigation planner over HTTP: the native API "
-                              "(/v1/plan) and a NavDP-compatible adapter. Errors are {error, detail, field}.")
+                              "(/v1/plan) and a NavDP-compatible adapter. Errors are {error, detail, field, "
+                              "fields}.")
     app.state.settings, app.state.preloaded_planner = settings, planner
     app.state.url, app.state.service, app.state.navdp = None, None, None  # url: set by serve
     app.state.metrics = Metrics()
@@ -105,13 +106,14 @@ def create_app(settings: Settings | None = None, planner: Planner | None = None)
     install_api_docs(app)
     install_page(app)  # the camera-setup page at /ui/
     # Added innermost first: metrics sees every response (400, 401, 408 and 413 included); the host check and
-    # auth run before the body is read.
+    # auth run before the body is read; HEAD is a GET without the body on every path, errors included.
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_upload_bytes, timeout_s=settings.body_timeout_s)
     if settings.api_token is not None:
         app.add_middleware(AuthMiddleware, token=settings.api_token.get_secret_value(),
                            open_paths=OPEN_PATHS | PAGE_PATHS)  # the page needs none; its API calls do
     document_deployment(app, settings)
     app.add_middleware(TrustedHostMiddleware, allowed=trusted_hosts(settings))
+    app.add_middleware(HeadMiddleware)
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
     return app
 

@@ -1,7 +1,9 @@
-"""Every error the service sends is JSON ``{error, detail, field}``; client mistakes are 4xx, never 500.
+"""Every error the service sends is JSON ``{error, detail, field, fields}``; client mistakes are 4xx, never 500.
 
 ``error`` is a stable machine-readable code, ``detail`` a human sentence quoting the bad value,
-``field`` the request field at fault (``null`` when it is the request as a whole).
+``field`` the request field at fault (``null`` when it is the request as a whole), ``fields`` every request
+field at fault: a request missing several fields names them all (``field`` is the first, as before ``fields``
+was added); ``[field]`` for one, ``[]`` for none.
 """
 
 from __future__ import annotations
@@ -34,7 +36,9 @@ class ErrorResponse(BaseModel):
 
     error: str = Field(description="machine-readable code, e.g. invalid_field, payload_too_large, overloaded")
     detail: str = Field(description="what was wrong, quoting the offending value")
-    field: str | None = Field(None, description="the request field at fault, or null")
+    field: str | None = Field(None, description="the request field at fault (the first, when several are), or null")
+    fields: list[str] = Field(default_factory=list, description="every request field at fault, in the request "
+                              "model's order, e.g. all the missing ones; [field] for one, [] when field is null")
 
 
 ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
@@ -48,7 +52,7 @@ ERROR_RESPONSES: dict[int | str, dict[str, Any]] = {
 
 
 class ApiError(Exception):
-    """A request the service refuses; rendered as ``{error, detail, field}`` with ``status``."""
+    """A request the service refuses; rendered as ``{error, detail, field, fields}`` with ``status``."""
 
     def __init__(self, status: int, error: str, detail: str, field: str | None = None,
                  headers: Mapping[str, str] | None = None) -> None:
@@ -58,9 +62,11 @@ class ApiError(Exception):
 
 
 def error_response(status: int, error: str, detail: str, field: str | None = None,
-                   headers: Mapping[str, str] | None = None) -> JSONResponse:
-    """The JSON response for one error."""
-    body = ErrorResponse(error=error, detail=detail, field=field).model_dump()
+                   headers: Mapping[str, str] | None = None, fields: list[str] | None = None) -> JSONResponse:
+    """The JSON response for one error; ``fields`` defaults to ``[field]`` (``[]`` without one)."""
+    if fields is None:
+        fields = [] if field is None else [field]
+    body = ErrorResponse(error=error, detail=detail, field=field, fields=fields).model_dump()
     return JSONResponse(body, status_code=status, headers=dict(headers or {}))
 
 
@@ -69,28 +75,53 @@ def _short(value: Any, limit: int = 80) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+MAX_LISTED_ERRORS = 10
+"""Validation errors quoted in one ``detail`` (the missing fields count as one); the rest are counted."""
+
+
+def _field_and_where(error: Mapping[str, Any]) -> tuple[str | None, str]:
+    """The request field of one pydantic error (its first named location) and its dotted location."""
+    loc = [part for part in error.get("loc", ()) if part not in ("body", "query", "path", "header")]
+    field = next((str(p) for p in loc if isinstance(p, str)), None)
+    return field, ".".join(str(p) for p in loc) or "request"
+
+
+def _problem(error: Mapping[str, Any], where: str) -> str:
+    """One invalid value: ``where: message (got value)``."""
+    text = f"{where}: {error.get('msg', 'invalid')}"
+    value = error.get("input")
+    if isinstance(value, str | int | float | bool | list | type(None)):
+        text += f" (got {_short(value)})"
+    return text
+
+
 def _validation_error(exc: RequestValidationError) -> JSONResponse:
-    """FastAPI/pydantic validation errors -> 422 naming the first field (400 for an unparsable JSON body)."""
-    errors = list(exc.errors())
-    first = errors[0] if errors else {"loc": (), "msg": "invalid request", "type": "invalid"}
-    loc = [part for part in first.get("loc", ()) if part not in ("body", "query", "path", "header")]
+    """FastAPI/pydantic validation errors -> 422 whose detail lists every problem (all the missing fields in
+    one ``a, b: Field required``) and whose ``fields`` names every field at fault; ``error`` and ``field``
+    come from the first (400 for an unparsable JSON body)."""
+    errors = list(exc.errors()) or [{"loc": (), "msg": "invalid request", "type": "invalid"}]
+    first = errors[0]
     if first.get("type") == "json_invalid":
         return error_response(400, "malformed_json", f"request body is not valid JSON: "
                               f"{first.get('ctx', {}).get('error', first.get('msg'))}")
-    field = next((str(p) for p in loc if isinstance(p, str)), None)
-    where = ".".join(str(p) for p in loc) or "request"
-    detail = f"{where}: {first.get('msg', 'invalid')}"
-    value = first.get("input")
-    if first.get("type") != "missing" and isinstance(value, str | int | float | bool | list | type(None)):
-        detail += f" (got {_short(value)})"
-    if len(errors) > 1:
-        detail += f"; and {len(errors) - 1} more error(s)"
+    located = [(error, *_field_and_where(error)) for error in errors]
+    missing = [where for error, _, where in located if error.get("type") == "missing"]
+    parts: list[str] = []
+    for error, _, where in located:
+        if error.get("type") != "missing":
+            parts.append(_problem(error, where))
+        elif where == missing[0]:  # the missing fields, together, where the first of them is
+            parts.append(f"{', '.join(missing)}: {error.get('msg', 'Field required')}")
+    detail = "; ".join(parts[:MAX_LISTED_ERRORS])
+    if len(parts) > MAX_LISTED_ERRORS:
+        detail += f"; and {len(parts) - MAX_LISTED_ERRORS} more error(s)"
+    fields = list(dict.fromkeys(field for _, field, _ in located if field is not None))
     code = "missing_field" if first.get("type") == "missing" else "invalid_field"
-    return error_response(422, code, detail, field)
+    return error_response(422, code, detail, located[0][1], fields=fields)
 
 
 def install_error_handlers(app: FastAPI) -> None:
-    """Route ApiError, validation errors, HTTP errors and anything unexpected through ``{error, detail, field}``."""
+    """Route ApiError, validation errors, HTTP errors and anything unexpected through the error body."""
 
     @app.exception_handler(ApiError)
     async def _api_error(_: Request, exc: ApiError) -> JSONResponse:

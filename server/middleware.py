@@ -1,5 +1,5 @@
-"""Pure ASGI middleware: trusted hosts, bearer-token auth and the request body limits (size, time); the first
-two answer before the body is read."""
+"""Pure ASGI middleware: trusted hosts, bearer-token auth, the request body limits (size, time) and ``HEAD``;
+the first two answer before the body is read."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .errors import error_response
 
-__all__ = ["AuthMiddleware", "BodyLimitMiddleware", "TrustedHostMiddleware", "host_allowed"]
+__all__ = ["AuthMiddleware", "BodyLimitMiddleware", "HeadMiddleware", "TrustedHostMiddleware", "host_allowed"]
 
 OPEN_PATHS = frozenset({"/healthz"})
 
@@ -144,3 +144,45 @@ class TrustedHostMiddleware:
             await response(scope, receive, send)
             return
         await self.app(scope, receive, send)
+
+
+class HeadMiddleware:
+    """``HEAD`` wherever ``GET`` answers (RFC 9110 9.3.2): the request is handled as a ``GET`` and sent with the
+    same status and headers (``Content-Length`` included) and no body. FastAPI's routes answer ``GET`` only, so
+    without this a ``HEAD /healthz`` (a load balancer's probe, ``curl -I``) is a 405. Like OPTIONS, HEAD is the
+    framework's and not in the OpenAPI schema. A 405 lists ``HEAD`` in its ``Allow`` wherever it lists ``GET``."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        head = scope["method"] == "HEAD"
+
+        async def send_head(message: Message) -> None:
+            if message["type"] == "http.response.start" and message["status"] == 405:
+                message = {**message, "headers": with_head_allowed(message.get("headers", []))}
+            elif head and message["type"] in ("http.response.body", "http.response.pathsend"):
+                message = {"type": "http.response.body", "body": b"", "more_body": message.get("more_body", False)}
+            await send(message)
+
+        if head:
+            scope["method"] = "GET"  # in place, so the router matches the GET; restored for the metrics outside
+        try:
+            await self.app(scope, receive, send_head)
+        finally:
+            if head:
+                scope["method"] = "HEAD"
+
+
+def with_head_allowed(headers: list[tuple[bytes, bytes]]) -> list[tuple[bytes, bytes]]:
+    """A 405's raw headers with ``HEAD`` added to an ``Allow`` that names ``GET`` and not ``HEAD``."""
+    out = []
+    for name, value in headers:
+        methods = [m.strip() for m in value.decode("latin-1").split(",")]
+        if name.lower() == b"allow" and "GET" in methods and "HEAD" not in methods:
+            value = ", ".join([*methods, "HEAD"]).encode("latin-1")
+        out.append((name, value))
+    return out

@@ -1,6 +1,8 @@
 /* The camera-setup page: inputs, API calls (GET /v1/model, POST /v1/canonicalize, POST /v1/plan) and redraws.
- * Pitch and height redraw the grids at once (geometry.js, client side) and re-request the canonical view
- * and the plan after a pause. Every model number comes from GET /v1/model or the responses. */
+ * It opens on the shipped example (example.jpg and its camera example.json, files of the page). Pitch and
+ * height redraw the grids at once (geometry.js, client side) and re-request the canonical view and the plan
+ * after a pause; the hFoV field sets a centred pinhole for the frame's size. Every model number comes from
+ * GET /v1/model or the responses. */
 (function () {
   "use strict";
   const G = window.CanonGeometry, D = window.CanonDraw, C = window.CanonCamera;
@@ -9,6 +11,7 @@
   const CAMERA = C.FIELDS;
   const DEBOUNCE_MS = 300, SCALE = 2; // canonical image drawn SCALE times its size, as runtime/viz.py
   const TOKEN_KEY = "canonnav-token";
+  const EXAMPLE = { image: "example.jpg", camera: "example.json" }; // beside the page (server/ui/)
   const state = { model: null, image: null, imageBlob: null, imageName: "frame.png", canonical: null,
                   canonicalImage: null, canonicalKey: null, plan: null, planSeq: 0, request: 0, timer: null,
                   frame: 0 };
@@ -205,9 +208,45 @@
     state.imageName = name || "frame.png";
     state.frame += 1;
     state.canonicalKey = null;
-    $("image-size").textContent = `${state.image.width} x ${state.image.height} (from the frame)`;
+    $("image-size").textContent = `${state.image.width} x ${state.image.height} (from ${state.imageName})`;
+    showHfov();
     redraw();
     schedule();
+  }
+
+  /* The shipped example frame and its camera, unless a frame was given first (page files: no token). */
+  async function loadExample() {
+    try {
+      const [image, camera] = await Promise.all([EXAMPLE.image, EXAMPLE.camera].map(async (name) => {
+        const r = await fetch(new URL(name, location.href));
+        if (!r.ok) throw new Error(`${name}: ${r.status}`);
+        return name.endsWith(".json") ? r.json() : r.blob();
+      }));
+      if (state.frame > 0) return;
+      C.apply(camera, null);
+      syncRanges();
+      await loadImage(image, EXAMPLE.image);
+    } catch (e) {
+      status(`the example did not load (${e.message}): upload a frame`, "warn");
+    }
+  }
+
+  /* The hFoV field from fx, the frame's width and the lens model (empty without a frame or a focal length). */
+  function showHfov() {
+    const fx = Number.parseFloat($("fx").value), size = frameSize();
+    const hfov = size && fx > 0 ? G.hfovDeg(fx, size[0], $("camera_model").value) : NaN;
+    $("hfov_deg").value = Number.isFinite(hfov) ? String(Number(hfov.toFixed(2))) : "";
+  }
+
+  /* A typed hFoV sets fx = fy and the centred principal point for the frame's size (false: nothing set). */
+  function applyHfov() {
+    const hfov = Number.parseFloat($("hfov_deg").value), size = frameSize(), model = $("camera_model").value;
+    const most = model === "fisheye" ? 360 : 180;
+    if (!size) { status("hFoV: load a frame first (the focal length needs its width)", "warn"); return false; }
+    if (!(hfov > 0 && hfov < most)) { status(`hFoV: between 0 and ${most} deg for a ${model}`, "warn"); return false; }
+    const k = G.intrinsicsFromHfov(hfov, size[0], size[1], model);
+    for (const key of ["fx", "fy", "cx", "cy"]) $(key).value = k[key];
+    return true;
   }
 
   function syncRanges() {
@@ -245,9 +284,12 @@
         return;
       }
       syncRanges();
+      showHfov();
       redraw();
       schedule();
     });
+    $("hfov_deg").addEventListener("input", () => { if (applyHfov()) { redraw(); schedule(); } });
+    for (const key of ["fx", "camera_model"]) $(key).addEventListener("input", showHfov);
     for (const key of CAMERA.concat(["camera_model", "dist", "goal_x", "goal_y", "seed"])) {
       $(key).addEventListener("input", () => { syncRanges(); redraw(); schedule(); });
     }
@@ -267,5 +309,6 @@
   }
 
   wire();
+  loadExample();
   loadModel();
 })();

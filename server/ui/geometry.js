@@ -223,7 +223,21 @@
     return cam.height_m * cam.fy / (4 * cam.height) + (cam.x_m || 0);
   }
 
-  const api = { clipNear, nearPlane, distort, undistort, foldAngle, fisheyeDistort, fisheyeUndistort, inLensView, projectLevel, projectGround, pixelToGround, horizon,
+  /* The centred camera of horizontal field of view hfovDeg for a width x height image: (cx, cy) = ((W-1)/2,
+   * (H-1)/2) (OpenCV's pixel centres) and fx = fy = (W/2) / tan(hfov/2) for a pinhole, (W/2) / (hfov/2) (radians)
+   * for a fisheye (equidistant, the Kannala-Brandt model with k1..k4 = 0); examples/make_examples.py. */
+  function intrinsicsFromHfov(hfovDeg, width, height, model = "pinhole") {
+    const half = hfovDeg * Math.PI / 360, f = (width / 2) / (model === "fisheye" ? half : Math.tan(half));
+    return { fx: f, fy: f, cx: (width - 1) / 2, cy: (height - 1) / 2 };
+  }
+
+  /* The horizontal field of view, degrees, of focal length fx (px) across an image width px wide (the inverse). */
+  function hfovDeg(fx, width, model = "pinhole") {
+    const r = (width / 2) / fx;
+    return (model === "fisheye" ? r : Math.atan(r)) * 360 / Math.PI;
+  }
+
+  const api = { intrinsicsFromHfov, hfovDeg, clipNear, nearPlane, distort, undistort, foldAngle, fisheyeDistort, fisheyeUndistort, inLensView, projectLevel, projectGround, pixelToGround, horizon,
                 canonicalCamera, groundGrid, coeffs, levelFromCamera };
   if (typeof module !== "undefined" && module.exports) module.exports = api;
   else root.CanonGeometry = api;

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import warnings
 
+import anyio
 import cv2
 import numpy as np
 import pytest
@@ -38,6 +39,69 @@ def test_healthz_readyz_model(client: TestClient) -> None:
     assert summary["num_candidates"] == B and summary["num_waypoints"] == N
     assert set(summary["graphs"]) == {"encoder", "sor_head", "denoiser", "traversability"}
     assert summary["providers"] == ["CPUExecutionProvider"]
+
+
+def asgi_call(client: TestClient, method: str, path: str, headers: dict[str, str] | None = None
+              ) -> tuple[int, dict[str, str], bytes]:
+    """One request straight to the app (an HTTP client drops a HEAD's body itself): status, headers, body."""
+    raw = [(k.lower().encode(), v.encode()) for k, v in {"host": "testserver", **(headers or {})}.items()]
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": method, "scheme": "http",
+             "path": path, "raw_path": path.encode(), "root_path": "", "query_string": b"", "headers": raw,
+             "client": ("127.0.0.1", 50000), "server": ("testserver", 80)}
+    sent: list[dict] = []
+
+    async def call() -> None:
+        done, requested = anyio.Event(), False
+
+        async def receive() -> dict:  # the empty body, then (a response listening for it) the disconnect
+            nonlocal requested
+            if not requested:
+                requested = True
+                return {"type": "http.request", "body": b"", "more_body": False}
+            await done.wait()
+            return {"type": "http.disconnect"}
+
+        async def send(message: dict) -> None:
+            sent.append(message)
+            if message["type"] == "http.response.body" and not message.get("more_body", False):
+                done.set()
+
+        await client.app(scope, receive, send)
+
+    client.portal.call(call)
+    start = next(m for m in sent if m["type"] == "http.response.start")
+    body = b"".join(m.get("body", b"") for m in sent if m["type"] == "http.response.body")
+    return start["status"], {k.decode(): v.decode() for k, v in start["headers"]}, body
+
+
+HEAD_PATHS = ["/healthz", "/readyz", "/v1/model", "/metrics", "/ui/", "/ui/app.js", "/favicon.ico", "/openapi.json",
+              "/docs"]
+
+
+@pytest.mark.parametrize("path", HEAD_PATHS)
+def test_head_answers_like_get_without_a_body(client: TestClient, path: str) -> None:
+    """HEAD wherever GET answers (load-balancer probes, ``curl -I``): same status and headers, no body."""
+    status, headers, body = asgi_call(client, "HEAD", path)
+    get_status, get_headers, get_body = asgi_call(client, "GET", path)
+    assert (status, body) == (200, b"") and get_status == 200 and get_body
+    assert set(headers) == set(get_headers) and headers["content-type"] == get_headers["content-type"]
+    if path != "/metrics":  # its numbers move between the two requests
+        assert headers["content-length"] == get_headers["content-length"] == str(len(get_body))
+    r = client.head(path)
+    assert r.status_code == 200 and r.content == b""
+
+
+def test_head_follows_get_elsewhere(client: TestClient) -> None:
+    """HEAD is a GET without its body for redirects, errors and refusals as well, and a 405 allows it."""
+    status, headers, body = asgi_call(client, "HEAD", "/")
+    assert (status, headers["location"], body) == (307, "ui/", b"")
+    status, headers, body = asgi_call(client, "HEAD", "/v1/plan")  # POST only: a GET would be 405 too
+    assert (status, headers["allow"], body) == (405, "POST", b"")
+    assert asgi_call(client, "HEAD", "/v2/plan")[::2] == (404, b"")
+    assert asgi_call(client, "HEAD", "/healthz", {"host": "evil.example"})[::2] == (400, b"")
+    r = client.post("/healthz")
+    assert r.status_code == 405 and r.headers["allow"] == "GET, HEAD"
+    assert "head" not in client.get("/openapi.json").json()["paths"]["/healthz"]  # the framework's, like OPTIONS
 
 
 def test_plan_example(client: TestClient, example_png: bytes, example_form: dict[str, str]) -> None:
@@ -123,7 +187,7 @@ def test_openapi_documents_the_contract(client: TestClient) -> None:
     components = schema["components"]["schemas"]
     assert {"path", "candidates", "traversability", "scores", "reach_point", "scope_of_reach", "timings_ms",
             "model"} <= set(components["PlanResponse"]["properties"])
-    assert set(components["ErrorResponse"]["properties"]) == {"error", "detail", "field"}
+    assert set(components["ErrorResponse"]["properties"]) == {"error", "detail", "field", "fields"}
     form = components["PlanForm"]["properties"]
     assert {"image", "fx", "fy", "cx", "cy", "pitch_deg", "height_m", "goal_x", "goal_y", "dist",
             "previous_path", "seed", "include_candidates"} <= set(form)
@@ -133,7 +197,7 @@ def test_warnings_are_logged_per_request_not_printed(metric_planner, example_png
                                                      example_form: dict[str, str],
                                                      caplog: pytest.LogCaptureFixture) -> None:
     """A camera below the model's range: every request gets the warning in its response and one WARNING log
-    record, and plan()'s CameraRangeWarning never reaches the warnings module's output. (On models/tiny-sim:
+    record, and plan()'s CameraRangeWarning never reaches the warnings module's output. (On conftest's metric model:
     metric waypoints, so a lowest camera height; the default's are spaced by camera height and have none.)"""
     default_planner = metric_planner
     manifest = default_planner.manifest

@@ -1,4 +1,4 @@
-"""Every class of bad request gets a 4xx ``{error, detail, field}``: nothing a client sends yields a 500."""
+"""Every class of bad request gets a 4xx ``{error, detail, field, fields}``: nothing a client sends yields a 500."""
 
 from __future__ import annotations
 
@@ -39,8 +39,9 @@ def jpeg_header(width: int, height: int) -> bytes:
 def assert_error(r, status: int, error: str, field: str | None) -> dict:
     assert r.status_code == status, r.text
     body = r.json()
-    assert set(body) == {"error", "detail", "field"}
+    assert set(body) == {"error", "detail", "field", "fields"}
     assert (body["error"], body["field"]) == (error, field), body
+    assert body["fields"][:1] == ([] if field is None else [field]), body  # field is the first of fields
     assert body["detail"]
     return body
 
@@ -88,6 +89,35 @@ def test_missing_field(client: TestClient, example_png: bytes, example_form: dic
     form = {k: v for k, v in example_form.items() if k != missing}
     r = client.post("/v1/plan", files={"image": ("a.png", example_png, "image/png")}, data=form)
     assert_error(r, 422, "missing_field", missing)
+
+
+@pytest.mark.parametrize("path", ["/v1/plan", "/v1/canonicalize"])
+def test_every_missing_field_is_named(client: TestClient, example_png: bytes, example_form: dict[str, str],
+                                      path: str) -> None:
+    """A form missing several fields names them all: ``field`` the first (as with one), ``fields`` and the
+    detail every one, in the form's order."""
+    missing = ["fx", "height_m"] + (["goal_x"] if path == "/v1/plan" else [])
+    form = {k: v for k, v in example_form.items() if k not in missing}
+    r = client.post(path, files={"image": ("a.png", example_png, "image/png")}, data=form)
+    body = assert_error(r, 422, "missing_field", "fx")
+    assert body["fields"] == missing
+    assert body["detail"] == f"{', '.join(missing)}: Field required"
+    r = client.post(path, files={"image": ("a.png", example_png, "image/png")}, data={**form, "fy": "abc"})
+    body = assert_error(r, 422, "missing_field", "fx")  # the form's order: fx (missing) before fy (invalid)
+    assert body["fields"] == ["fx", "fy", *missing[1:]]
+    assert body["detail"].startswith(f"{', '.join(missing)}: Field required; fy: ") and "'abc'" in body["detail"]
+
+
+def test_every_missing_field_is_named_in_json(client: TestClient) -> None:
+    """The NavDP resets' JSON bodies too: a missing intrinsic and a bad batch_size are both named."""
+    r = client.post("/navigator_reset", json={"batch_size": "two", "height_m": -1})
+    body = assert_error(r, 422, "missing_field", "intrinsic")
+    assert body["fields"] == ["intrinsic", "batch_size", "height_m"]
+    assert body["detail"].startswith("intrinsic: Field required; batch_size: ") and "height_m: " in body["detail"]
+    r = client.post("/navigator_reset", json={"intrinsic": [[1e9, 0, 1], [0, 1e9, 1], [0, 0, 1]]})
+    body = assert_error(r, 422, "invalid_field", "intrinsic")  # two bad entries of one field: named once
+    assert body["fields"] == ["intrinsic"] and "intrinsic.0.0" in body["detail"] and "intrinsic.1.1" in body["detail"]
+    assert_error(client.post("/navigator_reset_env", json={}), 422, "missing_field", "env_id")
 
 
 def test_missing_image(client: TestClient, example_form: dict[str, str]) -> None:

@@ -188,7 +188,7 @@ def test_protocol_errors(nav: TestClient) -> None:
     req = step_request(frames(2), goals)
     del req["files"]["image"]
     assert nav.post("/pointgoal_step", **req).json() == {"error": "missing_field", "detail": "image: Field required",
-                                                         "field": "image"}
+                                                         "field": "image", "fields": ["image"]}
     req = step_request(frames(2), goals)
     del req["files"]["depth"]  # depth is ignored, so it may be left out
     assert nav.post("/pointgoal_step", **req).status_code == 200

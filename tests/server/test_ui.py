@@ -128,8 +128,12 @@ def test_page_is_open_but_the_api_needs_the_token(default_planner, example_png: 
         page = c.get("/ui/")
         assert page.status_code == 200 and "CanonNav camera setup" in page.text
         assert "default-src 'self'" in page.headers["content-security-policy"]
-        for name in ("app.js", "camera.js", "geometry.js", "draw.js", "style.css"):
+        for name in ("app.js", "camera.js", "geometry.js", "draw.js", "style.css", "favicon.svg", "example.jpg",
+                     "example.json"):
             assert c.get(f"/ui/{name}").status_code == 200, name
+        icon = c.get("/favicon.ico")  # what a browser asks the root for
+        assert icon.status_code == 200 and icon.headers["content-type"] == "image/svg+xml"
+        assert icon.content == (UI_DIR / "favicon.svg").read_bytes() and 'rel="icon" href="favicon.svg"' in page.text
         assert c.get("/ui/missing.js").status_code == 401  # only the page's own files are open
         form = camera_fields(load_camera("outdoor_path"))
         files = {"image": ("f.png", example_png, "image/png")}
@@ -140,12 +144,34 @@ def test_page_is_open_but_the_api_needs_the_token(default_planner, example_png: 
 
 def test_page_assets_are_all_local() -> None:
     names = sorted(p.name for p in UI_DIR.iterdir())
-    assert names == ["app.js", "camera.js", "draw.js", "geometry.js", "index.html", "style.css"]
+    assert names == ["app.js", "camera.js", "draw.js", "example.jpg", "example.json", "favicon.svg", "geometry.js",
+                     "index.html", "style.css"]
     for path in UI_DIR.iterdir():
-        text = path.read_text()
+        if path.suffix == ".jpg":
+            continue
+        text = path.read_text().replace('xmlns="http://www.w3.org/2000/svg"', "")  # a name, not a fetch
         assert "http://" not in text and "https://" not in text and "//cdn" not in text, path.name
     pyproject = (ROOT / "pyproject.toml").read_text()
     assert '"canonnav.server" = ["ui/*"' in pyproject  # the wheel carries them
+
+
+def test_shipped_example_is_outdoor_path() -> None:
+    """The page's example (package data: an installed package has no examples/) is examples/outdoor_path: the
+    same camera, and its image as a quality-90 JPEG. Regenerate it with
+
+        python -c "import cv2; cv2.imwrite('server/ui/example.jpg', cv2.imread('examples/outdoor_path.png'),
+                   [cv2.IMWRITE_JPEG_QUALITY, 90])"
+
+    and server/ui/example.json as a copy of examples/outdoor_path.json (its description says where it came from).
+    """
+    shipped, original = json.loads((UI_DIR / "example.json").read_text()), load_camera("outdoor_path")
+    assert {k: v for k, v in shipped.items() if k != "description"} == \
+        {k: v for k, v in original.items() if k != "description"}
+    data = (UI_DIR / "example.jpg").read_bytes()
+    assert data[:3] == b"\xff\xd8\xff" and len(data) < 100_000
+    jpeg, png = cv2.imread(str(UI_DIR / "example.jpg")), cv2.imread(str(EXAMPLES / "outdoor_path.png"))
+    assert jpeg.shape == png.shape == (*original["image_size"][::-1], 3)
+    assert cv2.PSNR(jpeg, png) > 38
 
 
 # --- geometry.js against OpenCV and the runtime's warp (node) ------------------------------------------------
@@ -230,6 +256,26 @@ def test_js_projection_matches_opencv_and_the_runtime(default_planner) -> None:
             assert (bilinear(map_x, u, v), bilinear(map_y, u, v)) == pytest.approx(tuple(src), abs=0.05), name
 
 
+def test_js_hfov_is_the_examples_camera() -> None:
+    """The hFoV field's camera: hfov 80 deg on 640x480 is outdoor_path's pinhole (examples/make_examples.py), 190
+    deg the rolled fisheye's equidistant focal length; and hfovDeg inverts it."""
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node is not installed (.ci/run installs nodejs)")
+    script = f"""
+        const g = require({json.dumps(str(UI_DIR / "geometry.js"))});
+        const pin = g.intrinsicsFromHfov(80, 640, 480), fish = g.intrinsicsFromHfov(190, 640, 480, "fisheye");
+        console.log(JSON.stringify({{ pin, fish, back: [g.hfovDeg(pin.fx, 640), g.hfovDeg(fish.fx, 640, "fisheye"),
+                                                      g.hfovDeg(320, 640)] }}));"""
+    out = json.loads(subprocess.run([node, "-e", script], capture_output=True, text=True, timeout=30,
+                                    check=True).stdout)
+    pinhole, fisheye = load_camera("outdoor_path"), load_camera("rolled_fisheye")
+    assert out["pin"] == pytest.approx({k: pinhole[k] for k in ("fx", "fy", "cx", "cy")}, rel=1e-12)
+    assert out["pin"]["fx"] == pytest.approx(381.4, abs=0.05)
+    assert out["fish"] == pytest.approx({k: fisheye[k] for k in ("fx", "fy", "cx", "cy")}, rel=1e-12)
+    assert out["back"] == pytest.approx([80.0, 190.0, 90.0], rel=1e-12)
+
+
 def test_js_fisheye_clicks_round_trip_or_see_nothing() -> None:
     """Every pixel of the rolled fisheye example either maps to a ground point that projects back onto it, or
     (above the horizon, beyond the lens's fold in the image's corners) to nothing: never a mirrored point."""
@@ -298,6 +344,60 @@ def wait_plan(page, after: int) -> int:
     return int(dataset(page, "#canonical", "planSeq"))
 
 
+def wait_frame(page, name: str) -> int:
+    """Wait until the page shows the frame ``name``; the plans so far (the next one is of this frame)."""
+    page.wait_for_function("(n) => window.canonnavUI.imageName === n", arg=name, timeout=30_000)
+    return int(page.evaluate("window.canonnavUI.planSeq"))
+
+
+def load_frame(page, name: str) -> int:
+    """Give the page examples/<name>.json and .png once its own example is shown; the plans so far."""
+    wait_frame(page, "example.jpg")
+    page.set_input_files("#camera-file", str(EXAMPLES / f"{name}.json"))
+    page.set_input_files("#image-file", str(EXAMPLES / f"{name}.png"))
+    return wait_frame(page, f"{name}.png")
+
+
+def test_browser_opens_on_the_example(browser, ui_url: str) -> None:
+    """A first visit shows the shipped example with its camera and the first-step hint, and plans it once the
+    token is in; the hFoV field sets a centred pinhole for the frame and follows fx."""
+    camera, errors, failed = load_camera("outdoor_path"), [], []
+    page = browser.new_page(viewport={"width": 1400, "height": 820})
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.on("response", lambda r: r.status >= 400 and failed.append(f"{r.status} {r.url}"))
+    page.goto(f"{ui_url}/")
+    wait_frame(page, "example.jpg")
+    hint = page.text_content("#first-step")
+    assert "upload your own frame" in hint and "download the camera JSON" in hint
+    assert page.is_visible("#first-step") and page.locator("#first-step").bounding_box()["y"] < 100
+    for key in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m"):
+        assert float(page.input_value(f"#{key}")) == camera[key], key
+    assert (float(page.input_value("#goal_x")), float(page.input_value("#goal_y"))) == tuple(camera["goal"])
+    assert page.text_content("#image-size").startswith("640 x 480") and page.input_value("#hfov_deg") == "80"
+    assert page.eval_on_selector("link[rel=icon]", "el => el.href") == f"{ui_url}/ui/favicon.svg"
+    page.fill("#token", TOKEN)
+    page.dispatch_event("#token", "change")
+    seq = wait_plan(page, 0)
+    form = {**camera_fields(camera), "goal_x": "8.0", "goal_y": "0.5", "seed": "0"}
+    answer = httpx.post(f"{ui_url}/v1/plan", headers=AUTH, data=form, timeout=60,
+                        files={"image": ("e.jpg", (UI_DIR / "example.jpg").read_bytes(), "image/jpeg")}).json()
+    assert json.loads(dataset(page, "#canonical", "pathEnd")) == pytest.approx(answer["path"][-1], abs=1e-12)
+
+    page.fill("#hfov_deg", "60")
+    assert float(page.input_value("#fx")) == pytest.approx(320 / math.tan(math.radians(30)), rel=1e-12)
+    page.fill("#cx", "300")
+    page.fill("#hfov_deg", "80")  # fx = fy = (W/2) / tan(hfov/2), the principal point back at the centre
+    cam = {k: float(page.input_value(f"#{k}")) for k in ("fx", "fy", "cx", "cy")}
+    assert cam["fx"] == pytest.approx(381.4, abs=0.05) and cam["fx"] == pytest.approx(camera["fx"], rel=1e-12)
+    assert (cam["fy"], cam["cx"], cam["cy"]) == (cam["fx"], 319.5, 239.5)
+    wait_plan(page, seq)
+    page.fill("#fx", "320")
+    assert page.input_value("#hfov_deg") == "90"
+    assert "error" not in page.get_attribute("#status", "class"), page.text_content("#status")
+    assert not errors and failed == [f"401 {ui_url}/v1/model"], (errors, failed)  # before the token only
+    page.close()
+
+
 def test_browser_plans_like_the_api(browser, ui_url: str, default_planner, tmp_path: Path) -> None:
     camera, errors, foreign = load_camera("outdoor_path"), [], []
     page = browser.new_page(viewport={"width": 1400, "height": 820}, accept_downloads=True)
@@ -307,9 +407,7 @@ def test_browser_plans_like_the_api(browser, ui_url: str, default_planner, tmp_p
     assert page.url == f"{ui_url}/ui/"
     page.fill("#token", TOKEN)
     page.dispatch_event("#token", "change")
-    page.set_input_files("#camera-file", str(EXAMPLES / "outdoor_path.json"))
-    page.set_input_files("#image-file", str(EXAMPLES / "outdoor_path.png"))
-    seq = wait_plan(page, 0)
+    seq = wait_plan(page, load_frame(page, "outdoor_path"))
 
     # The grid redraws at once when the pitch changes (before any answer), and the plan is requested again.
     page.fill("#pitch_deg", "8")
@@ -374,10 +472,9 @@ def test_browser_plans_a_rolled_fisheye_like_the_api(browser, ui_url: str, tmp_p
     page.goto(f"{ui_url}/ui/")
     page.fill("#token", TOKEN)
     page.dispatch_event("#token", "change")
-    page.set_input_files("#camera-file", str(EXAMPLES / "rolled_fisheye.json"))
-    page.set_input_files("#image-file", str(EXAMPLES / "rolled_fisheye.png"))
-    wait_plan(page, 0)
+    wait_plan(page, load_frame(page, "rolled_fisheye"))
     assert page.input_value("#camera_model") == "fisheye"
+    assert page.input_value("#hfov_deg") == "190"  # equidistant: W / fx radians
     form = {**camera_fields(camera), "goal_x": str(camera["goal"][0]), "goal_y": str(camera["goal"][1]), "seed": "0"}
     answer = httpx.post(f"{ui_url}/v1/plan", headers=AUTH, data=form, timeout=60,
                         files={"image": ("f.png", (EXAMPLES / "rolled_fisheye.png").read_bytes(), "image/png")}).json()
