@@ -3,6 +3,7 @@
 from importlib import metadata
 
 from .camera import Camera
+from .camera_file import load_camera_file
 from .canonicalize import canonicalize
 from .errors import CliError, InputError, ModelError
 from .fused import FusedPlanner
@@ -15,4 +16,5 @@ except metadata.PackageNotFoundError:  # a source tree that was never installed
     __version__ = "0+unknown"
 
 __all__ = ["Camera", "CameraRangeWarning", "CliError", "FusedPlanner", "InputError", "ModelError", "Plan", "Planner",
-           "ProviderFallbackWarning", "UntrainedModelWarning", "__version__", "canonicalize", "path_to_current_frame"]
+           "ProviderFallbackWarning", "UntrainedModelWarning", "__version__", "canonicalize", "load_camera_file",
+           "path_to_current_frame"]
