@@ -134,11 +134,14 @@ def build_fast_dir(src: Manifest, out: Path, precision: str, calibration: list[S
 
 def optimize(model_dir: Path, out: Path, precision: str, calibration: list[Scene], gate: list[Scene],
              name: str | None = None, threads: int = 2, thresholds: GateThresholds | None = None,
-             fp32_steps: int = 0) -> Manifest:
-    """Write the faster model directory ``out`` and its gated manifest; raises CliError when the gate fails."""
+             fp32_steps: int = 0, sampler_onnx: Path | None = None) -> Manifest:
+    """Write the faster model directory ``out`` and its gated manifest; raises CliError when the gate fails.
+    ``sampler_onnx``: the fp32 ``sampler.onnx`` an earlier ``optimize`` of the same source traced (tracing it
+    takes about a minute on 2 cores), used instead of tracing it again."""
     thresholds = thresholds or GateThresholds()
     src = load_manifest(model_dir)
-    fast = build_fast_dir(src, out, precision, calibration, name, threads, fp32_steps=fp32_steps)
+    fast = build_fast_dir(src, out, precision, calibration, name, threads, sampler_onnx=sampler_onnx,
+                          fp32_steps=fp32_steps)
     figures = gate_figures(src, fast, gate, threads)
     ok, why = passes(figures["fast"], thresholds)
     figures.update({"thresholds": dataclasses.asdict(thresholds), "passed": ok, "reasons": why,

@@ -102,17 +102,16 @@ def derive_model(out: Path, name: str, **changes) -> Path:
 
 @pytest.fixture(scope="session")
 def metric_model_dir(tmp_path_factory) -> Path:
-    """The default's graphs behind a manifest of metric waypoints (0.33 m apart at every camera height) with a
-    lowest camera height of 0.4 m, as models trained before height-spaced waypoints have: a model to warn below.
-    (The default's waypoints are spaced by camera height, so every height holds the same normalized range.)"""
-    import dataclasses
+    """The default's graphs behind the manifest of a model trained before height-spaced waypoints (the first
+    default's): metric waypoints 0.33 m apart, diffused as positions with a fixed scale of 13.2 height units, so
+    the lowest camera it covers is 0.4 m: a model to warn below. (The default's waypoints are spaced by camera
+    height, so every height holds the same normalized range.)"""
+    from canonnav.runtime.sampler import TrajectoryNormalization
 
-    from canonnav.models import default_model_dir
-    from canonnav.runtime.manifest import load_manifest
-
-    norm = load_manifest(default_model_dir()).trajectory_normalization
+    norm = TrajectoryNormalization(center=(0.0, 0.0), scale=(13.2, 13.2), min_camera_height_m=0.4,
+                                   representation="positions")
     return derive_model(tmp_path_factory.mktemp("metric") / "model", "test-metric", waypoint_spacing_per_height=None,
-                        trajectory_normalization=dataclasses.replace(norm, min_camera_height_m=0.4))
+                        trajectory_normalization=norm)
 
 
 @pytest.fixture(scope="session")

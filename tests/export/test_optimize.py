@@ -80,7 +80,7 @@ def optimized(small_model, tmp_path_factory):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         fp32 = optimize(src, root / "fp32", "fp32", [], scenes)
-        int8 = optimize(src, root / "int8", "int8", scenes, scenes)
+        int8 = optimize(src, root / "int8", "int8", scenes, scenes, sampler_onnx=fp32.directory / "sampler.onnx")
     return src, fp32, int8
 
 
