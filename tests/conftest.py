@@ -11,6 +11,19 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
+SHARED = {"fused_default_dir": "fused-default", "tiny_export": "tiny-export"}
+"""Session fixtures that take half a minute or more to build, and the group of the tests that use them."""
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    """For ``pytest -n 2 --dist loadgroup`` (pyproject's addopts): the tests of one file run on one worker, so a
+    module fixture is built once; the users of an expensive session fixture share one worker, so it is built
+    once; a test that names its own group (Ray's, which starts one local instance) keeps it."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is not None:
+            continue
+        group = next((g for f, g in SHARED.items() if f in item.fixturenames), None)
+        item.add_marker(pytest.mark.xdist_group(group or item.nodeid.split("::")[0]))
 
 
 def perturb(net, seed: int = 0) -> None:

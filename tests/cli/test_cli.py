@@ -341,6 +341,7 @@ def test_warnings_are_one_log_line(capsys: pytest.CaptureFixture[str], metric_mo
     assert summary_lines(out)["warning"].startswith("camera height_m 0.2 is below"), out
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(importlib.util.find_spec("torch") is None, reason="needs the export extra")
 def test_export_subprocess_is_quiet_and_loadable(tmp_path: Path) -> None:
     """``canonnav export`` shows its progress and nothing of torch.onnx's torchvision chatter."""

@@ -18,6 +18,8 @@ import pytest
 from canonnav.runtime import Camera
 from canonnav.runtime.cli import read_image
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[2]
 CLIENT = ROOT / "clients" / "node"
 EXAMPLES = ROOT / "examples"

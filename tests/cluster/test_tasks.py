@@ -10,6 +10,8 @@ import pytest
 
 from canonnav.cluster import CRASH_ONCE_ENV, ray_get, ray_map, ray_session
 
+pytestmark = pytest.mark.xdist_group("ray")  # beside the sim's Ray tests, never two local instances at once
+
 
 def test_without_ray_the_error_names_the_extra(monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` raises ImportError
@@ -19,6 +21,7 @@ def test_without_ray_the_error_names_the_extra(monkeypatch) -> None:
         pass
 
 
+@pytest.mark.slow
 def test_ray_map_retries_a_killed_worker_and_yields_every_job_once(tmp_path, monkeypatch) -> None:
     ray = pytest.importorskip("ray")
     marker = tmp_path / "killed"

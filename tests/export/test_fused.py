@@ -162,6 +162,7 @@ def _compare(name, fused, planner, image, cam, goal, seed, previous=None) -> dic
     return {"plan": b, "grey_max": int(grey.max(initial=0))}
 
 
+@pytest.mark.slow
 def test_fused_plan_matches_the_python_planner(fused_default) -> None:
     fused, planner = fused_default
     cases = list(_examples()) + list(_sim_frames())
@@ -172,6 +173,7 @@ def test_fused_plan_matches_the_python_planner(fused_default) -> None:
             _compare(name + "+prev", fused, planner, image, cam, goal, seed=k + 100, previous=out["plan"].path)
 
 
+@pytest.mark.slow
 def test_fused_manifest_entry_and_refusals(fused_default) -> None:
     fused, _ = fused_default
     m = fused.manifest
@@ -192,6 +194,7 @@ def test_fused_manifest_entry_and_refusals(fused_default) -> None:
         assert info.value.field == "image" and str(bad.shape) in str(info.value)
 
 
+@pytest.mark.slow
 def test_the_contract_lists_the_graph_ops(fused_default_dir) -> None:
     import onnx
 
@@ -202,6 +205,7 @@ def test_the_contract_lists_the_graph_ops(fused_default_dir) -> None:
     assert not ops & {"Loop", "If", "Mod", "Expm1", "GatherND"}
 
 
+@pytest.mark.slow
 def test_bench_times_the_fused_graph_beside_the_four_graphs(fused_default_dir, tmp_path, capsys) -> None:
     from canonnav.cli import main
 

@@ -18,6 +18,8 @@ from canonnav.export.reference import torch_plan  # noqa: E402
 from canonnav.runtime import Camera, Planner  # noqa: E402
 from canonnav.runtime.geometry import goal_to_canonical  # noqa: E402
 
+pytestmark = pytest.mark.slow
+
 TOL = 1e-4
 
 

@@ -39,6 +39,7 @@ def small_model(tmp_path_factory):
     return net, out
 
 
+@pytest.mark.slow
 def test_unrolled_sampler_is_the_runtime_loop(small_model):
     """UnrolledSampler (FiLM once per plan, one row broadcast) == the numpy sampler over B-row U-Net calls."""
     net, out = small_model
@@ -61,6 +62,7 @@ def test_unrolled_sampler_is_the_runtime_loop(small_model):
     np.testing.assert_allclose(fused, loop, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_unet_rebuilt_from_onnx_matches_the_network(small_model):
     net, out = small_model
     unet = unet_from_onnx(out / "denoiser.onnx", net.cfg)
@@ -84,6 +86,7 @@ def optimized(small_model, tmp_path_factory):
     return src, fp32, int8
 
 
+@pytest.mark.slow
 def test_fused_fp32_plans_like_the_loop(optimized, example_image):
     src, fp32, _ = optimized
     assert set(fp32.graphs) == {"encoder", "sor_head", "denoiser", "traversability", "sampler"}
@@ -102,6 +105,7 @@ def test_fused_fp32_plans_like_the_loop(optimized, example_image):
         Planner.load(src, warmup=False, sampler="graph")
 
 
+@pytest.mark.slow
 def test_int8_is_recorded_and_its_gate_figures_kept(optimized):
     src, _, int8 = optimized
     assert int8.precision == {"sampler": "int8-qdq", "encoder": "int8-dynamic"}
@@ -154,6 +158,7 @@ def _quantized_convs(path) -> list[bool]:
     return [n.input[1] in dequantized for n in graph.node if n.op_type == "Conv"]
 
 
+@pytest.mark.slow
 def test_int8_with_the_last_step_kept_fp32(optimized, tmp_path):
     """--fp32-steps 1: the convolutions of the last reverse step (timestep 0) stay fp32, every other step's are
     int8; the manifest names the kept step; the mode loads and plans; bad counts are refused naming the flag."""

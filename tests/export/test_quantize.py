@@ -15,6 +15,8 @@ torch = pytest.importorskip("torch")
 from canonnav.export.model_dir import export_model_dir  # noqa: E402
 from canonnav.runtime import Camera, Planner  # noqa: E402
 
+pytestmark = pytest.mark.slow
+
 
 def _cosine(a, b) -> float:
     a, b = np.ravel(a).astype(np.float64), np.ravel(b).astype(np.float64)

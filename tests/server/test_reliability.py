@@ -277,6 +277,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_half_open_and_trickling_clients_are_cut_off(default_planner):
     """uvicorn in a thread with short deadlines: a connection that sends no head is closed after the header
     timeout, a body trickled slower than the body timeout gets 408, and a healthy request still answers."""
@@ -365,6 +366,7 @@ class _Uvicorn:
         self.thread.join(timeout=15)
 
 
+@pytest.mark.slow
 def test_a_queued_request_whose_client_left_is_dropped_before_planning(default_planner, example_form, example_png):
     """One slow plan holds the only slot; a second client sends a whole plan request and hangs up while it is
     queued: when the slot frees, that request is dropped (abandoned), not planned."""
@@ -450,6 +452,7 @@ def test_uvicorn_gets_the_connection_limits(default_planner, monkeypatch):
 # --- 13. the published contract and the server agree: a strict schemathesis run, bounded -----------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("token", [None, "ci-token"])
 def test_strict_schemathesis_run_finds_nothing(token):
     """``st run --checks all`` (every check, tests/server/schemathesis.toml) against a real server, with and

@@ -4,6 +4,7 @@ and every response must match what the schema documents."""
 
 from __future__ import annotations
 
+import pytest
 import schemathesis
 from hypothesis import HealthCheck, Phase, settings
 from schemathesis import GenerationMode
@@ -16,6 +17,8 @@ from schemathesis.specs.openapi.checks import (
 
 from canonnav.server.app import create_app
 from canonnav.server.settings import Settings
+
+pytestmark = pytest.mark.slow
 
 # Explicit settings: CANONNAV_* variables of the developer's shell must not apply (a token would 401 all).
 app = create_app(Settings(api_token=None, model_dir=None, max_concurrency=1, max_queue=8))

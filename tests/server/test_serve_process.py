@@ -22,6 +22,8 @@ import pytest
 from canonnav.models import default_model_dir
 from canonnav.server.cli import SERVER_HINT
 
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[2]
 SERVE = [sys.executable, "-m", "canonnav.cli", "serve"]  # the canonnav front door, as the console script runs it
 BLOCK = textwrap.dedent("""

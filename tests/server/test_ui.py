@@ -358,6 +358,7 @@ def load_frame(page, name: str) -> int:
     return wait_frame(page, f"{name}.png")
 
 
+@pytest.mark.slow
 def test_browser_opens_on_the_example(browser, ui_url: str) -> None:
     """A first visit shows the shipped example with its camera and the first-step hint, and plans it once the
     token is in; the hFoV field sets a centred pinhole for the frame and follows fx."""
@@ -398,6 +399,7 @@ def test_browser_opens_on_the_example(browser, ui_url: str) -> None:
     page.close()
 
 
+@pytest.mark.slow
 def test_browser_plans_like_the_api(browser, ui_url: str, default_planner, tmp_path: Path) -> None:
     camera, errors, foreign = load_camera("outdoor_path"), [], []
     page = browser.new_page(viewport={"width": 1400, "height": 820}, accept_downloads=True)
@@ -464,6 +466,7 @@ def test_browser_plans_like_the_api(browser, ui_url: str, default_planner, tmp_p
     page.close()
 
 
+@pytest.mark.slow
 def test_browser_plans_a_rolled_fisheye_like_the_api(browser, ui_url: str, tmp_path: Path) -> None:
     """The camera file's lens model reaches the page's fields, its requests and its download."""
     camera, errors = load_camera("rolled_fisheye"), []

@@ -57,6 +57,7 @@ def test_oracle_beats_straight_and_respawn_goes_on(blocked) -> None:
     assert not first_try.success and first_try.time_s == pytest.approx(cfg.timeout_s(first), abs=0.11)
 
 
+@pytest.mark.slow
 def test_canonnav_planner_runs_in_the_loop(blocked) -> None:
     world, path, first = blocked
     cfg = BenchConfig(family="outdoor", cameras=(CAMERA,), intervals_m=(first,), routes=1, resolution=(160, 120),
@@ -81,6 +82,7 @@ def test_canonnav_planner_runs_in_the_loop(blocked) -> None:
     assert any(np.array_equal(dec.path, c) for c in dec.candidates)
 
 
+@pytest.mark.slow
 def test_quick_eval_cli_end_to_end(tmp_path, capsys) -> None:
     out, js = tmp_path / "out", tmp_path / "eval.json"
     rc = main(["eval", "--family", "outdoor", "--configs", "quick", "--planner", "straight", "oracle",
@@ -114,6 +116,7 @@ def test_presets_and_camera_file(tmp_path, capsys) -> None:
     assert block["config"]["route_length_m"] == 24.0
 
 
+@pytest.mark.slow
 def test_report_merges_runs_split_over_processes(tmp_path, capsys) -> None:
     """Two eval runs (one planner each) merge into the same summary one run of both planners gives."""
     both, a, b = tmp_path / "both.json", tmp_path / "a.json", tmp_path / "b.json"

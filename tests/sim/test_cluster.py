@@ -10,9 +10,24 @@ import pytest
 pytest.importorskip("ray")
 pytest.importorskip("mujoco")
 
-from canonnav.cluster import CRASH_ONCE_ENV  # noqa: E402
+from canonnav.cluster import CRASH_ONCE_ENV, ray_session  # noqa: E402
 from canonnav.sim.cli import main  # noqa: E402
 from canonnav.training.labels_cli import main as labels_main  # noqa: E402
+
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]  # one worker: one local Ray instance
+
+
+@pytest.fixture(scope="module", autouse=True)
+def drill(tmp_path_factory):
+    """One local Ray instance for the module (each start costs seconds), its workers started with the crash drill
+    pointed at a marker file that exists: disarmed. Deleting the marker arms it, and the first task to start then
+    kills its worker process (``canonnav.cluster.CRASH_ONCE_ENV``), once."""
+    marker = tmp_path_factory.mktemp("drill") / "killed"
+    marker.touch()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(CRASH_ONCE_ENV, str(marker))
+        with ray_session():  # the commands' --ray finds it running and leaves it so
+            yield marker
 
 SMALL = ["eval", "--family", "indoor", "--configs", "quick", "--routes", "1", "--route-length", "12",
          "--threads", "1", "--no-progress"]
@@ -25,24 +40,23 @@ def _eval(tmp: Path, name: str, *extra: str) -> dict:
 
 
 def test_ray_eval_equals_the_serial_run_case_for_case(tmp_path) -> None:
-    serial = _eval(tmp_path, "serial", "--planner", "straight", "canonnav")
-    sharded = _eval(tmp_path, "ray", "--planner", "straight", "canonnav", "--ray")
-    assert len(serial["results"]) == 16 and {r["planner"] for r in serial["results"]} == {"straight",
-                                                                                           "canonnav:default"}
+    six = ("--intervals", "6")  # the canonnav planner renders and plans: one interval keeps it to seconds
+    serial = _eval(tmp_path, "serial", "--planner", "straight", "canonnav", *six)
+    sharded = _eval(tmp_path, "ray", "--planner", "straight", "canonnav", "--ray", *six)
+    assert len(serial["results"]) == 8 and {r["planner"] for r in serial["results"]} == {"straight",
+                                                                                          "canonnav:default"}
     assert sharded["results"] == serial["results"]  # every subgoal's outcome, in the serial order
     assert sharded["summary"] == serial["summary"]
-    assert sharded["ray"]["cases"] == 2 * 3 * 2 and sharded["ray"]["resumed"] == 0  # planners x intervals x cams
+    assert sharded["ray"]["cases"] == 2 * 1 * 2 and sharded["ray"]["resumed"] == 0  # planners x intervals x cams
 
 
-def test_ray_eval_survives_a_killed_worker_and_resumes(tmp_path, monkeypatch) -> None:
+def test_ray_eval_survives_a_killed_worker_and_resumes(tmp_path, drill) -> None:
     serial = _eval(tmp_path, "serial", "--planner", "straight", "oracle")
-    marker = tmp_path / "killed"
-    monkeypatch.setenv(CRASH_ONCE_ENV, str(marker))  # the first task to start kills its worker process
+    drill.unlink()  # armed: the first task to start kills its worker process
     resume = tmp_path / "resume"
     killed = _eval(tmp_path, "killed", "--planner", "straight", "oracle", "--ray", "--resume", str(resume))
-    assert marker.exists(), "no worker died: the drill did not run"
+    assert drill.exists(), "no worker died: the drill did not run"
     assert killed["results"] == serial["results"]
-    monkeypatch.delenv(CRASH_ONCE_ENV)
     (saved,) = resume.glob("cases-indoor-*.jsonl")
     lines = saved.read_text().splitlines()
     assert len(lines) == 12

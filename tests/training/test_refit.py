@@ -87,6 +87,7 @@ def test_collect_labels_as_l_trav_does(planner, labelled):
     np.testing.assert_allclose(hd.f_image[0], rec["traversability"][0]["f_image"][0], rtol=2e-3, atol=2e-3)
 
 
+@pytest.mark.slow
 def test_refit_head_exports_with_parity_and_learns(planner, labelled, tmp_path):
     rc = RefitConfig(probes=8, steps=150, images_per_step=6, paths_per_image=16, holdout=0.5)
     hd = collect(planner, labelled, rc, d_robot=0.25, progress=False)
@@ -143,6 +144,7 @@ def test_refit_head_exports_with_parity_and_learns(planner, labelled, tmp_path):
         write_model(derived, tmp_path / "x", head, {})
 
 
+@pytest.mark.slow
 def test_cli_end_to_end_and_refusals(labelled, tmp_path, capsys):
     out = tmp_path / "m"
     rc = canonnav_main(["refit-traversability", "--model", str(default_model_dir()), "--data", str(labelled),
@@ -198,6 +200,7 @@ def test_cache_round_trip_and_refuses_another_model(planner, labelled, tmp_path)
     assert cache_key(planner, labelled, dataclasses.replace(rc, steps=9, lr=0.1), 0.25) == key
 
 
+@pytest.mark.slow
 def test_cli_cache_and_hidden(labelled, tmp_path, capsys):
     cache = tmp_path / "paths.npz"
     args = ["refit-traversability", "--model", str(default_model_dir()), "--data", str(labelled), "--probes", "2",

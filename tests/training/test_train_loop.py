@@ -21,6 +21,7 @@ def _rows(run):
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow
 def test_short_training_run_loss_falls_and_exports(labelled, tmp_path):
     run = tmp_path / "run"
     args = ["--data", str(labelled), "--out", str(run), "--config", "tiny", "--epochs", "40", "--batch-size", "4",
@@ -77,6 +78,7 @@ def test_ablation_switches_train(labelled, tmp_path, flags):
         assert not net.encoder.backbone.has_lora
 
 
+@pytest.mark.slow
 def test_two_process_gloo_training(labelled, tmp_path):
     """torchrun with 2 CPU processes on the gloo backend: DDP, a distributed sampler, rank-0 checkpoints."""
     import subprocess
