@@ -115,6 +115,8 @@ COMMANDS: dict[str, Command] = {
     "labels-picture": Command("canonnav.training.picture", "draw a sample's pseudo-labels", "sim", ("scipy",)),
     "evaluate": Command("canonnav.training.evaluate", "open-loop accuracy of a model on a dataset", "sim",
                         ("tqdm",)),
+    "replay": Command("canonnav.ros.replay", "plan on a recorded ROS bag (ROS 1 or 2, no ROS install) and write "
+                      "the plans as a bag and a video", "ros", ("rosbags", "scipy", "tqdm")),
     "sim": Command("canonnav.sim.cli", "simulator: generate demonstrations, closed-loop benchmark", "sim", _SIM),
 }
 

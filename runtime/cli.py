@@ -37,7 +37,7 @@ from .planner import Plan, Planner
 from .viz import write_image
 from .viz_source import draw_plan_views
 
-__all__ = ["bench", "camera_from_args", "format_summary", "info", "plan", "read_image"]
+__all__ = ["bench", "camera_from_args", "format_summary", "info", "load_planner", "model_args", "plan", "read_image"]
 
 PROG = "canonnav"
 CAMERA_FIELDS = {"fx": "--fx", "fy": "--fy", "cx": "--cx", "cy": "--cy", "hfov_deg": "--hfov",
@@ -48,7 +48,9 @@ BENCH_CAMERA = {"width": 640, "height": 480, "hfov_deg": 80.0, "pitch_deg": 12.0
 BENCH_GOAL = (4.0, 0.0)
 
 
-def _common(p: argparse.ArgumentParser) -> None:
+def model_args(p: argparse.ArgumentParser) -> None:
+    """The flags that choose and run a model: --model, --threads, --providers, ..., -v (``load_planner`` reads
+    them)."""
     p.add_argument("--model", type=Path, default=None, help="model directory (default: the embedded model)")
     p.add_argument("--threads", type=at_least(1), default=None, help="onnxruntime intra-op threads")
     p.add_argument("--providers", nargs="+", default=None, metavar="P",
@@ -96,7 +98,7 @@ def _camera_args(p: argparse.ArgumentParser) -> None:
 def _plan_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
     p.add_argument("--image", type=Path, required=True, help="image file (read with OpenCV)")
     _camera_args(p)
-    _common(p)
+    model_args(p)
     p.add_argument("--seed", type=int, default=0, help="sampler seed (default 0: reproducible)")
     p.add_argument("--json", type=Path, nargs="?", const=Path("-"), default=None, metavar="OUT",
                    help="the whole plan as JSON (candidates, traversability, scores): alone, on stdout instead of "
@@ -108,12 +110,12 @@ def _plan_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
 
 
 def _info_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    _common(p)
+    model_args(p)
     return p
 
 
 def _bench_parser(p: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    _common(p)
+    model_args(p)
     p.add_argument("--runs", type=at_least(1), default=20, help="timed plans (default 20)")
     p.add_argument("--warmup", type=at_least(0), default=3, help="untimed plans first (default 3)")
     p.add_argument("--profile", type=Path, default=None, metavar="OUT.json",
@@ -174,7 +176,7 @@ def camera_from_args(args: argparse.Namespace, frame_size: tuple[int, int] | Non
 
 
 def load_planner(args: argparse.Namespace) -> Planner:
-    """Planner.load of the ``_common`` flags, without its warm-up (an untrained model warns; the front door
+    """Planner.load of the ``model_args`` flags, without its warm-up (an untrained model warns; the front door
     logs warnings)."""
     return Planner.load(args.model, providers=args.providers, threads=args.threads, warmup=False,
                         provider_options=args.provider_options, sampler=args.sampler,

@@ -5,6 +5,8 @@
                       --seeds 3 --out bench_out [--cameras cams.json] [--threads 2]
     canonnav sim eval ... --ray [ADDRESS] [--resume DIR] [--repeats 10]   (cases as Ray tasks: sim/cluster.py)
     canonnav sim report canon.json twin.json baselines.json --out report/    (combine runs made separately)
+    canonnav sim record --out drive_bag --camera '{"hfov_deg": 90, "pitch_deg": 12, "height_m": 0.6}' \\
+                        [--format mcap|sqlite3|ros1] [--seconds 10] [--compressed]   (a ROS bag of a drive)
     canonnav sim generate --out data/sim --worlds 40 --cameras-per-world 8 --family outdoor indoor --seed 0 \\
                           [--samples-per-camera 32] [--resolution 320x240] [--workers 2 | --ray [ADDRESS]]
 
@@ -117,7 +119,26 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     g.add_argument("--overwrite", action="store_true", help="replace an existing dataset in --out")
     _ray_flag(g, "worlds")
     g.add_argument("--no-progress", action="store_true")
+    _record_parser(sub)
     return parser
+
+
+def _record_parser(sub: Any) -> None:
+    r = sub.add_parser("record", help="write a ROS bag of a simulated drive (needs the ros extra too)",
+                       allow_abbrev=False)
+    r.add_argument("--out", type=Path, required=True, help="the bag: a directory (ROS 2) or a .bag file (ros1)")
+    r.add_argument("--camera", default='{"hfov_deg": 90, "pitch_deg": 12, "height_m": 0.6}', metavar="JSON",
+                   help="the camera as in --cameras of eval (one object: hfov_deg, pitch_deg, height_m and optional "
+                        "roll_deg, yaw_deg, camera_model, dist, x_m, y_m)")
+    r.add_argument("--format", choices=["mcap", "sqlite3", "ros1"], default="mcap")
+    r.add_argument("--family", choices=["outdoor", "indoor"], default="outdoor")
+    r.add_argument("--world-seed", type=int, default=0)
+    r.add_argument("--route", type=int, default=0, help="which of the world's reference routes to drive")
+    r.add_argument("--seconds", type=float, default=10.0)
+    r.add_argument("--camera-hz", type=float, default=2.0)
+    r.add_argument("--resolution", type=_resolution, default=(320, 240))
+    r.add_argument("--compressed", action="store_true", help="JPEG sensor_msgs/CompressedImage instead of rgb8")
+    r.add_argument("--overwrite", action="store_true")
 
 
 def _ray_flag(parser: argparse.ArgumentParser, what: str) -> None:
@@ -354,11 +375,30 @@ def _generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _record(args: argparse.Namespace) -> int:
+    from .camera import parse_cameras
+
+    try:
+        from .record import record_drive
+
+        camera = parse_cameras([json.loads(args.camera)])[0]
+        rec = record_drive(args.out, camera, args.family, args.world_seed, args.route, args.seconds, args.format,
+                           args.compressed, args.resolution, camera_hz=args.camera_hz, overwrite=args.overwrite)
+    except ImportError as exc:
+        raise CliError(str(exc)) from None
+    except (ValueError, FileExistsError) as exc:
+        raise CliError(str(exc)) from None
+    print(json.dumps({"out": str(args.out), "format": args.format, "images": len(rec.image_stamps),
+                      "goal_odom": rec.goal_odom, "camera": {k: v for k, v in vars(rec.camera).items()}}))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Execute parsed ``canonnav sim`` arguments; a user error prints one line and returns 2."""
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
-        return {"eval": _eval, "report": _report, "generate": _generate}[args.sim_command](args)
+        return {"eval": _eval, "report": _report, "generate": _generate,
+                "record": _record}[args.sim_command](args)
     except CliError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2

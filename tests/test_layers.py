@@ -17,7 +17,8 @@ ALLOWED = {
     "dataset": {"runtime", "models"},
     "export": {"runtime", "models", "dataset"},
     "training": {"runtime", "models", "dataset", "export", "cluster"},
-    "sim": {"runtime", "models", "dataset", "cluster"},
+    "ros": {"runtime", "models"},  # robots' messages around the runtime
+    "sim": {"runtime", "models", "dataset", "cluster", "ros"},
     "server": {"runtime", "models"},
     "cli": {"runtime"},
 }

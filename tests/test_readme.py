@@ -56,8 +56,8 @@ def test_the_readme_is_short_and_has_the_two_commands() -> None:
     text = README.read_text()
     assert len(text.splitlines()) <= 350
     ci = (ROOT / ".ci" / "run").read_text()
-    test_command = 'pip install -e ".[export,server,train,sim,cluster,test]" && python -m pytest -q'
-    assert test_command in text and "pip install -q -e \".[export,server,train,sim,cluster,test]\" && python -m " \
+    test_command = 'pip install -e ".[export,server,train,sim,cluster,ros,test]" && python -m pytest -q'
+    assert test_command in text and "pip install -q -e \".[export,server,train,sim,cluster,ros,test]\" && python -m " \
                                       "pytest -q" in ci
     assert "pip install . && canonnav plan --image examples/outdoor_path.png" in text
 
