@@ -21,8 +21,7 @@ from canonnav.ros.adapter import AdapterConfig  # noqa: E402
 from canonnav.ros.bag import bag_format, open_bag  # noqa: E402
 from canonnav.ros.camera_info import lens_from_camera_info  # noqa: E402
 from canonnav.ros.replay import replay  # noqa: E402
-from canonnav.ros.kit import stamp_ns  # noqa: E402
-from canonnav.ros.transforms import Transform, TransformBuffer, mount_from_transform  # noqa: E402
+from canonnav.ros.transforms import TransformBuffer, mount_from_transform  # noqa: E402
 from canonnav.runtime import path_to_current_frame  # noqa: E402
 from canonnav.sim.camera import CameraConfig  # noqa: E402
 from canonnav.sim.record import FRAMES, record_drive  # noqa: E402
