@@ -17,6 +17,7 @@ What it cannot build raises ``AdapterError`` naming what is missing and how to p
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -119,6 +120,7 @@ class PlanningAdapter:
         self.goal: tuple[str, int, np.ndarray] | None = None  # frame, stamp, (3,) point
         self.last: PlanResult | None = None
         self.plans = 0
+        self.lock = threading.RLock()  # a live node's callbacks and its planning thread share this state
 
     @property
     def base_frame(self) -> str:
@@ -129,21 +131,24 @@ class PlanningAdapter:
 
     # -- inputs --------------------------------------------------------------------------------------------
     def on_camera_info(self, msg: Any) -> None:
-        self.camera_info = msg
+        with self.lock:
+            self.camera_info = msg
 
     def on_tf(self, msg: Any, static: bool = False) -> None:
         """A ``tf2_msgs/TFMessage`` of ``/tf`` (or ``/tf_static`` with ``static``)."""
-        for t in msg.transforms:
-            r, p = t.transform.rotation, t.transform.translation
-            self.tf.set_transform(t.header.frame_id, t.child_frame_id, stamp_ns(t.header.stamp),
-                                  Transform.from_quaternion((r.x, r.y, r.z, r.w), (p.x, p.y, p.z)), static)
+        with self.lock:
+            for t in msg.transforms:
+                r, p = t.transform.rotation, t.transform.translation
+                self.tf.set_transform(t.header.frame_id, t.child_frame_id, stamp_ns(t.header.stamp),
+                                      Transform.from_quaternion((r.x, r.y, r.z, r.w), (p.x, p.y, p.z)), static)
 
     def on_odometry(self, msg: Any) -> None:
         """A ``nav_msgs/Odometry``: the pose of ``child_frame_id`` in ``header.frame_id``, as TF would give it."""
         q, p = msg.pose.pose.orientation, msg.pose.pose.position
-        self.tf.set_transform(msg.header.frame_id, msg.child_frame_id or self.base_frame,
-                              stamp_ns(msg.header.stamp), Transform.from_quaternion((q.x, q.y, q.z, q.w),
-                                                                                    (p.x, p.y, p.z)), False)
+        with self.lock:
+            self.tf.set_transform(msg.header.frame_id, msg.child_frame_id or self.base_frame,
+                                  stamp_ns(msg.header.stamp), Transform.from_quaternion((q.x, q.y, q.z, q.w),
+                                                                                        (p.x, p.y, p.z)), False)
 
     def on_goal(self, msg: Any) -> None:
         """A ``geometry_msgs/PoseStamped`` goal (its position; any frame TF knows)."""
@@ -151,7 +156,8 @@ class PlanningAdapter:
         point = np.array([p.x, p.y, p.z], np.float64)
         if not np.all(np.isfinite(point)):
             raise AdapterError("goal", f"goal position must be finite, got {point.tolist()!r}")
-        self.goal = (msg.header.frame_id.lstrip("/"), stamp_ns(msg.header.stamp), point)
+        with self.lock:
+            self.goal = (msg.header.frame_id.lstrip("/"), stamp_ns(msg.header.stamp), point)
 
     # -- the plan's inputs ---------------------------------------------------------------------------------
     def _lookup(self, target: str, source: str, stamp: int, why: str) -> Transform:
@@ -215,13 +221,31 @@ class PlanningAdapter:
         dx, dy, dyaw = then_from_now.planar()
         return path_to_current_frame(last.plan.path, dx, dy, dyaw)
 
+    def tf_ready(self, frame_id: str, stamp: int) -> bool:
+        """TF has caught up with ``stamp`` for this image: the mount and, when needed, the fixed frame are known
+        at it without reaching past the data (a live node waits for this, as tf2's message filter does)."""
+        cfg, base = self.config, self.base_frame
+        pairs = [] if cfg.camera is not None else [(base, cfg.camera_frame or frame_id.lstrip("/"))]
+        if cfg.goal_xy is not None or self.goal is not None or self.last is not None:
+            pairs.append((base, cfg.fixed_frame))
+        with self.lock:
+            try:
+                for target, source in pairs:
+                    self.tf.lookup(target, source, stamp, strict=True)
+            except TransformError:
+                return False
+        return True
+
     # -- planning ------------------------------------------------------------------------------------------
     def plan(self, image_msg: Any, noise: np.ndarray | None = None) -> PlanResult:
         """Plan on one ``sensor_msgs/Image`` or ``CompressedImage``."""
         t0 = time.perf_counter()
         stamp = stamp_ns(image_msg.header.stamp)
-        camera = self.camera(image_msg.header.frame_id, stamp)
-        goal = self.goal_xy(stamp)
+        with self.lock:  # the inputs, consistent with each other; the plan itself runs without the lock
+            camera = self.camera(image_msg.header.frame_id, stamp)
+            goal = self.goal_xy(stamp)
+            previous = self.previous_path(stamp)
+            seed = None if self.config.seed is None else self.config.seed + self.plans
         try:
             image = image_to_rgb(image_msg)
         except ValueError as exc:
@@ -230,10 +254,8 @@ class PlanningAdapter:
             raise AdapterError("camera_info", f"the image is {image.shape[1]} x {image.shape[0]} but CameraInfo "
                                               f"describes {camera.image_size[0]} x {camera.image_size[1]} (after "
                                               f"binning and ROI): is it the image's own CameraInfo?")
-        previous = self.previous_path(stamp)
-        seed = None if self.config.seed is None else self.config.seed + self.plans
         plan = self.planner.plan(image, camera, goal, previous_path=previous, seed=seed, noise=noise)
         result = PlanResult(stamp, plan, camera, image, goal, previous, seed, 1e3 * (time.perf_counter() - t0))
-        self.last, self.plans = result, self.plans + 1
+        with self.lock:
+            self.last, self.plans = result, self.plans + 1
         return result
-

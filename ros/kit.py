@@ -28,6 +28,7 @@ class MessageKit(Protocol):
     """What the builders need of a ROS flavour."""
 
     ros1: bool  # ROS 1 field spellings (CameraInfo's K, D; Header's seq)
+    numpy_arrays: bool  # numeric arrays are numpy arrays (rosbags), not bytes / lists (rospy, rclpy)
 
     def new(self, msgtype: str, **fields: Any) -> Any:
         """A message of ``msgtype`` (ROS 2 spelling, ``nav_msgs/msg/Path``) with ``fields``, the rest at defaults."""
@@ -48,6 +49,7 @@ class BagKit:
 
     def __init__(self, typestore: Any) -> None:
         self.typestore = typestore
+        self.numpy_arrays = True
         self.ros1 = "seq" in {name for name, _ in typestore.fielddefs["std_msgs/msg/Header"][1]}
 
     def _default(self, node: tuple[Any, Any]) -> Any:

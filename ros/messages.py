@@ -65,7 +65,7 @@ def rgb_to_image(kit: MessageKit, header: Any, rgb: np.ndarray) -> Any:
 
 def _bytes(kit: MessageKit, array: np.ndarray) -> Any:
     """uint8[] payload: a numpy array for rosbags, bytes for rospy / rclpy."""
-    return array.ravel() if type(kit).__name__ == "BagKit" else array.tobytes()
+    return array.ravel() if kit.numpy_arrays else array.tobytes()
 
 
 def _pose(kit: MessageKit, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> Any:

@@ -221,18 +221,19 @@ class TransformBuffer:
             chain.append(self._edges[chain[-1]].parent)
         return chain
 
-    def _to_ancestor(self, frame: str, ancestor: str, stamp_ns: int) -> Transform:
+    def _to_ancestor(self, frame: str, ancestor: str, stamp_ns: int, tolerance_ns: int) -> Transform:
         """ancestor <- frame, composed along the tree."""
         out = Transform.identity()
         while frame != ancestor:
             edge = self._edges[frame]
-            out = edge.at(stamp_ns, frame, self.tolerance_ns) @ out
+            out = edge.at(stamp_ns, frame, tolerance_ns) @ out
             frame = edge.parent
         return out
 
-    def lookup(self, target: str, source: str, stamp_ns: int) -> Transform:
+    def lookup(self, target: str, source: str, stamp_ns: int, strict: bool = False) -> Transform:
         """``target <- source`` at ``stamp_ns``: maps points of ``source`` into ``target`` (tf2's
-        ``lookup_transform(target, source, time)``). Raises TransformError naming the frames."""
+        ``lookup_transform(target, source, time)``). Raises TransformError naming the frames. ``strict``: no
+        tolerance past the ends of a moving frame's data (has TF caught up with ``stamp_ns``?)."""
         target, source = target.lstrip("/"), source.lstrip("/")
         known = self.frames
         for name in (target, source):
@@ -244,7 +245,9 @@ class TransformBuffer:
         if common is None:
             raise TransformError(f"frames {source!r} and {target!r} are not connected in TF (roots "
                                  f"{up_source[-1]!r} and {up_target[-1]!r})")
-        return self._to_ancestor(target, common, stamp_ns).inverse() @ self._to_ancestor(source, common, stamp_ns)
+        tol = 0 if strict else self.tolerance_ns
+        return (self._to_ancestor(target, common, stamp_ns, tol).inverse()
+                @ self._to_ancestor(source, common, stamp_ns, tol))
 
     def lookup_full(self, target: str, target_ns: int, source: str, source_ns: int, fixed: str) -> Transform:
         """``target`` at ``target_ns`` <- ``source`` at ``source_ns`` through a frame fixed in the world (tf2's
