@@ -64,7 +64,7 @@ def main(bag: str, out: str, path_topic: str) -> int:
             if conn.topic == image_topic:
                 stamp = msg.header.stamp.to_nsec()
                 with cond:
-                    if not cond.wait_for(lambda: stamp in got, timeout=60):
+                    if not cond.wait_for(lambda s=stamp: s in got, timeout=60):
                         missing.append(stamp)
                         continue
                 path, received = got[stamp]
