@@ -122,7 +122,12 @@ class LiveCore:
             log.warning("dropped a plan %.3f s older than its image (max_age_s %.3f)", age_s, self.max_age_s)
             return None
         t0 = time.perf_counter()
-        self.publish(result)
+        try:
+            self.publish(result)
+        except Exception:  # a publisher failure must not kill the worker either
+            log.exception("publishing a plan failed")
+            self.stats.failed["publish"] = self.stats.failed.get("publish", 0) + 1
+            return None
         self.stats.plans += 1
         self.stats.latency_ms.append(max(age_s, 0.0) * 1e3 + (time.perf_counter() - t0) * 1e3)
         return result

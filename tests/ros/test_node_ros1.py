@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("rosbags")
+pytest.importorskip("canonnav.sim")  # sets MUJOCO_GL=egl before mujoco is imported
 pytest.importorskip("mujoco")
 if shutil.which("roscore") is None or not Path("/usr/lib/python3/dist-packages/rospy").is_dir():
     pytest.skip("ROS 1 is not installed (apt-get install python3-rospy python3-rosmaster python3-roslaunch rosout "

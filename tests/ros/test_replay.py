@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 pytest.importorskip("rosbags")
+pytest.importorskip("canonnav.sim")  # sets MUJOCO_GL=egl before mujoco is imported
 pytest.importorskip("mujoco")
 
 from canonnav.ros.adapter import AdapterConfig  # noqa: E402
