@@ -7,7 +7,8 @@ both are read.
 Distortion models (``distortion_model``): ``plumb_bob`` (5: k1, k2, t1, t2, k3, OpenCV's order) and
 ``rational_polynomial`` (8: k1, k2, t1, t2, k3, k4, k5, k6) are OpenCV's standard model (``camera_model``
 ``pinhole``); ``equidistant`` (4: k1..k4) is ``cv2.fisheye`` (``camera_model`` ``fisheye``). An empty ``D``
-(or an empty model name with an empty ``D``) is an ideal pinhole. Anything else is refused, naming the field.
+(or an empty model name with an empty ``D``), or a plumb_bob / rational_polynomial ``D`` of zeros, is an ideal
+pinhole (``dist`` None); an equidistant ``D`` of zeros stays the ideal equidistant fisheye. Anything else is refused, naming the field.
 
 Binning and region of interest: ``width``, ``height`` and ``K`` are the calibration's (the full sensor); the
 published image is ``roi`` (full-resolution pixels; all zeros = the whole image) divided by ``binning_x``,
@@ -76,6 +77,8 @@ def _distortion(msg: Any) -> tuple[str, tuple[float, ...] | None]:
                                           f"got {len(d)}: {list(d)!r}")
     if not all(math.isfinite(v) for v in d):
         raise InputError("camera_info.d", f"camera_info.d must be finite, got {list(d)!r}")
+    if camera_model == "pinhole" and not any(d):  # all zeros is the ideal pinhole exactly (drivers of rectified or
+        return "pinhole", None  # undistorted cameras publish it); None skips the lens-border tests per pixel
     return camera_model, d
 
 

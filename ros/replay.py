@@ -154,12 +154,14 @@ def _copy_tf(kit: Any, msg: Any) -> Any:
     return kit.new("tf2_msgs/msg/TFMessage", transforms=out)
 
 
-def _write_plan(bag: BagWriter, result: PlanResult, base_frame: str, unknown_q: float) -> None:
+def _write_plan(bag: BagWriter, result: PlanResult, base_frame: str, unknown_q: float, image: bool) -> None:
     kit = bag.kit
     header = kit.new("std_msgs/msg/Header", stamp=kit.time(result.stamp_ns), frame_id=base_frame)
     bag.write(OUTPUT_TOPICS["path"], "nav_msgs/msg/Path", result.stamp_ns, plan_path(kit, header, result.plan.path))
     bag.write(OUTPUT_TOPICS["markers"], "visualization_msgs/msg/MarkerArray", result.stamp_ns,
               plan_markers(kit, header, result.plan, unknown_q))
+    if not image:
+        return
     picture = annotated_image(result.plan, result.image, result.camera, unknown_q)
     image_header = kit.new("std_msgs/msg/Header", stamp=kit.time(result.stamp_ns), frame_id=base_frame)
     bag.write(OUTPUT_TOPICS["image"], "sensor_msgs/msg/Image", result.stamp_ns,
@@ -169,8 +171,9 @@ def _write_plan(bag: BagWriter, result: PlanResult, base_frame: str, unknown_q: 
 def replay(bag: str | Path, planner: Any, config: AdapterConfig, topics: dict[str, str | None] | None = None,
            rate_hz: float | None = None, out: str | Path | None = None, fmt: str = "mcap",
            video: str | Path | None = None, progress: bool = False, on_plan: Any = None,
-           overwrite: bool = False) -> ReplaySummary:
-    """Replay ``bag`` through ``PlanningAdapter(planner, config)``; ``rate_hz`` None plans on every image.
+           overwrite: bool = False, image: bool = True) -> ReplaySummary:
+    """Replay ``bag`` through ``PlanningAdapter(planner, config)``; ``rate_hz`` None plans on every image;
+    ``image`` False leaves the annotated image out of the output bag (drawing it is most of the output's cost).
 
     ``on_plan(result)`` is called with each ``PlanResult`` (tests, custom sinks)."""
     t_start = time.perf_counter()
@@ -232,7 +235,7 @@ def replay(bag: str | Path, planner: Any, config: AdapterConfig, topics: dict[st
                 if on_plan is not None:
                     on_plan(result)
                 if writer is not None:
-                    _write_plan(writer, result, base_frame, unknown_q)
+                    _write_plan(writer, result, base_frame, unknown_q, image)
                 if video is not None:
                     picture = draw_plan_views(result.plan, result.image, result.camera, planner.canonical,
                                               planner.trained, unknown_q=unknown_q)
@@ -316,6 +319,7 @@ def build_parser(p: argparse.ArgumentParser | None = None) -> argparse.ArgumentP
     p.add_argument("--out", type=Path, default=None, help="write the plans as a bag here")
     p.add_argument("--format", choices=FORMATS, default="mcap", help="the output bag's format (default mcap)")
     p.add_argument("--overwrite", action="store_true", help="replace --out if it exists")
+    p.add_argument("--no-image", action="store_true", help="leave the annotated image out of --out")
     p.add_argument("--video", type=Path, default=None, metavar="OUT.mp4", help="the plan pictures as a video")
     p.add_argument("--json", type=Path, default=None, metavar="OUT", help="the summary as JSON (- for stdout)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -343,7 +347,7 @@ def run(args: argparse.Namespace) -> int:
               "goal": args.goal_topic}
     try:
         summary = replay(args.bag, planner, config, topics, args.rate, args.out, args.format, args.video,
-                         progress=not args.no_progress, overwrite=args.overwrite)
+                         progress=not args.no_progress, overwrite=args.overwrite, image=not args.no_image)
     except (ValueError, FileExistsError) as exc:  # the output's path; input errors are counted per frame
         raise CliError(str(exc)) from None
     if summary.plans == 0:  # nothing to show: say why in one line

@@ -45,8 +45,12 @@ def test_rational_polynomial_and_equidistant():
     assert fish.camera_model == "fisheye" and fish.dist == (0.02, -0.01, 0.003, -0.001)
 
 
-def test_an_empty_d_is_an_ideal_pinhole():
+def test_an_empty_or_zero_d_is_an_ideal_pinhole_and_a_zero_fisheye_stays_one():
     assert camera_from_camera_info(info(d=[], distortion_model=""), MOUNT).dist is None
+    assert camera_from_camera_info(info(d=[0.0] * 5), MOUNT).dist is None
+    fish = camera_from_camera_info(info(distortion_model="equidistant", d=[0.0] * 4,
+                                        k=[200.0, 0, 319.5, 0, 200.0, 239.5, 0, 0, 1]), MOUNT)
+    assert (fish.camera_model, fish.dist) == ("fisheye", (0.0, 0.0, 0.0, 0.0))
 
 
 @pytest.mark.parametrize("over, field", [
