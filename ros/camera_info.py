@@ -8,7 +8,8 @@ Distortion models (``distortion_model``): ``plumb_bob`` (5: k1, k2, t1, t2, k3, 
 ``rational_polynomial`` (8: k1, k2, t1, t2, k3, k4, k5, k6) are OpenCV's standard model (``camera_model``
 ``pinhole``); ``equidistant`` (4: k1..k4) is ``cv2.fisheye`` (``camera_model`` ``fisheye``). An empty ``D``
 (or an empty model name with an empty ``D``), or a plumb_bob / rational_polynomial ``D`` of zeros, is an ideal
-pinhole (``dist`` None); an equidistant ``D`` of zeros stays the ideal equidistant fisheye. Anything else is refused, naming the field.
+pinhole (``dist`` None); an equidistant ``D`` of zeros stays the ideal equidistant fisheye. Anything else is
+refused, naming the field.
 
 Binning and region of interest: ``width``, ``height`` and ``K`` are the calibration's (the full sensor); the
 published image is ``roi`` (full-resolution pixels; all zeros = the whole image) divided by ``binning_x``,
