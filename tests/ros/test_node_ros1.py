@@ -107,4 +107,5 @@ def test_the_live_node_publishes_the_replays_paths(roscore, tmp_path, default_pl
     for got, want in zip(received["paths"], results, strict=True):
         np.testing.assert_allclose(got["path"], want.plan.path, atol=1e-9)
     latency = np.median([p["latency_ms"] for p in received["paths"]])
-    print(f"ROS 1 node: {len(results)} plans, image publication -> path received p50 {latency:.1f} ms")
+    print(f"ROS 1 node: {len(results)} plans, image publication -> path received p50 {latency:.1f} ms "
+          f"({[round(p['latency_ms']) for p in received['paths']]})")
