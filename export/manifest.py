@@ -66,6 +66,12 @@ def _versions() -> dict[str, str]:
     return out
 
 
+VIEW_WARN_BELOW_FRACTION = 0.25
+"""A plan whose camera saw less than a quarter of the canonical view warns (``runtime.view``): a level 45 deg
+camera (0.17 of the default's canonical view) or a 45 deg one pitched 35 deg down (0.14) plans from too little;
+a 60 deg camera (0.36) does not warn."""
+
+
 def build_manifest(cfg: ModelConfig, specs: list[GraphSpec], out_dir: Path, *, name: str, trained: bool,
                    provenance: dict | None = None, quantization: dict | None = None) -> Manifest:
     """The typed manifest for graphs already written to ``out_dir``."""
@@ -87,5 +93,5 @@ def build_manifest(cfg: ModelConfig, specs: list[GraphSpec], out_dir: Path, *, n
         opset=OPSET, quantization=quantization or {},
         graphs={spec.name: graph_entry(out_dir / spec.file) for spec in specs},
         export={"commit": _git_commit(), "versions": _versions()}, network=cfg.to_dict(),
-        provenance=provenance or {},
+        provenance=provenance or {}, view={"warn_below_fraction": VIEW_WARN_BELOW_FRACTION},
     )

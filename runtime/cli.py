@@ -200,7 +200,9 @@ def format_summary(plan: Plan, model: dict[str, Any], warned: list[str], viz: Pa
     lines = [f"model     {model['name']}" + ("" if model["trained"] else " (UNTRAINED: plans are not meaningful)"),
              f"selected  candidate {sel} of {len(plan.scores)}, score {plan.scores[sel]:.3f}{tied}",
              f"path end  ({end[0]:.2f}, {end[1]:.2f}) m (x forward, y left), {len(plan.path)} waypoints",
-             f"goal      ({plan.goal[0]:.2f}, {plan.goal[1]:.2f}) m, {horizon}"]
+             f"goal      ({plan.goal[0]:.2f}, {plan.goal[1]:.2f}) m, {horizon}"
+             + ("" if plan.goal_in_view else ", outside the camera's view"),
+             f"view      the camera saw {100 * plan.view_fraction:.0f} % of the canonical view"]
     lines += [f"warning   {text}" for text in warned] or ["warnings  none"]
     lines.append(f"picture   {viz}" if viz is not None else "picture   none (--viz OUT.png draws one)")
     if json_out is not None:

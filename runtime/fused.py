@@ -7,6 +7,7 @@ What other languages run, from Python: the same feeds a C++, Rust or JavaScript 
 from __future__ import annotations
 
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ from .errors import InputError
 from .manifest import Manifest, ModelError, load_manifest
 from .planner import Plan, check_session_io, head_probability, make_session
 from .sampler import DiffusionSampler
+from .view import ViewWarning, goal_in_view, view_fraction, view_warning
 
 __all__ = ["FusedPlanner", "fused_feeds"]
 
@@ -84,8 +86,9 @@ class FusedPlanner:
         return cls(load_manifest(model_dir), providers=providers, threads=threads)
 
     def plan(self, image_rgb: np.ndarray, camera: Camera, goal_xy: Any, previous_path: Any = None,
-             seed: int | None = None, noise: np.ndarray | None = None) -> Plan:
-        """As :meth:`Planner.plan`: the same noise (or seed) gives the same plan."""
+             seed: int | None = None, noise: np.ndarray | None = None, warn: bool = True) -> Plan:
+        """As :meth:`Planner.plan`: the same noise (or seed) gives the same plan, the same view figures and the
+        same ViewWarning (``warn=False``: none, ``plan.view_warning`` still says it)."""
         if not isinstance(camera, Camera):
             raise InputError("camera", f"camera must be a canonnav.runtime.Camera, got {type(camera).__name__}")
         shape = (self.sampler.num_steps, self.num_candidates, self.num_waypoints, 2)
@@ -100,10 +103,18 @@ class FusedPlanner:
         f64 = {k: np.asarray(out[k], np.float64) for k in ("path", "candidates", "reach_points", "reach_length",
                                                            "scores", "s_goal", "s_disp", "s_temp", "sor_mean",
                                                            "sor_std")}
+        valid = np.asarray(out["canonical_valid"], bool)
+        seen = view_fraction(valid)
+        in_view = goal_in_view(feeds["goal"].astype(np.float64) - [camera.x_m, camera.y_m], valid,
+                               self.manifest.canonical_camera)
+        view_why = view_warning(seen, in_view, self.manifest.view.get("warn_below_fraction"))
+        if warn and view_why is not None:
+            warnings.warn(view_why, ViewWarning, stacklevel=2)
         return Plan(path=f64["path"], selected=int(out["selected"]), candidates=f64["candidates"],
                     traversability=head_probability(out["traversability"]), reach_points=f64["reach_points"],
                     reach_length=f64["reach_length"], scores=f64["scores"], s_goal=f64["s_goal"],
                     s_disp=f64["s_disp"], s_temp=f64["s_temp"], sor_mean=f64["sor_mean"], sor_std=f64["sor_std"],
                     goal=feeds["goal"].astype(np.float64), canonical_image=out["canonical_image"],
                     canonical_valid=out["canonical_valid"], goal_beyond_horizon=bool(out["goal_beyond_horizon"]),
-                    num_tied=int(out["num_tied"]), timings_ms={"fused": total, "total": total})
+                    num_tied=int(out["num_tied"]), timings_ms={"fused": total, "total": total},
+                    view_fraction=seen, goal_in_view=in_view, view_warning=view_why)

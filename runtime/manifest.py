@@ -115,6 +115,18 @@ def _optional_positive(d: dict[str, Any], key: str) -> float | None:
     return float(value)
 
 
+def _view(d: object) -> dict[str, float]:
+    """The ``view`` section: ``warn_below_fraction`` in [0, 1] (or nothing)."""
+    if not isinstance(d, dict) or set(d) - {"warn_below_fraction"}:
+        raise ValueError(f"view must be {{}} or {{\"warn_below_fraction\": F}}, got {d!r}")
+    value = d.get("warn_below_fraction")
+    if value is None:
+        return {}
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= 1.0:
+        raise ValueError(f"view.warn_below_fraction must be a number in [0, 1], got {value!r}")
+    return {"warn_below_fraction": float(value)}
+
+
 @dataclass(frozen=True)
 class Manifest:
     """A model directory's description. Sections that a runtime stage uses are that stage's own typed object.
@@ -142,6 +154,8 @@ class Manifest:
         export: commit and package versions of the export.
         network: the full network configuration (to rebuild the torch model).
         provenance: data, training and evaluation records.
+        view: ``warn_below_fraction``, the fraction of the canonical view below which a plan warns
+            (``runtime.view``); empty in manifests written before it (no such warning).
         fused: how ``planner.onnx`` was composed (the graphs it holds with their sha256 and precision, the length
             of its distortion input, its undistortion iterations and lens-view bins); empty without one.
         schema_version: the manifest format version.
@@ -172,6 +186,7 @@ class Manifest:
     accuracy_gate: dict[str, Any] = field(default_factory=dict)
     provenance: dict[str, Any] = field(default_factory=dict)
     fused: dict[str, Any] = field(default_factory=dict)
+    view: dict[str, float] = field(default_factory=dict)
     waypoint_spacing_per_height: float | None = None
     schema_version: int = SCHEMA_VERSION
     directory: Path | None = field(default=None, compare=False)
@@ -230,7 +245,7 @@ class Manifest:
             graphs={k: GraphEntry.from_dict(v) for k, v in d["graphs"].items()}, export=dict(d["export"]),
             network=dict(d.get("network", {})), quantization=dict(d.get("quantization", {})),
             precision=dict(d.get("precision", {})), accuracy_gate=dict(d.get("accuracy_gate", {})),
-            provenance=dict(d.get("provenance", {})), fused=dict(d.get("fused", {})),
+            provenance=dict(d.get("provenance", {})), fused=dict(d.get("fused", {})), view=_view(d.get("view", {})),
             waypoint_spacing_per_height=_optional_positive(d, "waypoint_spacing_per_height"),
             schema_version=d["schema_version"],
             directory=directory, sha256=sha256,
@@ -256,6 +271,7 @@ class Manifest:
             **({"precision": self.precision} if self.precision else {}),
             **({"accuracy_gate": self.accuracy_gate} if self.accuracy_gate else {}),
             **({"fused": self.fused} if self.fused else {}),
+            **({"view": self.view} if self.view else {}),
         }
 
     def write(self, out_dir: str | Path) -> Path:

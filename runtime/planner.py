@@ -24,6 +24,7 @@ from .geometry import from_camera_ground, goal_to_canonical, to_camera_ground
 from .manifest import Manifest, ModelError, load_manifest
 from .sampler import DiffusionSampler
 from .selection import select_path
+from .view import ViewWarning, check_min_view_fraction, goal_in_view, view_fraction, view_warning
 
 __all__ = ["CameraRangeWarning", "Plan", "Planner", "UntrainedModelWarning", "SIGMOID_ROUNDING", "head_probability"]
 
@@ -78,6 +79,9 @@ class Plan:
     canonical_valid: np.ndarray  # (H~, W~) bool, pixels the source camera saw
     goal_beyond_horizon: bool = False  # |goal| > rho_goal: the goal score saturates; the plan is a step toward it
     num_tied: int = 1  # candidates tied at the best score (> 1: chosen by the S1.1 tie-break)
+    view_fraction: float = 1.0  # the fraction of the canonical view the camera saw (``view``)
+    goal_in_view: bool = True  # the goal's bearing falls where the camera saw
+    view_warning: str | None = None  # why the view is too little to trust, or None (``view.view_warning``)
     timings_ms: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self, include_candidates: bool = True) -> dict[str, Any]:
@@ -88,6 +92,8 @@ class Plan:
             "scope_of_reach": {"mean": self.sor_mean.tolist(), "std": self.sor_std.tolist()},
             "score": float(self.scores[self.selected]),
             "goal_beyond_horizon": self.goal_beyond_horizon, "num_tied": self.num_tied,
+            "view_fraction": round(self.view_fraction, 4), "goal_in_view": self.goal_in_view,
+            "view_warning": self.view_warning,
             "timings_ms": {k: round(v, 3) for k, v in self.timings_ms.items()},
         }
         if include_candidates:
@@ -175,8 +181,10 @@ class Planner:
 
     def __init__(self, manifest: Manifest, providers: list[str] | None = None, threads: int | None = None,
                  provider_options: list[dict[str, Any]] | None = None, sampler: str = "auto",
-                 strict_providers: bool = False) -> None:
+                 strict_providers: bool = False, min_view_fraction: float = 0.0) -> None:
         self.manifest = manifest
+        self.min_view_fraction = check_min_view_fraction(min_view_fraction)  # refuse plans below (0: never)
+        self.view_warn_below = manifest.view.get("warn_below_fraction")  # warn below (manifest; None: never)
         self.providers, unavailable = _check_providers(providers, strict_providers)
         self.provider_options = _check_provider_options(provider_options, providers, self.providers)
         if unavailable:
@@ -215,20 +223,22 @@ class Planner:
     @classmethod
     def load(cls, model_dir: str | Path | None = None, providers: list[str] | None = None,
              threads: int | None = None, warmup: bool = True, provider_options: list[dict[str, Any]] | None = None,
-             sampler: str = "auto", strict_providers: bool = False) -> Planner:
+             sampler: str = "auto", strict_providers: bool = False, min_view_fraction: float = 0.0) -> Planner:
         """Load and verify a model directory (``None``: the embedded default), then run one warm-up plan.
 
         ``providers`` in order of preference; those not available here are dropped with a
         ``ProviderFallbackWarning`` naming them (one configuration for a fleet of GPU and CPU machines;
         ``planner.providers`` says what runs), or refused (InputError) with ``strict_providers``.
         ``provider_options``: one dict per requested provider (e.g. TensorRT's ``trt_engine_cache_path``,
-        ``trt_fp16_enable``)."""
+        ``trt_fp16_enable``). ``min_view_fraction``: refuse (InputError naming ``camera``) a plan whose camera saw
+        less of the canonical view than this (``view``; 0: never refuse, the manifest's threshold only warns)."""
         if model_dir is None:
             from canonnav.models import default_model_dir
 
             model_dir = default_model_dir()
         planner = cls(load_manifest(model_dir), providers=providers, threads=threads,
-                      provider_options=provider_options, sampler=sampler, strict_providers=strict_providers)
+                      provider_options=provider_options, sampler=sampler, strict_providers=strict_providers,
+                      min_view_fraction=min_view_fraction)
         if warmup:
             planner.warmup()
         return planner
@@ -328,7 +338,8 @@ class Planner:
 
         ``previous_path`` (N, 2): the last selected path in the current robot frame (see
         ``geometry.path_to_current_frame``). ``noise`` (T, B, N, 2) replaces the sampler's random draws.
-        ``warn=False``: no CameraRangeWarning (a caller that reports :meth:`range_warning` itself, per request).
+        ``warn=False``: no CameraRangeWarning or ViewWarning (a caller that reports :meth:`range_warning` and
+        ``plan.view_warning`` itself, per request).
         """
         t_start = time.perf_counter()
         if not isinstance(camera, Camera):
@@ -347,8 +358,16 @@ class Planner:
 
         canon, valid, h = prepare_input(image_rgb, camera, self.canonical, self.canonicalizes)  # h: the scale
         lap("canonicalize")
+        seen, in_view = view_fraction(valid), goal_in_view(goal, valid, self.canonical)
+        if seen < self.min_view_fraction:
+            raise InputError("camera", f"the camera sees {100 * seen:.1f} % of the canonical view, below this "
+                                       f"deployment's min_view_fraction {100 * self.min_view_fraction:g} %: check "
+                                       f"pitch, roll and yaw, the lens model and the image size")
+        view_why = view_warning(seen, in_view, self.view_warn_below)
         if warn and (why := self.range_warning(camera)) is not None:
             warnings.warn(why, CameraRangeWarning, stacklevel=2)
+        if warn and view_why is not None:
+            warnings.warn(view_why, ViewWarning, stacklevel=2)
         g_tilde = goal_to_canonical(goal, h).astype(np.float32)[None]  # (1, 2), goal normalization (Sec. 3.2)
         f_image, f_cond = self._run("encoder", {"image": canon[None], "goal": g_tilde})
         lap("encoder")
@@ -374,4 +393,5 @@ class Planner:
             sor_mean=from_camera_ground(sor_mean[0].astype(np.float64) * h, at),
             sor_std=sor_std[0].astype(np.float64) * h, goal=goal_base, canonical_image=canon, canonical_valid=valid,
             goal_beyond_horizon=sel.goal_beyond_horizon, num_tied=sel.num_tied, timings_ms=timings,
+            view_fraction=seen, goal_in_view=in_view, view_warning=view_why,
         )

@@ -53,7 +53,8 @@ def load_planner(settings: Settings) -> Planner:
         warnings.simplefilter("always", ProviderFallbackWarning)
         planner = Planner.load(settings.model_dir, providers=settings.providers, threads=settings.threads,
                                provider_options=settings.provider_options, sampler=settings.sampler,
-                               strict_providers=settings.strict_providers)
+                               strict_providers=settings.strict_providers,
+                               min_view_fraction=settings.min_view_fraction)
     for w in caught:
         log.warning("%s", w.message)
     pinned = settings.expected_manifest_sha256

@@ -329,7 +329,8 @@ async def pointgoal_step(form: Annotated[NavdpStepForm, Form(media_type="multipa
     (plans, decode_s), waited_s = await service.limiter.run(
         plan_batch, service.planner, data, header, s.max_pixels, camera, goals, previous, seeds,
         cost=len(goals), abandoned=client_gone(request))
-    service.request_warning("POST /pointgoal_step", camera)  # NavDP's response has no field for it: log only
+    # NavDP's response has no field for it: log only (the view figures of the batch's first plan: one image)
+    service.request_warning("POST /pointgoal_step", camera, plans[0] if plans else None)
     for i, plan in enumerate(plans):
         service.metrics.observe_plan(plan.timings_ms, waited_s, decode_s / len(plans))
         if state.session is session and session.epochs[i] == epochs[i]:  # not reset meanwhile

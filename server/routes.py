@@ -17,6 +17,7 @@ import numpy as np
 from fastapi import APIRouter, Depends, Form, Request, Response
 
 from canonnav.runtime import Camera, Plan, Planner
+from canonnav.runtime.view import view_warning
 
 from .errors import ERROR_RESPONSES, ApiError, ErrorResponse, MediaTypeRoute
 from .imaging import ImageHeader, check_pixels, check_upload_type, decode_image, read_header, read_upload
@@ -40,6 +41,7 @@ router = APIRouter(route_class=MediaTypeRoute)
 ServiceDep = Annotated[Service, Depends(get_service)]
 NOT_READY = {401: ERROR_RESPONSES[401], 503: {"model": ErrorResponse, "description": "the model is not loaded yet"}}
 PLAN_FIELDS = {"image": "image", "image_size": "image", "goal_xy": "goal_x", "previous_path": "previous_path",
+               "camera": "camera",
                **{name: name for name in ("fx", "fy", "cx", "cy", "pitch_deg", "height_m", "dist", "roll_deg",
                                           "yaw_deg", "x_m", "y_m", "camera_model")}}
 """``InputError.field`` of the runtime -> the ``/v1/plan`` form field at fault (anything else: unplannable)."""
@@ -121,7 +123,7 @@ async def plan(form: Annotated[PlanForm, Form(media_type="multipart/form-data")]
         (form.goal_x, form.goal_y), previous, form.seed, abandoned=client_gone(request))
     service.metrics.observe_plan(result.timings_ms, waited_s, decode_s)
     out = result.to_dict(include_candidates=form.include_candidates)
-    out.update(model=service.model_block(), warning=service.request_warning("POST /v1/plan", camera),
+    out.update(model=service.model_block(), warning=service.request_warning("POST /v1/plan", camera, result),
                server_timings_ms={"queue_wait": round(waited_s * 1e3, 3), "decode": round(decode_s * 1e3, 3)})
     return out
 
@@ -172,5 +174,11 @@ async def canonicalize(form: Annotated[CameraForm, Form(media_type="multipart/fo
     out.update(canonical_camera={"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "width": c.width,
                                  "height": c.height},
                canonicalize=p.canonicalizes, horizon_row=c.cy if p.canonicalizes else None,
-               model=service.model_block(), warning=service.request_warning("POST /v1/canonicalize", camera))
+               model=service.model_block(),
+               warning=_join(service.request_warning("POST /v1/canonicalize", camera),
+                             view_warning(out["valid_fraction"], True, p.view_warn_below)))
     return out
+
+
+def _join(*parts: str | None) -> str | None:
+    return "; ".join(p for p in parts if p) or None

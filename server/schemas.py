@@ -176,10 +176,16 @@ class PlanResponse(BaseModel):
     reach_points: list[list[float]] | None = Field(None, description="(B, 2) expected reach points; null with "
                                                                      "include_candidates=false")
     scores: ScoreComponents | None = Field(None, description="null with include_candidates=false")
+    view_fraction: float = Field(ge=0, le=1, description="the fraction of the canonical view the camera saw")
+    goal_in_view: bool = Field(description="the goal's bearing falls where the camera saw (false: behind, beside "
+                                           "or past the edge of its view)")
+    view_warning: str | None = Field(None, description="why the view is too little to trust: below the model's "
+                                                       "view.warn_below_fraction, or the goal out of view")
     model: ModelBlock
-    warning: str | None = Field(None, description="set when the model is untrained (plans not meaningful) or "
+    warning: str | None = Field(None, description="set when the model is untrained (plans not meaningful), "
                                                   "the camera is mounted below the model's min_camera_height_m "
-                                                  "(long trajectories shortened); also logged at WARNING")
+                                                  "(long trajectories shortened) or view_warning is set; also "
+                                                  "logged at WARNING")
 
 
 class CanonicalCameraInfo(BaseModel):

@@ -41,19 +41,23 @@ class Service:
         return {"name": m.name, "schema_version": m.schema_version, "manifest_sha256": m.sha256,
                 "trained": self.planner.trained}
 
-    def warning(self, camera: Camera | None = None) -> str | None:
-        """Untrained model and/or a camera below the model's height range (``Planner.range_warning``)."""
+    def warning(self, camera: Camera | None = None, plan: Plan | None = None) -> str | None:
+        """Untrained model, a camera below the model's height range (``Planner.range_warning``) and/or a plan made
+        from too little of the view or toward a goal out of it (``plan.view_warning``)."""
         parts = []
         if not self.planner.trained:
             parts.append(f"model {self.planner.manifest.name!r} is untrained (manifest trained: false): "
                          "its plans are not meaningful")
         if camera is not None and (why := self.planner.range_warning(camera)) is not None:
             parts.append(why)
+        if plan is not None and plan.view_warning is not None:
+            parts.append(plan.view_warning)
         return "; ".join(parts) or None
 
-    def request_warning(self, route: str, camera: Camera | None = None) -> str | None:
-        """``warning(camera)`` for one request, logged once at WARNING when set (the response carries it too)."""
-        text = self.warning(camera)
+    def request_warning(self, route: str, camera: Camera | None = None, plan: Plan | None = None) -> str | None:
+        """``warning(camera, plan)`` for one request, logged once at WARNING when set (the response carries it
+        too)."""
+        text = self.warning(camera, plan)
         if text is not None:
             log.warning("%s: %s", route, text)
         return text

@@ -38,6 +38,9 @@ class Settings(BaseSettings):
     providers: list[str] | None = Field(None, description="onnxruntime execution providers, in order of preference; "
                                         "those not available here are dropped with a warning (unless strict)")
     strict_providers: bool = Field(False, description="refuse to start when a listed provider is not available")
+    min_view_fraction: float = Field(0.0, ge=0.0, lt=1.0, description="refuse (422, field camera) a plan whose "
+                                     "camera saw less of the canonical view than this; 0: never (below the "
+                                     "model's view.warn_below_fraction a plan only warns)")
     provider_options: list[dict[str, str]] | None = Field(
         None, description="onnxruntime provider options, one object per provider (JSON list), e.g. OpenVINO's "
                           "device_type and load_config")

@@ -176,7 +176,7 @@
     state.canonicalKey = key;
     $("canonical-note").textContent = canon.canonicalize
       ? `valid ${(100 * canon.valid_fraction).toFixed(0)} % of the view; horizon expected on row c~y = ` +
-        `${canon.horizon_row} (black: not seen by the camera)`
+        `${canon.horizon_row} (black: not seen by the camera)` + (canon.warning ? ` — ${canon.warning}` : "")
       : "this model does not canonicalize (ablation): the image is only resized, no ground grid";
   }
 

@@ -63,6 +63,17 @@ def test_node_client_reproduces_the_python_plan(node_client, fused_default_dir, 
     assert np.abs(np.asarray(plan["candidates"]) - ref.candidates).max() <= 1e-4
     assert np.abs(np.asarray(plan["scores"]["total"]) - ref.scores).max() <= 1e-4
     assert summary["model"] == fused.manifest.name
+    assert abs(summary["view_fraction"] - ref.view_fraction) <= 1e-3 and summary["goal_in_view"] == ref.goal_in_view
+    assert summary["view_warning"] == ref.view_warning
+    if stem == "outdoor_path":  # a goal behind the robot: the same warning, in the same words
+        behind = fused.plan(read_image(EXAMPLES / f"{stem}.png"), cam, (-3.0, 0.0), noise=noise, warn=False)
+        done = subprocess.run([node_client, str(CLIENT / "bin" / "plan.mjs"), "--model", str(fused_default_dir),
+                               "--image", str(EXAMPLES / f"{stem}.png"), "--camera", str(EXAMPLES / f"{stem}.json"),
+                               "--noise", str(tmp_path / "noise.npy"), "--goal", "-3", "0", "--threads", "1"],
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        node_behind = json.loads(done.stdout)
+        assert node_behind["goal_in_view"] is False and node_behind["view_warning"] == behind.view_warning
 
 
 def test_node_client_refuses_a_bad_noise_file(node_client, fused_default_dir, tmp_path) -> None:

@@ -159,6 +159,8 @@ def _compare(name, fused, planner, image, cam, goal, seed, previous=None) -> dic
     np.testing.assert_allclose(a.reach_points, b.reach_points, atol=2e-3)
     np.testing.assert_allclose(a.sor_mean, b.sor_mean, atol=2e-3)
     assert a.goal_beyond_horizon == b.goal_beyond_horizon
+    assert abs(a.view_fraction - b.view_fraction) <= 1e-3 and a.goal_in_view == b.goal_in_view, name
+    assert (a.view_warning is None) == (b.view_warning is None), name
     return {"plan": b, "grey_max": int(grey.max(initial=0))}
 
 

@@ -13,7 +13,7 @@ from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
 
 from canonnav.models import default_model_dir
-from canonnav.runtime import Camera, CameraRangeWarning
+from canonnav.runtime import Camera, CameraRangeWarning, Planner
 from canonnav.runtime.manifest import load_manifest
 from canonnav.server.app import create_app
 from canonnav.server.settings import Settings
@@ -226,3 +226,27 @@ def test_far_goal_says_beyond_horizon(client: TestClient, example_png: bytes, ex
     assert far.status_code == near.status_code == 200, far.text
     assert far.json()["goal_beyond_horizon"] is True and near.json()["goal_beyond_horizon"] is False
     assert far.json()["num_tied"] >= 1 and near.json()["num_tied"] >= 1
+
+
+def test_the_view_figures_and_their_warning(client: TestClient, example_png: bytes,
+                                            example_form: dict[str, str]) -> None:
+    body = post_plan(client, example_png, example_form).json()
+    assert body["view_fraction"] == pytest.approx(0.63, abs=0.01) and body["goal_in_view"] is True
+    assert body["view_warning"] is None and body["warning"] is None
+    yawed = post_plan(client, example_png, {**example_form, "yaw_deg": "90"}).json()
+    assert yawed["view_fraction"] < 0.05 and yawed["goal_in_view"] is False
+    assert "canonical view" in yawed["view_warning"] and yawed["view_warning"] in yawed["warning"]
+    canon = client.post("/v1/canonicalize", files={"image": ("s.png", example_png, "image/png")},
+                        data={k: v for k, v in {**example_form, "yaw_deg": "90"}.items()
+                              if k not in ("goal_x", "goal_y", "seed")}).json()
+    assert canon["valid_fraction"] < 0.05 and "canonical view" in canon["warning"]
+
+
+def test_a_deployment_refuses_plans_from_too_little_view(default_planner, example_png: bytes,
+                                                         example_form: dict[str, str]) -> None:
+    strict = Planner(default_planner.manifest, min_view_fraction=0.7)
+    with TestClient(create_app(Settings(min_view_fraction=0.7), planner=strict)) as c:
+        response = post_plan(c, example_png, example_form)
+    assert response.status_code == 422, response.text
+    body = response.json()
+    assert body["field"] == "camera" and "min_view_fraction 70 %" in body["detail"]

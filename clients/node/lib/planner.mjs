@@ -40,6 +40,31 @@ export function gaussianNoise(count, seed = 0) {
   return out;
 }
 
+// How much the camera saw (runtime/view.py, the same figures and words): the fraction of canonical pixels
+// seen, whether the goal's bearing falls on a seen canonical column, the warning below the manifest's threshold.
+export function viewFigures(valid, goalGround, canonical, warnBelow) {
+  const [h, w] = valid.dims;
+  let seen = 0;
+  for (let i = 0; i < valid.data.length; i++) if (valid.data[i]) seen++;
+  const fraction = seen / Math.max(valid.data.length, 1);
+  let inView = false;
+  const [x, y] = goalGround;
+  if (x > 0) {
+    const column = Math.floor(canonical.cx - canonical.fx * (y / x) + 0.5);
+    if (column >= 0 && column < w) for (let r = 0; r < h && !inView; r++) inView = Boolean(valid.data[r * w + column]);
+  }
+  const parts = [];
+  if (warnBelow !== undefined && warnBelow !== null && fraction < warnBelow) {
+    parts.push(`the camera sees ${(100 * fraction).toFixed(1)} % of the canonical view (below the model's ` +
+      `${+(100 * warnBelow).toFixed(6)} %): check pitch, roll and yaw, the lens model and the image size`);
+  }
+  if (!inView) {
+    parts.push("the goal lies outside what the camera sees (behind, beside, or past the edge of its view): " +
+      "the plan is a guess in that direction");
+  }
+  return { view_fraction: fraction, goal_in_view: inView, view_warning: parts.length ? parts.join("; ") : null };
+}
+
 export class FusedPlanner {
   constructor(manifest, session) {
     this.manifest = manifest;
@@ -134,6 +159,8 @@ export class FusedPlanner {
       scope_of_reach: { mean: Array.from(out.sor_mean.data), std: Array.from(out.sor_std.data) },
       goal_beyond_horizon: Boolean(out.goal_beyond_horizon.data[0]),
       num_tied: Number(out.num_tied.data[0]),
+      ...viewFigures(out.canonical_valid, [goal[0] - (camera.x_m ?? 0), goal[1] - (camera.y_m ?? 0)],
+        this.manifest.canonical_camera, this.manifest.view?.warn_below_fraction),
       canonical_image: out.canonical_image,
       canonical_valid: out.canonical_valid,
       timings_ms: { fused: ms },
