@@ -26,10 +26,12 @@ from onnx import TensorProto, helper
 
 from canonnav.models import default_model_dir
 from canonnav.runtime import CliError
+from canonnav.runtime.camera import input_bounds
 from canonnav.runtime.manifest import Manifest, load_manifest
 from canonnav.runtime.sampler import DiffusionSampler
 
 from .fused_glue import DIST_COEFFS, LENS_BINS, UNDISTORT_ITERATIONS, Postprocess, Preprocess, SamplerToWaypoints
+from .fused_guard import INPUT_CHECKS, InputGuard, PathGate
 from .manifest import graph_entry
 from .onnx_export import GraphSpec, export_graph
 from .unroll import unroll_denoiser
@@ -60,9 +62,22 @@ def fused_inputs(m: Manifest) -> list[onnx.ValueInfoProto]:
             helper.make_tensor_value_info("has_previous", TensorProto.BOOL, [])]
 
 
+GUARDED = ("intrinsics", "distortion", "pitch_deg", "height_m", "roll_deg", "yaw_deg", "camera_xy", "goal", "fisheye",
+           "noise", "previous_path")
+"""The fused inputs the input guard passes on sanitized (``fused_guard``); the image and has_previous go as they are."""
+
+
 def _glue_specs(m: Manifest) -> list[GraphSpec]:
-    c, n, b = m.canonical_camera, m.num_waypoints, m.num_candidates
+    c, n, b, t = m.canonical_camera, m.num_waypoints, m.num_candidates, len(m.diffusion.sampler)
     image = torch.randint(0, 256, (37, 53, 3), dtype=torch.uint8)
+    guard = GraphSpec("guard", InputGuard(input_bounds()).eval(),
+                      (image, torch.tensor([40.0, 40.0, 26.0, 18.0]), torch.zeros(DIST_COEFFS), torch.tensor(10.0),
+                       torch.tensor(0.5), torch.tensor(3.0), torch.tensor(-2.0), torch.tensor([0.3, -0.1]),
+                       torch.tensor([4.0, 1.0]), torch.tensor(False), torch.randn(t, b, n, 2), torch.randn(n, 2),
+                       torch.tensor(True)),
+                      ("image", *GUARDED[:9], "noise", "previous_path", "has_previous"),
+                      (*GUARDED, "inputs_ok", "input_errors"), {"image": {0: "height", 1: "width"}})
+    gate = GraphSpec("gate", PathGate().eval(), (torch.randn(n, 2), torch.tensor(True)), ("path", "ok"), ("path",), {})
     pre = GraphSpec("pre", Preprocess(c).eval(),
                     (image, torch.tensor([40.0, 40.0, 26.0, 18.0]), torch.zeros(DIST_COEFFS), torch.tensor(10.0),
                      torch.tensor(0.5), torch.tensor(3.0), torch.tensor(-2.0), torch.tensor([0.3, -0.1]),
@@ -79,7 +94,7 @@ def _glue_specs(m: Manifest) -> list[GraphSpec]:
                       torch.tensor([0.3, -0.1])),
                      ("tau", "q", "scale", "goal", "previous_path", "has_previous", "sor_mean", "sor_std", "camera_xy"),
                      Postprocess.OUTPUTS, {})
-    return [pre, to_tau, post]
+    return [guard, pre, to_tau, post, gate]
 
 
 def _prefixed(model: onnx.ModelProto, prefix: str) -> onnx.GraphProto:
@@ -149,19 +164,23 @@ def build_fused(m: Manifest, path: Path) -> list[str]:
         net = {g: onnx.load(str(m.graph_path(g))) for g in ("encoder", "sor_head", "traversability")}
         sampler = _sampler_graph(m)
     parts = [
-        ("pre/", glue["pre"], {k: k for k in ("image", "intrinsics", "distortion", "pitch_deg", "height_m", "roll_deg",
-                                              "yaw_deg", "camera_xy", "goal", "fisheye")}),
+        ("guard/", glue["guard"], {k: k for k in ("image", *GUARDED, "has_previous")}),
+        ("pre/", glue["pre"], {"image": "image", **{k: f"guard/{k}" for k in GUARDED[:9]}}),
         ("encoder/", net["encoder"], {"image": "pre/canonical", "goal": "pre/goal_tilde"}),
         ("sor/", net["sor_head"], {"f_cond": "encoder/f_cond"}),
-        ("sampler/", sampler, {"f_cond": "encoder/f_cond", "noise": "noise"}),
+        ("sampler/", sampler, {"f_cond": "encoder/f_cond", "noise": "guard/noise"}),
         ("tau/", glue["to_waypoints"], {"z": "sampler/sample"}),
         ("trav/", net["traversability"], {"waypoints": "tau/tau", "f_image": "encoder/f_image"}),
-        ("post/", glue["post"], {"tau": "tau/tau", "q": "trav/q", "scale": "pre/scale", "goal": "goal",
-                                 "previous_path": "previous_path", "has_previous": "has_previous",
-                                 "sor_mean": "sor/sor_mean", "sor_std": "sor/sor_std", "camera_xy": "camera_xy"}),
+        ("post/", glue["post"], {"tau": "tau/tau", "q": "trav/q", "scale": "pre/scale", "goal": "guard/goal",
+                                 "previous_path": "guard/previous_path", "has_previous": "has_previous",
+                                 "sor_mean": "sor/sor_mean", "sor_std": "sor/sor_std",
+                                 "camera_xy": "guard/camera_xy"}),
+        ("gate/", glue["gate"], {"path": "post/path", "ok": "guard/inputs_ok"}),
     ]
     outputs = {o: f"post/{o}" for o in Postprocess.OUTPUTS}
-    outputs.update({"canonical_image": "pre/canonical_image", "canonical_valid": "pre/canonical_valid"})
+    outputs.update({"path": "gate/path", "canonical_image": "pre/canonical_image",
+                    "canonical_valid": "pre/canonical_valid", "inputs_ok": "guard/inputs_ok",
+                    "input_errors": "guard/input_errors"})
     fused = _compose(parts, fused_inputs(m), outputs, name=f"{m.name}-planner")
     onnx.checker.check_model(fused)
     onnx.save(fused, str(path))
@@ -184,7 +203,7 @@ def fuse_model_dir(model_dir: Path, out: Path | None = None) -> Manifest:
     fused = {"file": FUSED_FILE, "composed_of": {g: src.graphs[g].sha256 for g in parts},
              "precision": {g: src.graph_precision(g) for g in parts}, "distortion_coefficients": DIST_COEFFS,
              "undistort_iterations": UNDISTORT_ITERATIONS, "lens_bins": LENS_BINS,
-             "contract": "docs/onnx-contract.md"}
+             "input_checks": list(INPUT_CHECKS), "input_bounds": input_bounds(), "contract": "docs/onnx-contract.md"}
     manifest = dataclasses.replace(src, graphs={**src.graphs, "planner": graph_entry(directory / FUSED_FILE)},
                                    fused=fused)
     manifest.write(directory)

@@ -125,7 +125,7 @@ def build_fast_dir(src: Manifest, out: Path, precision: str, calibration: list[S
     files = {**{k: v.file for k, v in src.graphs.items() if k in GRAPH_NAMES}, "sampler": "sampler.onnx"}
     manifest = dataclasses.replace(
         src, name=name or f"{src.name}-{precision}", graphs={k: graph_entry(out / f) for k, f in files.items()},
-        precision=modes, quantization=quantization,
+        precision=modes, quantization=quantization, fused={},  # planner.onnx is not carried over: fuse the result
         provenance={**src.provenance, "optimized_from": {"name": src.name, "manifest_sha256": src.sha256,
                                                          "precision": precision}})
     manifest.write(out)

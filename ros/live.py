@@ -21,11 +21,29 @@ from typing import Any
 from canonnav.runtime import InputError
 
 from .adapter import AdapterError, PlanningAdapter, PlanResult
-from .kit import stamp_ns
+from .kit import MessageKit, stamp_ns
+from .messages import annotated_image, plan_markers, plan_path, rgb_to_image
 
-__all__ = ["LiveCore", "LiveStats"]
+__all__ = ["LiveCore", "LiveStats", "plan_publisher"]
 
 log = logging.getLogger(__name__)
+
+
+def plan_publisher(kit: MessageKit, adapter: PlanningAdapter, path_pub: Any, markers_pub: Any,
+                   image_pub: Any | None) -> Callable[[PlanResult], None]:
+    """The ``publish`` of a node: the plan as ``nav_msgs/Path``, its ``MarkerArray`` and (with ``image_pub``) the
+    annotated image, stamped (the image's stamp, the base frame); ``*_pub`` have ``publish(msg)``."""
+    unknown_q = adapter.planner.manifest.traversability["out_of_view_value"]
+
+    def publish(result: PlanResult) -> None:
+        header = kit.new("std_msgs/msg/Header", stamp=kit.time(result.stamp_ns), frame_id=adapter.base_frame)
+        path_pub.publish(plan_path(kit, header, result.plan.path))
+        markers_pub.publish(plan_markers(kit, header, result.plan, unknown_q))
+        if image_pub is not None:
+            picture = annotated_image(result.plan, result.image, result.camera, unknown_q)
+            image_pub.publish(rgb_to_image(kit, header, picture))
+
+    return publish
 
 
 @dataclass

@@ -15,9 +15,8 @@ from typing import Any
 
 from canonnav.runtime import Planner
 
-from .adapter import PlanningAdapter, PlanResult
-from .live import LiveCore
-from .messages import annotated_image, plan_markers, plan_path, rgb_to_image
+from .adapter import PlanningAdapter
+from .live import LiveCore, plan_publisher
 from .params import NodeParams
 from .transforms import TransformBuffer
 
@@ -83,19 +82,11 @@ def main(argv: list[str] | None = None) -> int:
                            threads=params.threads or None)
     kit = RospyKit()
     adapter = PlanningAdapter(planner, params.adapter_config(), TransformBuffer(tolerance_s=params.tf_tolerance_s))
-    unknown_q = planner.manifest.traversability["out_of_view_value"]
     pub_path = rospy.Publisher("~path", PathMsg, queue_size=1)
     pub_markers = rospy.Publisher("~markers", MarkerArray, queue_size=1)
     pub_image = rospy.Publisher("~image", Image, queue_size=1) if params.publish_image else None
 
-    def publish(result: PlanResult) -> None:
-        header = kit.new("std_msgs/msg/Header", stamp=kit.time(result.stamp_ns), frame_id=adapter.base_frame)
-        pub_path.publish(plan_path(kit, header, result.plan.path))
-        pub_markers.publish(plan_markers(kit, header, result.plan, unknown_q))
-        if pub_image is not None:
-            pub_image.publish(rgb_to_image(kit, header, annotated_image(result.plan, result.image, result.camera,
-                                                                        unknown_q)))
-
+    publish = plan_publisher(kit, adapter, pub_path, pub_markers, pub_image)
     core = LiveCore(adapter, publish, clock=lambda: rospy.Time.now().to_nsec(), rate_hz=params.rate_hz,
                     max_age_s=params.max_age_s, tf_wait_s=params.tf_tolerance_s).start()
     rospy.Subscriber(params.image_topic, CompressedImage if params.compressed else Image, core.on_image,

@@ -69,6 +69,17 @@ MAX_FISHEYE_FOV_DEG = 360.0
 (radians), must lie within [MIN_FOV_DEG, this]: a circular fisheye image spans more than its lens sees."""
 
 
+def input_bounds() -> dict[str, object]:
+    """Every bound ``Camera`` checks, as JSON: what ``canonnav fuse`` writes into the manifest (``fused.input_bounds``)
+    for other runtimes and clients to validate with, and what ``planner.onnx``'s input guard applies."""
+    return {"focal_px": [MIN_FOCAL_PX, MAX_FOCAL_PX], "fov_deg": [MIN_FOV_DEG, MAX_FOV_DEG],
+            "fisheye_fov_deg": [MIN_FOV_DEG, MAX_FISHEYE_FOV_DEG], "principal_offset_of_size": MAX_PRINCIPAL_OFFSET,
+            "height_m": [MIN_HEIGHT_M, MAX_HEIGHT_M], "abs_pitch_deg_below": MAX_ABS_PITCH_DEG,
+            "abs_roll_deg_below": MAX_ABS_ROLL_DEG, "abs_yaw_deg_at_most": MAX_ABS_YAW_DEG,
+            "abs_offset_m_at_most": MAX_ABS_OFFSET_M, "dist_lengths": list(DIST_LENGTHS),
+            "fisheye_coefficients": FISHEYE_COEFFS, "camera_models": list(CAMERA_MODELS)}
+
+
 def _as_model(model: object) -> str:
     if not isinstance(model, str) or model not in CAMERA_MODELS:
         raise InputError("camera_model", f"camera_model must be one of {', '.join(CAMERA_MODELS)}, got {model!r}")
@@ -162,16 +173,16 @@ class Camera:
         values = {name: finite_float(name, getattr(self, name)) for name in ("fx", "fy", "cx", "cy")}
         for name in ("fx", "fy"):
             if not MIN_FOCAL_PX <= values[name] <= MAX_FOCAL_PX:
-                raise InputError(name, f"{name} must be in [{MIN_FOCAL_PX:g}, {MAX_FOCAL_PX:g}] pixels, "
+                raise InputError(name, f"{name} must be in [{MIN_FOCAL_PX:g}, {MAX_FOCAL_PX:.0f}] pixels, "
                                        f"got {getattr(self, name)!r}")
         values["height_m"] = finite_float("height_m", self.height_m)
         if not MIN_HEIGHT_M <= values["height_m"] <= MAX_HEIGHT_M:
-            raise InputError("height_m", f"height_m must be in [{MIN_HEIGHT_M}, {MAX_HEIGHT_M}] m "
+            raise InputError("height_m", f"height_m must be in [{MIN_HEIGHT_M:g}, {MAX_HEIGHT_M:g}] m "
                                          f"(a ground robot's camera), got {self.height_m!r}")
         values["pitch_deg"] = finite_float("pitch_deg", self.pitch_deg)
         if abs(values["pitch_deg"]) >= MAX_ABS_PITCH_DEG:
             raise InputError("pitch_deg",
-                             f"pitch_deg must satisfy |pitch_deg| < {MAX_ABS_PITCH_DEG}, got {self.pitch_deg!r}")
+                             f"pitch_deg must satisfy |pitch_deg| < {MAX_ABS_PITCH_DEG:g}, got {self.pitch_deg!r}")
         values["roll_deg"] = finite_float("roll_deg", self.roll_deg)
         if abs(values["roll_deg"]) >= MAX_ABS_ROLL_DEG:
             raise InputError("roll_deg",

@@ -100,6 +100,10 @@ class FusedPlanner:
                              self._lens)
         out = dict(zip(self._outputs, self.session.run(None, feeds), strict=True))
         total = (time.perf_counter() - t0) * 1e3
+        if "inputs_ok" in out and not bool(out["inputs_ok"]):  # the graph's own guard (fused_guard): the Camera
+            checks = self.manifest.fused.get("input_checks", [])  # checks above make this a disagreement of bounds
+            failed = [c for i, c in enumerate(checks) if int(out["input_errors"]) >> i & 1]
+            raise InputError(failed[0] if failed else "camera", f"planner.onnx refused its inputs: {failed}")
         f64 = {k: np.asarray(out[k], np.float64) for k in ("path", "candidates", "reach_points", "reach_length",
                                                            "scores", "s_goal", "s_disp", "s_temp", "sor_mean",
                                                            "sor_std")}

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from canonnav.runtime import Camera
+from canonnav.runtime import Camera, ViewWarning
 
 from .expert import Expert
 from .robot import to_robot_frame, to_world_frame
@@ -114,7 +114,9 @@ class CanonNavPlanner:
         pass
 
     def plan(self, obs: Observation) -> Decision:
-        p = self.planner.plan(obs.image, obs.camera, obs.goal_xy, previous_path=obs.previous_path, seed=obs.seed)
+        with warnings.catch_warnings():  # a subgoal behind a bend is routine here: the view figures are per plan
+            warnings.simplefilter("ignore", ViewWarning)
+            p = self.planner.plan(obs.image, obs.camera, obs.goal_xy, previous_path=obs.previous_path, seed=obs.seed)
         return Decision(path=p.path, candidates=p.candidates, traversability=p.traversability)
 
 

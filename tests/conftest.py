@@ -11,7 +11,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
-SHARED = {"fused_default_dir": "fused-default", "tiny_export": "tiny-export"}
+SHARED = {"tiny_export": "tiny-export"}
 """Session fixtures that take half a minute or more to build, and the group of the tests that use them."""
 
 
@@ -97,7 +97,8 @@ def default_planner():
 
 def derive_model(out: Path, name: str, **changes) -> Path:
     """A copy of the embedded default at ``out`` whose manifest differs by ``changes`` (fields of ``Manifest``),
-    written through ``Manifest``: the graphs are the default's, so their sha256 entries stay valid."""
+    written through ``Manifest``: the graphs are the default's, so their sha256 entries stay valid. The default's
+    planner.onnx is left out (it was fused with the default's manifest: a changed manifest would not match it)."""
     import dataclasses
     import shutil
 
@@ -106,10 +107,11 @@ def derive_model(out: Path, name: str, **changes) -> Path:
 
     src = default_model_dir()
     manifest = load_manifest(src)
+    graphs = {k: v for k, v in manifest.graphs.items() if k != "planner"}
     out.mkdir(parents=True, exist_ok=True)
-    for entry in manifest.graphs.values():
+    for entry in graphs.values():
         shutil.copy2(src / entry.file, out / entry.file)
-    dataclasses.replace(manifest, name=name, **changes).write(out)
+    dataclasses.replace(manifest, name=name, graphs=graphs, fused={}, **changes).write(out)
     return out
 
 
@@ -144,15 +146,12 @@ def metric_planner(metric_model_dir):
 
 
 @pytest.fixture(scope="session")
-def fused_default_dir(tmp_path_factory):
-    """A copy of the embedded default with planner.onnx added by ``canonnav fuse`` (needs the export extra)."""
-    pytest.importorskip("torch")
-    from canonnav.export.fused import fuse_model_dir
+def fused_default_dir():
+    """The embedded default, which ships planner.onnx (``tests/export/test_fused.py`` checks that it is what
+    ``canonnav fuse`` makes of this code); read-only."""
     from canonnav.models import default_model_dir
 
-    out = tmp_path_factory.mktemp("fused") / "model"
-    fuse_model_dir(default_model_dir(), out)
-    return out
+    return default_model_dir()
 
 
 @pytest.fixture

@@ -17,8 +17,9 @@ of view). A fresh head (the model's architecture) is trained on them with L_trav
 held-out shards against the model's own head, exported, and written into a copy of the model directory
 with the manifest's graph hash and a ``provenance.traversability_refit`` record.
 
-Only the traversability graph changes; a model directory with derived graphs (fused sampler, planner.onnx,
-quantized graphs) is refused: refit the plain model, then optimize / fuse again.
+Only the traversability graph changes; a model directory with derived graphs (fused sampler, quantized graphs) is
+refused: refit the plain model, then optimize again. A planner.onnx (the default ships one) is left out of the
+refit model, which holds the new head: run canonnav fuse on it.
 """
 
 # The command's entry point (``canonnav refit-traversability`` loads this module): its help text above, the parser

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import logging
 import shutil
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ from canonnav.export.config import ModelConfig
 from canonnav.export.network import TraversabilityHead
 from canonnav.runtime.manifest import GRAPH_NAMES, Manifest, load_manifest
 
+log = logging.getLogger(__name__)
 __all__ = ["head_fields", "refit_manifest", "write_model"]
 
 
@@ -32,8 +34,9 @@ def refit_manifest(src: Manifest, graph: bytes, cfg: ModelConfig, record: dict[s
     the source's name + ``-trav-refit``), and ``record`` as ``provenance.traversability_refit``."""
     entry = dataclasses.replace(src.graphs["traversability"], sha256=hashlib.sha256(graph).hexdigest(),
                                 size_bytes=len(graph))
+    graphs = {k: v for k, v in src.graphs.items() if k != "planner"}  # a fused graph holds the old head
     return dataclasses.replace(
-        src, name=name or f"{src.name}-trav-refit", graphs={**src.graphs, "traversability": entry},
+        src, name=name or f"{src.name}-trav-refit", graphs={**graphs, "traversability": entry}, fused={},
         network={**src.network, **head_fields(cfg)},
         provenance={**src.provenance, "traversability_refit": {"source": src.name, **record}})
 
@@ -45,13 +48,17 @@ def write_model(src: Path, out: Path, head: TraversabilityHead, record: dict[str
     from canonnav.export.onnx_export import export_graph, traversability_spec
 
     manifest = load_manifest(src)
-    extra = sorted(set(manifest.graphs) - set(GRAPH_NAMES))
+    extra = sorted(set(manifest.graphs) - set(GRAPH_NAMES) - {"planner"})
     if extra or manifest.quantization:
         raise ValueError(f"{src}: has derived graphs ({extra or 'quantized'}); refit the plain exported model, "
                          "then run canonnav optimize / fuse on the result")
     if out.exists():
         raise FileExistsError(f"{out} exists; choose a new --out")
-    shutil.copytree(src, out)
+    fused = manifest.graphs.get("planner")  # left out (it holds the old head): canonnav fuse the result again
+    shutil.copytree(src, out, ignore=shutil.ignore_patterns(fused.file) if fused is not None else None)
+    if fused is not None:
+        log.info("%s: %s is left out of the refit model (it holds the old head); run canonnav fuse --model %s",
+                 out, fused.file, out)
     path = out / manifest.graphs["traversability"].file
     export_graph(traversability_spec(head), path)
     refit_manifest(manifest, path.read_bytes(), head.cfg, record, name=name).write(out)

@@ -146,7 +146,7 @@ def test_info(capsys: pytest.CaptureFixture[str]) -> None:
     for key in ("name", "config", "schema_version", "trained", "manifest_sha256", "num_waypoints",
                 "num_candidates", "canonical_camera", "graphs", "opset"):
         assert key in summary
-    assert set(summary["graphs"]) == {"encoder", "sor_head", "denoiser", "traversability"}
+    assert set(summary["graphs"]) == {"encoder", "sor_head", "denoiser", "traversability", "planner"}
 
 
 def test_bench(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

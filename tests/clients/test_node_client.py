@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from canonnav.runtime import Camera
+from canonnav.runtime import Camera, InputError
 from canonnav.runtime.cli import read_image
 
 pytestmark = pytest.mark.slow
@@ -32,7 +32,7 @@ def node_client():
         reason = f"node.js client test needs node and npm on PATH (node: {node}, npm: {npm}); .ci/run installs them"
         print(reason)
         pytest.skip(reason)
-    env = {**os.environ, "ONNXRUNTIME_NODE_INSTALL": "skip"}
+    env = {k: v for k, v in os.environ.items() if k != "ONNXRUNTIME_NODE_INSTALL"}  # plain npm ci: .npmrc skips it
     done = subprocess.run([npm, "ci", "--no-audit", "--no-fund"], cwd=CLIENT, env=env, capture_output=True,
                           text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
@@ -93,3 +93,32 @@ def test_node_client_refuses_a_fisheye_without_four_coefficients(node_client, fu
                            "--image", str(EXAMPLES / "rolled_fisheye.png"), "--camera", str(camera)],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 2 and "exactly 4 coefficients" in done.stderr, done.stderr
+
+
+@pytest.mark.parametrize("field, value", [("height_m", 80.0), ("height_m", 0.0), ("pitch_deg", 90.0),
+                                          ("yaw_deg", 180.0), ("fx", 0.5), ("cx", 639.0), ("roll_deg", 50.0),
+                                          ("x_m", 11.0)])
+def test_node_client_refuses_what_the_python_runtime_refuses_in_its_words(node_client, fused_default_dir, tmp_path,
+                                                                          field, value) -> None:
+    """The Node client validates with the manifest's bounds and the Python runtime's messages (before the graph's
+    own guard): a camera the Python runtime refuses is refused with the same words (up to how each prints the
+    value)."""
+    meta = json.loads((EXAMPLES / "outdoor_path.json").read_text())
+    bad = {**meta, field: value}
+    keys = ("fx", "fy", "cx", "cy", "pitch_deg", "height_m", "roll_deg", "yaw_deg", "x_m", "y_m")
+    with pytest.raises(InputError) as python:
+        Camera(**{k: bad.get(k, 0.0) for k in keys}, dist=bad["dist"], image_size=(640, 480))
+    camera = tmp_path / "camera.json"
+    camera.write_text(json.dumps(bad))
+    done = subprocess.run([node_client, str(CLIENT / "bin" / "plan.mjs"), "--model", str(fused_default_dir),
+                           "--image", str(EXAMPLES / "outdoor_path.png"), "--camera", str(camera)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stdout
+    words = str(python.value).split(", got")[0].split(" got ")[0]
+    assert python.value.field == field and words in done.stderr, (str(python.value), done.stderr)
+
+
+def test_node_client_help_lists_the_flags(node_client) -> None:
+    done = subprocess.run([node_client, str(CLIENT / "bin" / "plan.mjs"), "--help"], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0 and "--noise" in done.stdout and "NOT NumPy's stream" in done.stdout

@@ -144,7 +144,7 @@ def _sim_frames(count: int = 24):
 
 def _compare(name, fused, planner, image, cam, goal, seed, previous=None) -> dict:
     noise = planner.sampler.draw_noise(np.random.default_rng(seed), planner.num_candidates, planner.num_waypoints)
-    a = fused.plan(image, cam, goal, noise=noise, previous_path=previous)
+    a = fused.plan(image, cam, goal, noise=noise, previous_path=previous, warn=False)
     b = planner.plan(image, cam, goal, noise=noise, previous_path=previous, warn=False)
     valid = b.canonical_valid
     grey = np.abs(a.canonical_image.astype(int) - b.canonical_image.astype(int)).max(-1)[valid]
@@ -224,7 +224,7 @@ def test_fuse_refuses_an_ablation_model_and_bench_a_model_without_it(tmp_path, c
 
     assert main(["fuse", "--model", str(twin_model_dir), "--out", str(tmp_path / "t")]) == 2
     assert "no-canonicalization" in capsys.readouterr().err
-    assert main(["bench", "--fused", "--runs", "1", "--warmup", "0"]) == 2
+    assert main(["bench", "--model", str(twin_model_dir), "--fused", "--runs", "1", "--warmup", "0"]) == 2
     assert "no fused planner.onnx" in capsys.readouterr().err
 
 
@@ -240,3 +240,75 @@ def test_warp_sampling_matches_cv2_remap() -> None:
     got = _remap_linear(torch.from_numpy(img), torch.from_numpy(u.ravel()), torch.from_numpy(v.ravel()), _t(64.0),
                         _t(48.0)).numpy().T.reshape(ref.shape)  # (3, P) channels first
     assert np.abs(got - ref).max() <= 1 and (got != ref).mean() < 1e-3
+
+
+@pytest.mark.slow
+def test_the_shipped_planner_onnx_is_what_fuse_makes_of_this_code(fused_default_dir, tmp_path) -> None:
+    """The default ships planner.onnx; fusing it again from its four graphs with this code gives the same bytes
+    (the fuse is deterministic), so a change to the glue or the guard cannot leave a stale graph shipped."""
+    from canonnav.export.fused import fuse_model_dir
+    from canonnav.runtime.manifest import load_manifest
+
+    fresh = fuse_model_dir(fused_default_dir, tmp_path / "model")
+    shipped = load_manifest(fused_default_dir)
+    assert fresh.graphs["planner"].sha256 == shipped.graphs["planner"].sha256, "re-fuse the default: canonnav fuse"
+    assert fresh.fused == shipped.fused
+
+
+def test_the_manifest_publishes_the_runtimes_bounds(fused_default) -> None:
+    from canonnav.export.fused_guard import INPUT_CHECKS
+    from canonnav.runtime.camera import input_bounds
+
+    fused, _ = fused_default
+    assert fused.manifest.fused["input_bounds"] == input_bounds()
+    assert fused.manifest.fused["input_checks"] == list(INPUT_CHECKS)
+
+
+OUT_OF_BOUNDS = {  # the fused feeds that planner.onnx must flag, fed to the graph directly: (feed, value, check)
+    "height 0": ("height_m", 0.0, "height_m"), "height NaN": ("height_m", np.nan, "height_m"),
+    "height -0.6": ("height_m", -0.6, "height_m"), "height 80": ("height_m", 80.0, "height_m"),
+    "goal NaN": ("goal", [np.nan, 0.0], "goal"), "camera_xy NaN": ("camera_xy", [np.nan, 0.0], "camera_xy"),
+    "camera_xy 11 m": ("camera_xy", [11.0, 0.0], "camera_xy"),
+    "fx 0": ("intrinsics", [0.0, 381.36, 319.5, 239.5], "focal"),
+    "fx NaN": ("intrinsics", [np.nan, 381.36, 319.5, 239.5], "focal"),
+    "fx 1e-3 of a wide view": ("intrinsics", [1.5, 381.36, 319.5, 239.5], "fov"),
+    "cx at the edge": ("intrinsics", [381.36, 381.36, 639.0, 239.5], "principal_point"),
+    "pitch 90": ("pitch_deg", 90.0, "pitch_deg"), "pitch NaN": ("pitch_deg", np.nan, "pitch_deg"),
+    "roll NaN": ("roll_deg", np.nan, "roll_deg"), "roll 50": ("roll_deg", 50.0, "roll_deg"),
+    "yaw 180": ("yaw_deg", 180.0, "yaw_deg"), "distortion NaN": ("distortion", [np.nan] + [0.0] * 13, "distortion"),
+    "fisheye with distortion[4:]": ("distortion", [0.02, 0.0, 0.0, 0.0, 0.1] + [0.0] * 9, "fisheye_distortion"),
+}
+
+
+def test_the_graph_flags_every_out_of_bounds_input_and_leaks_no_nan(fused_default) -> None:
+    from canonnav.runtime.fused import fused_feeds
+
+    fused, _ = fused_default
+    checks = fused.manifest.fused["input_checks"]
+    image = cv2.cvtColor(cv2.imread(str(EXAMPLES / "outdoor_path.png")), cv2.COLOR_BGR2RGB)
+    noise = fused.sampler.draw_noise(np.random.default_rng(0), fused.num_candidates, fused.num_waypoints)
+    base = fused_feeds(image, Camera(381.36, 381.36, 319.5, 239.5, 12.0, 0.6), (8.0, 0.5), noise, None, 14)
+    names = [o.name for o in fused.session.get_outputs()]
+
+    def run(**over) -> dict:
+        return dict(zip(names, fused.session.run(None, {**base, **over}), strict=True))
+
+    ok = run()
+    assert bool(ok["inputs_ok"]) and int(ok["input_errors"]) == 0 and np.abs(ok["path"]).max() > 1.0
+    cases = {k: (feed, np.asarray(v, base[feed].dtype), check) for k, (feed, v, check) in OUT_OF_BOUNDS.items()}
+    cases["noise NaN"] = ("noise", np.where(np.arange(noise.size).reshape(noise.shape) == 7, np.nan, noise), "noise")
+    cases["previous path NaN"] = ("previous_path", np.full((fused.num_waypoints, 2), np.nan, np.float32),
+                                  "previous_path")
+    for name, (feed, value, check) in cases.items():
+        over = {feed: value}
+        if feed == "distortion" and check == "fisheye_distortion":
+            over["fisheye"] = np.array(True)
+        if feed == "previous_path":
+            over["has_previous"] = np.array(True)
+        out = run(**over)
+        failed = [c for i, c in enumerate(checks) if int(out["input_errors"]) >> i & 1]
+        assert not bool(out["inputs_ok"]) and check in failed, (name, failed)
+        assert np.all(out["path"] == 0.0), name  # the robot stays put
+        for key, value in out.items():
+            if np.asarray(value).dtype.kind == "f":
+                assert np.isfinite(value).all(), (name, key)

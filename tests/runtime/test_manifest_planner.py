@@ -31,7 +31,7 @@ def model_copy(tmp_path):
 
 def test_default_manifest_verifies():
     m = load_manifest(default_model_dir())
-    assert m.schema_version == 1 and set(m.graphs) == {"encoder", "sor_head", "denoiser", "traversability"}
+    assert m.schema_version == 1 and set(m.graphs) == {"encoder", "sor_head", "denoiser", "traversability", "planner"}
     assert len(m.sha256) == 64 and m.summary()["trained"] is m.trained
 
 

@@ -37,7 +37,7 @@ def test_healthz_readyz_model(client: TestClient) -> None:
     summary = client.get("/v1/model").json()
     assert summary["manifest_sha256"] == MANIFEST.sha256
     assert summary["num_candidates"] == B and summary["num_waypoints"] == N
-    assert set(summary["graphs"]) == {"encoder", "sor_head", "denoiser", "traversability"}
+    assert set(summary["graphs"]) == {"encoder", "sor_head", "denoiser", "traversability", "planner"}
     assert summary["providers"] == ["CPUExecutionProvider"]
 
 

@@ -33,7 +33,7 @@ def nav(default_planner):
 
 @pytest.mark.parametrize("fx", [5e-324, 1e-300, 0.5, 1e308, 2e6])
 def test_runtime_refuses_nonsense_focal_lengths(fx):
-    with pytest.raises(InputError, match=r"fx must be in \[1, 1e\+06\] pixels") as info:
+    with pytest.raises(InputError, match=r"fx must be in \[1, 1000000\] pixels") as info:
         Camera(fx, 500.0, 320.0, 240.0, 5.0, 0.5)
     assert info.value.field == "fx"
 

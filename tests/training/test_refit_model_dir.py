@@ -22,12 +22,13 @@ def test_refit_manifest_changes_only_the_head_and_round_trips():
     assert entry.sha256 == hashlib.sha256(graph).hexdigest() and entry.size_bytes == len(graph)
     assert entry.inputs == src.graphs["traversability"].inputs and entry.file == src.graphs["traversability"].file
     assert {g: e for g, e in new.graphs.items() if g != "traversability"} == {
-        g: e for g, e in src.graphs.items() if g != "traversability"}
+        g: e for g, e in src.graphs.items() if g not in ("traversability", "planner")}
+    assert "planner" in src.graphs and new.fused == {}  # the default's planner.onnx holds the old head: left out
     assert new.network == {**src.network, **head_fields(cfg)} and new.network["trav_ring"] == [0.3, 0.6]
     assert new.provenance["traversability_refit"] == {"source": src.name, "note": "test"}
     assert {k: v for k, v in new.provenance.items() if k != "traversability_refit"} == {
         k: v for k, v in src.provenance.items() if k != "traversability_refit"}
     untouched = [f.name for f in dataclasses.fields(Manifest) if f.name not in ("name", "graphs", "network",
-                                                                                  "provenance")]
+                                                                                  "provenance", "fused")]
     assert all(getattr(new, f) == getattr(src, f) for f in untouched)
     assert Manifest.from_dict(new.to_dict()) == new  # what Manifest.write writes reads back the same

@@ -4,6 +4,7 @@ import { createHash } from "node:crypto";
 import { readFileSync } from "node:fs";
 import { join } from "node:path";
 import ort from "onnxruntime-node";
+import { InputError, checkCamera, checkGoal } from "./validate.mjs";
 
 const OUTPUTS = ["path", "selected", "candidates", "traversability", "scores", "s_goal", "s_disp", "s_temp",
   "reach_points", "reach_length", "sor_mean", "sor_std", "goal_beyond_horizon", "num_tied", "canonical_image",
@@ -119,6 +120,8 @@ export class FusedPlanner {
     const [t, b, n, k] = [this.steps, this.candidates, this.waypoints, this.distortionLength];
     if (noise.length !== t * b * n * 2) throw new Error(`noise must hold ${t}x${b}x${n}x2 values, got ${noise.length}`);
     if (image.data.length !== image.width * image.height * 3) throw new Error("image data must be H*W*3 RGB bytes");
+    if (this.manifest.fused.input_bounds) checkCamera(camera, image.width, image.height, this.manifest.fused.input_bounds);
+    checkGoal(goal);
     const dist = new Float32Array(k);
     (camera.dist ?? []).forEach((v, i) => {
       if (i >= k) throw new Error(`dist has ${camera.dist.length} coefficients, the graph takes ${k}`);
@@ -145,6 +148,11 @@ export class FusedPlanner {
     const ms = performance.now() - start;
     const missing = OUTPUTS.filter((o) => !(o in out));
     if (missing.length) throw new Error(`planner.onnx lacks outputs ${missing}`);
+    if ("inputs_ok" in out && !out.inputs_ok.data[0]) {  // the graph's own guard: a disagreement of bounds
+      const checks = this.manifest.fused.input_checks ?? [];
+      const failed = checks.filter((_, i) => (Number(out.input_errors.data[0]) >> i) & 1);
+      throw new InputError(failed[0] ?? "camera", `planner.onnx refused its inputs: ${failed.join(", ")}`);
+    }
     const selected = Number(out.selected.data[0]);
     return {
       path: rows(out.path, 2),
