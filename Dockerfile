@@ -1,6 +1,7 @@
 # CanonNav Edge planning service: the lean runtime + the server extra (FastAPI, uvicorn), no torch.
 #   docker build -t canonnav-edge .
-#   docker run --rm -p 8000:8000 canonnav-edge
+#   docker run --rm -p 8000:8000 -e CANONNAV_API_TOKEN="$(openssl rand -hex 32)" canonnav-edge
+#   (it binds 0.0.0.0: without a token it refuses to start, unless -e CANONNAV_ALLOW_NO_TOKEN=true)
 # Jetson: see docs/server.md (an L4T base image with onnxruntime-gpu and the CUDA/TensorRT providers).
 # /docs and /redoc serve their assets from the server extra (fastapi-offline): no CDN, they work offline.
 

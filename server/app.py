@@ -215,8 +215,11 @@ def serve(settings: Settings) -> int:
     returns the exit status. 2, after one ``canonnav: error: ...`` line: the address cannot be bound or the
     model cannot be loaded (the cheap check first, so a port in use does not wait for the warm-up)."""
     logging.getLogger("canonnav").setLevel(settings.log_level.upper())
-    if settings.api_token is None and not is_loopback(settings.host):
-        log.warning("serving %s without a token (CANONNAV_API_TOKEN unset): anyone who can reach this address "
+    if settings.api_token is None and not is_loopback(settings.host):  # TorchServe's rule: a token unless opted out
+        if not settings.allow_no_token:
+            return _error(f"serving {settings.host} (not loopback) needs a token: set CANONNAV_API_TOKEN, or "
+                          f"CANONNAV_ALLOW_NO_TOKEN=true (--no-token) to serve it unauthenticated")
+        log.warning("serving %s without a token (CANONNAV_ALLOW_NO_TOKEN): anyone who can reach this address "
                     "can plan and change NavDP state", settings.host)
     try:
         sock = bind_socket(settings.host, settings.port)

@@ -1,7 +1,7 @@
 """``canonnav serve``: run the HTTP planning service (FastAPI + uvicorn, the server extra; no torch).
 
     canonnav serve [--model DIR] [--host 127.0.0.1] [--port 8000] [--threads N] [--max-concurrency K]
-                   [--max-queue Q] [-v]
+                   [--max-queue Q] [--no-token] [-v]
 
 Settings not given as flags come from CANONNAV_* environment variables (flags win); docs/server.md lists
 every one. A model directory that is missing or corrupted, an unavailable execution provider, a setting out
@@ -23,7 +23,7 @@ __all__ = ["build_parser", "run"]
 
 SERVER_HINT = "canonnav serve needs the server extra: pip install '.[server]' from a clone of canonnav-edge"
 FLAG_SETTINGS = {"model": "model_dir", "host": "host", "port": "port", "threads": "threads",
-                 "max_concurrency": "max_concurrency", "max_queue": "max_queue"}
+                 "max_concurrency": "max_concurrency", "max_queue": "max_queue", "no_token": "allow_no_token"}
 """argparse destination -> Settings field."""
 LOG_LEVELS = ("info", "debug")  # -v, -vv
 
@@ -47,6 +47,9 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         help="plans running at once (default 1; CANONNAV_MAX_CONCURRENCY)")
     parser.add_argument("--max-queue", dest="max_queue", type=at_least(0), default=None, metavar="Q",
                         help="requests waiting for a plan slot before 503 (default 8; CANONNAV_MAX_QUEUE)")
+    parser.add_argument("--no-token", dest="no_token", action="store_const", const=True, default=None,
+                        help="serve a non-loopback --host without CANONNAV_API_TOKEN (refused otherwise; "
+                             "CANONNAV_ALLOW_NO_TOKEN)")
     return parser
 
 

@@ -4,6 +4,7 @@ the first two answer before the body is read."""
 from __future__ import annotations
 
 import hmac
+import re
 from urllib.parse import urlsplit
 
 import anyio
@@ -102,12 +103,15 @@ def host_allowed(host: str, allowed: list[str]) -> bool:
     return False
 
 
+_AUTHORITY = re.compile(r"(?:\[(?P<ip6>[0-9A-Fa-f:.]+)\]|(?P<name>[A-Za-z0-9._~-]+))(?::[0-9]{1,5})?")
+"""RFC 9110's Host: a name, an IPv4 or a bracketed IPv6 address, and an optional port; nothing else."""
+
+
 def _hostname(authority: str) -> str:
-    """'example.com:8000' -> 'example.com', '[::1]:8000' -> '::1' (empty when it does not parse)."""
-    try:
-        return urlsplit(f"//{authority}").hostname or ""
-    except ValueError:
-        return ""
+    """'example.com:8000' -> 'example.com', '[::1]:8000' -> '::1'; empty unless the whole value is one host and
+    port (userinfo 'evil.example@127.0.0.1' and lists '127.0.0.1:80, evil.example' are not hosts)."""
+    match = _AUTHORITY.fullmatch(authority)
+    return "" if match is None else (match.group("ip6") or match.group("name")).lower()
 
 
 def _origin_host(origin: str) -> str:

@@ -74,8 +74,11 @@ class Settings(BaseSettings):
     keep_alive_s: int = Field(5, ge=1, le=3600, description="idle keep-alive connections close after this")
 
     # Auth: when set, every endpoint but /healthz needs `Authorization: Bearer <token>`.
-    api_token: SecretStr | None = Field(None, description="bearer token; unset: no auth (a warning is logged when "
-                                        "serving a non-loopback address); empty or padded with spaces: refused")
+    api_token: SecretStr | None = Field(None, description="bearer token; unset: no auth, allowed on a loopback "
+                                        "address only (see allow_no_token); empty or padded with spaces: refused")
+    allow_no_token: bool = Field(False, description="serve a non-loopback address without a token: anyone who can "
+                                 "reach it can plan and change NavDP state (logged at start); without this, such "
+                                 "a start is refused")
     trusted_hosts: list[str] = Field(list(LOOPBACK_HOSTS), description="Host header names accepted (also the "
                                      "Origin of browser requests): loopback by default, plus the bind address "
                                      "when it is a specific one; '*.example.com' matches subdomains, '*' any")

@@ -193,18 +193,25 @@ def test_serve_refuses_an_empty_token_in_one_line_without_echoing_it(capsys, mon
     assert "hunter2" not in err
 
 
-def test_serving_a_public_address_without_a_token_warns(monkeypatch, caplog):
+def test_serving_a_public_address_without_a_token_is_refused_unless_opted_out(monkeypatch, caplog, capsys):
+    """TorchServe's rule: exposed on a network the service needs a token; serving without one takes an explicit
+    opt-in (CANONNAV_ALLOW_NO_TOKEN / --no-token), logged."""
     from canonnav.server import app as app_module
 
-    monkeypatch.setattr(app_module, "bind_socket", lambda host, port: (_ for _ in ()).throw(OSError("stop here")))
+    bound = []
+    monkeypatch.setattr(app_module, "bind_socket",
+                        lambda host, port: bound.append(host) or (_ for _ in ()).throw(OSError("stop here")))
+    assert app_module.serve(Settings(host="0.0.0.0", port=0)) == 2
+    err = capsys.readouterr().err
+    assert "needs a token: set CANONNAV_API_TOKEN, or CANONNAV_ALLOW_NO_TOKEN=true" in err and not bound
     with caplog.at_level(logging.WARNING, logger="canonnav.server.app"):
-        assert app_module.serve(Settings(host="0.0.0.0", port=0)) == 2
-    assert "serving 0.0.0.0 without a token" in caplog.text
+        assert app_module.serve(Settings(host="0.0.0.0", port=0, allow_no_token=True)) == 2  # the bind stub
+    assert "serving 0.0.0.0 without a token (CANONNAV_ALLOW_NO_TOKEN)" in caplog.text and bound == ["0.0.0.0"]
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="canonnav.server.app"):
         app_module.serve(Settings(host="127.0.0.1", port=0))
         app_module.serve(Settings(host="0.0.0.0", port=0, api_token="s3cret"))
-    assert "without a token" not in caplog.text
+    assert "without a token" not in caplog.text and bound == ["0.0.0.0", "127.0.0.1", "0.0.0.0"]
 
 
 # --- 9. trusted hosts and cross-site requests ------------------------------------------------------------
@@ -217,6 +224,10 @@ def test_dns_rebinding_and_cross_site_posts_are_refused(default_planner, example
         r = c.get("/readyz", headers={"Host": "evil.example"})
         assert r.status_code == 400 and r.json()["error"] == "untrusted_host"
         assert c.get("/readyz", headers={"Host": "[::1]:8000"}).status_code == 200
+        for sneaky in ("evil.example@127.0.0.1", "127.0.0.1:8000, evil.example", "127.0.0.1 evil.example",
+                       "127.0.0.1:8000@evil.example", "127.0.0.1/evil", "127.0.0.1:99999999"):
+            r = c.get("/readyz", headers={"Host": sneaky})
+            assert r.status_code == 400 and r.json()["error"] == "untrusted_host", sneaky
         files = {"image": ("a.png", example_png, "image/png")}
         r = c.post("/v1/plan", data=example_form, files=files, headers={"Origin": "https://evil.example"})
         assert r.status_code == 403 and r.json()["error"] == "untrusted_origin"
