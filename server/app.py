@@ -31,7 +31,14 @@ from .apidocs import install_api_docs
 from .concurrency import PlanLimiter
 from .errors import ErrorResponse, install_error_handlers
 from .metrics import Metrics, MetricsMiddleware
-from .middleware import OPEN_PATHS, AuthMiddleware, BodyLimitMiddleware, HeadMiddleware, TrustedHostMiddleware
+from .middleware import (
+    OPEN_PATHS,
+    AuthMiddleware,
+    BodyLimitMiddleware,
+    HeadMiddleware,
+    NoSniffMiddleware,
+    TrustedHostMiddleware,
+)
 from .page import PAGE_PATHS, install_page
 from .protocol import header_deadline_protocol
 from .service import Service
@@ -115,6 +122,7 @@ def create_app(settings: Settings | None = None, planner: Planner | None = None)
     document_deployment(app, settings)
     app.add_middleware(TrustedHostMiddleware, allowed=trusted_hosts(settings))
     app.add_middleware(HeadMiddleware)
+    app.add_middleware(NoSniffMiddleware)
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
     return app
 

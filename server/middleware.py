@@ -150,6 +150,27 @@ class TrustedHostMiddleware:
         await self.app(scope, receive, send)
 
 
+class NoSniffMiddleware:
+    """``X-Content-Type-Options: nosniff`` on every response (the page's files already carry it): a browser never
+    reads an API answer as another type than it says."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+
+        async def send_nosniff(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = [(k, v) for k, v in message.get("headers", []) if k.lower() != b"x-content-type-options"]
+                message = {**message, "headers": [*headers, (b"x-content-type-options", b"nosniff")]}
+            await send(message)
+
+        await self.app(scope, receive, send_nosniff)
+
+
 class HeadMiddleware:
     """``HEAD`` wherever ``GET`` answers (RFC 9110 9.3.2): the request is handled as a ``GET`` and sent with the
     same status and headers (``Content-Length`` included) and no body. FastAPI's routes answer ``GET`` only, so

@@ -25,11 +25,12 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, Depends, Form, Request, UploadFile
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, field_validator
 from pydantic.json_schema import SkipJsonSchema
 
 from canonnav.runtime import Camera, Plan, Planner, path_to_current_frame
 from canonnav.runtime.camera import (
+    DIST_LENGTHS,
     MAX_ABS_OFFSET_M,
     MAX_ABS_PITCH_DEG,
     MAX_ABS_ROLL_DEG,
@@ -116,6 +117,15 @@ class NavdpReset(BaseModel):
                                                         "12 or 14) or a fisheye's [k1, k2, k3, k4] (default "
                                                         "CANONNAV_NAVDP_DIST, JSON; unset: none)")
     seed: Seed | None = Field(None, description="seeds the sampler noise of the episode")
+
+    @field_validator("dist", mode="before")
+    @classmethod
+    def _dist_length(cls, value: Any) -> Any:
+        """The allowed lengths in one message (the union's own would name its last member's: "at most 4")."""
+        if isinstance(value, list) and len(value) not in DIST_LENGTHS:
+            raise ValueError(f"dist must have 4, 5, 8, 12 or 14 coefficients (OpenCV's lengths; a fisheye's 4), "
+                             f"got {len(value)}")
+        return value
 
 
 class NavdpResetEnv(BaseModel):

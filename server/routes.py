@@ -77,6 +77,16 @@ async def metrics(request: Request) -> Response:
     return Response(body, media_type=content_type)
 
 
+async def refuse_empty_fields(request: Request) -> None:
+    """One rule for optional form fields: absent = the default, empty = 422 naming the field (FastAPI would read
+    ``roll_deg=`` as absent, a silent default)."""
+    form = await request.form()  # parsed once for the route already; Starlette keeps it
+    empty = sorted({key for key, value in form.multi_items() if isinstance(value, str) and value == ""})
+    if empty:
+        raise ApiError(422, "invalid_field", f"{empty[0]}: empty value; leave an optional field out for its "
+                                             f"default (empty fields: {', '.join(empty)})", empty[0])
+
+
 async def read_frame_upload(form: CameraForm, settings: Any) -> tuple[bytes, ImageHeader, list[float] | None]:
     """The checks every frame upload gets on the event loop, cheapest first: content type, size, image header
     (format, pixel count), then the ``dist`` JSON. Returns the bytes, their header and the distortion."""
@@ -114,6 +124,7 @@ def decode_and_plan(planner: Planner, data: bytes, header: ImageHeader, max_pixe
 async def plan(form: Annotated[PlanForm, Form(media_type="multipart/form-data")],
                service: ServiceDep, request: Request) -> dict[str, Any]:
     settings = service.settings
+    await refuse_empty_fields(request)
     data, header, dist = await read_frame_upload(form, settings)
     previous = None if form.previous_path is None else np.asarray(
         parse_json_field(PATH_ADAPTER, "previous_path", form.previous_path), dtype=np.float64)
@@ -164,6 +175,7 @@ async def canonicalize(form: Annotated[CameraForm, Form(media_type="multipart/fo
     K~ from the manifest). With the right camera the level horizon lies on row ``horizon_row`` (c~y) and the
     ground of a point (x, y) metres ahead on Eq. 5's pixel. Checked like ``/v1/plan`` and run in a plan slot."""
     settings = service.settings
+    await refuse_empty_fields(request)
     data, header, dist = await read_frame_upload(form, settings)
     camera = camera_from_form(form, dist, header)
     p = service.planner

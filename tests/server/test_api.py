@@ -250,3 +250,25 @@ def test_a_deployment_refuses_plans_from_too_little_view(default_planner, exampl
     assert response.status_code == 422, response.text
     body = response.json()
     assert body["field"] == "camera" and "min_view_fraction 70 %" in body["detail"]
+
+
+@pytest.mark.parametrize("field", ["roll_deg", "yaw_deg", "x_m", "camera_model", "dist", "previous_path", "seed"])
+def test_an_empty_optional_field_is_refused_not_defaulted(client: TestClient, example_png: bytes,
+                                                          example_form: dict[str, str], field: str) -> None:
+    """One rule: an optional field left out takes its default; sent empty, it is a 422 naming it."""
+    response = post_plan(client, example_png, {**example_form, field: ""})
+    assert response.status_code == 422, response.text
+    assert response.json()["field"] == field and "empty value" in response.json()["detail"]
+
+
+def test_api_answers_carry_nosniff(client: TestClient, example_png: bytes, example_form: dict[str, str]) -> None:
+    for response in (client.get("/healthz"), client.get("/v1/model"), post_plan(client, example_png, example_form),
+                     client.get("/no/such/route")):
+        assert response.headers["x-content-type-options"] == "nosniff", response.url
+
+
+def test_navdp_reset_names_the_allowed_dist_lengths(client: TestClient) -> None:
+    intrinsic = [[381.4, 0.0, 319.5], [0.0, 381.4, 239.5], [0.0, 0.0, 1.0]]
+    response = client.post("/navigator_reset", json={"intrinsic": intrinsic, "dist": [0.1] * 6})
+    assert response.status_code == 422, response.text
+    assert "4, 5, 8, 12 or 14 coefficients" in response.text and "got 6" in response.text
