@@ -37,6 +37,7 @@ from .middleware import (
     BodyLimitMiddleware,
     HeadMiddleware,
     NoSniffMiddleware,
+    ShutdownMiddleware,
     TrustedHostMiddleware,
 )
 from .page import PAGE_PATHS, install_page
@@ -124,6 +125,7 @@ def create_app(settings: Settings | None = None, planner: Planner | None = None)
     app.add_middleware(HeadMiddleware)
     app.add_middleware(NoSniffMiddleware)
     app.add_middleware(MetricsMiddleware, metrics=app.state.metrics)
+    app.add_middleware(ShutdownMiddleware, state=app.state)  # outermost: the graceful shutdown's cut-off
     return app
 
 
@@ -241,6 +243,16 @@ def serve(settings: Settings) -> int:
         return _run_uvicorn(create_app(settings, planner=planner), sock)
 
 
+class _ShutdownCancelNotAnError(logging.Filter):
+    """uvicorn logs cancelling the requests left at the end of a graceful shutdown at ERROR; the service answers
+    them 503 (``ShutdownMiddleware``): an expected end, logged as a WARNING."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno == logging.ERROR and str(record.msg).startswith("Cancel %s running task"):
+            record.levelno, record.levelname = logging.WARNING, "WARNING"
+        return True
+
+
 def _run_uvicorn(app: FastAPI, sock: socket.socket) -> int:
     """uvicorn on the bound socket (the app's planner already loaded); the exit status."""
     import uvicorn
@@ -249,10 +261,14 @@ def _run_uvicorn(app: FastAPI, sock: socket.socket) -> int:
     host, port = sock.getsockname()[:2]  # port 0: the one the system chose
     app.state.url = f"http://[{host}]:{port}" if ":" in host else f"http://{host}:{port}"
     config = uvicorn.Config(app, host=settings.host, port=port, log_level=settings.log_level,
-                            access_log=settings.access_log, lifespan="on", timeout_graceful_shutdown=10,
+                            access_log=settings.access_log, lifespan="on",
+                            timeout_graceful_shutdown=settings.shutdown_timeout_s,
                             http=header_deadline_protocol(settings.header_timeout_s),
                             limit_concurrency=settings.max_connections, timeout_keep_alive=settings.keep_alive_s)
     server = _uvicorn_server(config)
+    uvicorn_log = logging.getLogger("uvicorn.error")
+    if not any(isinstance(f, _ShutdownCancelNotAnError) for f in uvicorn_log.filters):
+        uvicorn_log.addFilter(_ShutdownCancelNotAnError())
     app.state.uvicorn_server = server  # set should_exit to stop it from another thread (tests, embedding)
     try:
         server.run(sockets=[sock])

@@ -3,8 +3,10 @@ the first two answer before the body is read."""
 
 from __future__ import annotations
 
+import asyncio
 import hmac
 import re
+from typing import Any
 from urllib.parse import urlsplit
 
 import anyio
@@ -14,7 +16,8 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .errors import error_response
 
-__all__ = ["AuthMiddleware", "BodyLimitMiddleware", "HeadMiddleware", "TrustedHostMiddleware", "host_allowed"]
+__all__ = ["AuthMiddleware", "BodyLimitMiddleware", "HeadMiddleware", "NoSniffMiddleware", "ShutdownMiddleware",
+           "TrustedHostMiddleware", "host_allowed"]
 
 OPEN_PATHS = frozenset({"/healthz"})
 
@@ -148,6 +151,44 @@ class TrustedHostMiddleware:
             await response(scope, receive, send)
             return
         await self.app(scope, receive, send)
+
+
+class ShutdownMiddleware:
+    """The end of a graceful shutdown: uvicorn cancels the requests still running after
+    ``CANONNAV_SHUTDOWN_TIMEOUT_S`` (typically one still receiving its body), which it would answer with a 500
+    and log with a traceback. Here such a request gets a 503 ``shutting_down`` (when nothing was sent yet) and its
+    task ends quietly. A cancellation outside a shutdown propagates as usual."""
+
+    def __init__(self, app: ASGIApp, state: Any) -> None:
+        self.app, self.state = app, state
+
+    def _shutting_down(self) -> bool:
+        server = getattr(self.state, "uvicorn_server", None)
+        return bool(server is not None and server.should_exit)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        started = False
+
+        async def tracking_send(message: Message) -> None:
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
+        try:
+            await self.app(scope, receive, tracking_send)
+        except asyncio.CancelledError:
+            if not self._shutting_down():
+                raise
+            task = asyncio.current_task()
+            if task is not None:
+                task.uncancel()  # uvicorn cancels once; the 503 below must still be sent
+            if not started:
+                response = error_response(503, "shutting_down", "the service is shutting down; retry elsewhere or "
+                                          "later", headers={"Connection": "close", "Retry-After": "1"})
+                await response(scope, receive, send)
 
 
 class NoSniffMiddleware:

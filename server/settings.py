@@ -71,6 +71,8 @@ class Settings(BaseSettings):
                                     "within this many seconds of connecting (or of the previous response)")
     body_timeout_s: float = Field(30.0, gt=0, le=3600, description="a request body must arrive within this "
                                   "many seconds of its first read (408 otherwise)")
+    shutdown_timeout_s: float = Field(10.0, gt=0, le=3600, description="graceful shutdown: requests in flight get "
+                                      "this long to finish; one still receiving its body then gets a 503")
     keep_alive_s: int = Field(5, ge=1, le=3600, description="idle keep-alive connections close after this")
 
     # Auth: when set, every endpoint but /healthz needs `Authorization: Bearer <token>`.

@@ -474,3 +474,30 @@ def test_strict_schemathesis_run_finds_nothing(token):
         result = fuzz(server, examples=8, seed=11)
     assert result["exit_status"] == 0 and result["unique_failures"] == 0, result["tail"]
     assert result["cases"] >= 50, result
+
+
+@pytest.mark.slow
+def test_a_body_still_arriving_when_the_shutdown_ends_gets_a_503(default_planner, example_form, caplog):
+    """Graceful shutdown with requests in flight: one that is still sending its body when the timeout ends gets a
+    503 shutting_down (not uvicorn's 500), and nothing is logged at ERROR."""
+    app = create_app(Settings(port=0, access_log=False, log_level="warning", shutdown_timeout_s=1.0,
+                              body_timeout_s=30.0), planner=default_planner)
+    with caplog.at_level(logging.WARNING):
+        server = _Uvicorn(app)
+        with server:
+            slow = socket.create_connection(("127.0.0.1", server.port), timeout=10)
+            slow.sendall(f"POST /v1/plan HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\nContent-Type: multipart/"
+                         f"form-data; boundary=xx\r\nContent-Length: 100000\r\n\r\n--xx\r\n".encode())
+            time.sleep(0.3)
+            app.state.uvicorn_server.should_exit = True  # the graceful shutdown starts; the body never completes
+            slow.settimeout(10)
+            reply = b""
+            while b"shutting_down" not in reply:
+                chunk = slow.recv(4096)
+                if not chunk:
+                    break
+                reply += chunk
+            slow.close()
+    assert reply.startswith(b"HTTP/1.1 503") and b"shutting_down" in reply, reply[:300]
+    errors = [r for r in caplog.records if r.levelno >= logging.ERROR]
+    assert not errors, [r.getMessage()[:200] for r in errors]
