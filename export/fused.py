@@ -116,6 +116,8 @@ def _compose(parts: list[tuple[str, onnx.ModelProto, dict[str, str]]], inputs: l
             raise ValueError(f"fused graph: inputs {missing} of part {prefix!r} are not wired")
         for node in graph.node:
             node.input[:] = [rename.get(x, x) for x in node.input]
+            del node.metadata_props[:]  # the exporter's stack traces name this machine's paths: the fuse must
+            node.doc_string = ""  # give the same bytes on every machine (tests/export/test_fused.py)
         nodes += list(graph.node)
         inits += list(graph.initializer)
         value_info += list(graph.value_info)

@@ -43,7 +43,16 @@ from canonnav.runtime.camera import (
 
 from .errors import ERROR_RESPONSES, ApiError, ErrorResponse, MediaTypeRoute
 from .imaging import ImageHeader, check_pixels, check_upload_type, decode_image, read_header, read_upload
-from .schemas import MAX_DIST_COEFF, MAX_GOAL_M, MAX_SEED, StrictFinite, json_float, json_int, parse_json_field
+from .schemas import (
+    MAX_DIST_COEFF,
+    MAX_GOAL_M,
+    MAX_SEED,
+    StrictFinite,
+    json_content,
+    json_float,
+    json_int,
+    parse_json_field,
+)
 from .service import Service, client_gone, get_service, input_error, plan_or_422
 
 __all__ = ["RESET_FIELDS", "STEP_FIELDS", "NavdpSession", "NavdpState", "get_navdp", "router", "with_yaw"]
@@ -145,8 +154,10 @@ class NavdpStepForm(BaseModel):
     depth: UploadFile | str | SkipJsonSchema[None] = Field(
         None, description="16-bit PNG depth (a file or a plain part); accepted and ignored (RGB only)")
     goal_data: str = Field(min_length=2, max_length=65536, description='JSON {"goal_x": [...], "goal_y": [...]}, m, '
-                                                                       "robot frame, one entry per frame")
+                                                                       "robot frame, one entry per frame",
+                           json_schema_extra=lambda schema: schema.update(json_content(GOALS)))  # defined below
     odometry: str | SkipJsonSchema[None] = Field(None, max_length=65536,
+                                 json_schema_extra=lambda schema: schema.update(json_content(ODOMETRY)),
                                  description='extension: JSON {"dx": [...], "dy": [...], "dyaw": [...]}, each '
                                              "robot's pose in its previous step's frame (m, rad)")
 

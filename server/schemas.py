@@ -70,6 +70,11 @@ PATH_ADAPTER = TypeAdapter(list[tuple[Annotated[StrictFinite, Field(ge=-MAX_PATH
                                       Annotated[StrictFinite, Field(ge=-MAX_PATH_M, le=MAX_PATH_M)]]])
 
 
+def json_content(adapter: TypeAdapter[Any]) -> dict[str, Any]:
+    """OpenAPI 3.1 for a string that holds JSON: ``contentMediaType`` and the ``contentSchema`` it must match."""
+    return {"contentMediaType": "application/json", "contentSchema": adapter.json_schema()}
+
+
 def parse_json_field(adapter: TypeAdapter[Any], name: str, text: str) -> Any:
     """Validate a form field holding JSON; 422 naming the field (and the element) when it is malformed."""
     try:
@@ -110,7 +115,7 @@ class CameraForm(BaseModel):
     camera_model: Literal["pinhole", "fisheye"] = Field(
         "pinhole", description="lens model of dist: pinhole (OpenCV's standard model) or fisheye (cv2.fisheye, "
                                "Kannala-Brandt)")
-    dist: str | SkipJsonSchema[None] = Field(None, max_length=1024,
+    dist: str | SkipJsonSchema[None] = Field(None, max_length=1024, json_schema_extra=json_content(DIST_ADAPTER),
                              description="JSON list of distortion coefficients: OpenCV's (4, 5, 8, 12 or 14) for "
                                          "a pinhole, exactly [k1, k2, k3, k4] for a fisheye")
 
@@ -121,6 +126,7 @@ class PlanForm(CameraForm):
     goal_x: Finite = Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M, description="goal, m forward (robot frame)")
     goal_y: Finite = Field(ge=-MAX_GOAL_M, le=MAX_GOAL_M, description="goal, m to the left (robot frame)")
     previous_path: str | SkipJsonSchema[None] = Field(None, max_length=16384,
+                                                      json_schema_extra=json_content(PATH_ADAPTER),
                                       description="JSON list of [x, y]: last selected path in the current "
                                                   "robot frame, for the temporal-consistency score")
     seed: int | SkipJsonSchema[None] = Field(None, ge=0, le=MAX_SEED, description="sampler seed; unset: fresh noise")

@@ -272,3 +272,17 @@ def test_navdp_reset_names_the_allowed_dist_lengths(client: TestClient) -> None:
     response = client.post("/navigator_reset", json={"intrinsic": intrinsic, "dist": [0.1] * 6})
     assert response.status_code == 422, response.text
     assert "4, 5, 8, 12 or 14 coefficients" in response.text and "got 6" in response.text
+
+
+def test_the_schema_says_which_strings_hold_json(client: TestClient) -> None:
+    """dist, previous_path, goal_data and odometry are form strings holding JSON: OpenAPI 3.1's contentMediaType and
+    the contentSchema each must match, the adapters the routes validate with."""
+    from canonnav.server.schemas import DIST_ADAPTER, PATH_ADAPTER
+
+    schemas = client.get("/openapi.json").json()["components"]["schemas"]
+    for form, field, schema in (("PlanForm", "dist", DIST_ADAPTER.json_schema()),
+                                ("PlanForm", "previous_path", PATH_ADAPTER.json_schema()),
+                                ("NavdpStepForm", "goal_data", None), ("NavdpStepForm", "odometry", None)):
+        prop = schemas[form]["properties"][field]
+        assert prop["type"] == "string" and prop["contentMediaType"] == "application/json", (form, field)
+        assert schema is None or prop["contentSchema"] == schema, (form, field)
