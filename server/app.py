@@ -263,7 +263,7 @@ def _run_uvicorn(app: FastAPI, sock: socket.socket) -> int:
     config = uvicorn.Config(app, host=settings.host, port=port, log_level=settings.log_level,
                             access_log=settings.access_log, lifespan="on",
                             timeout_graceful_shutdown=settings.shutdown_timeout_s,
-                            http=header_deadline_protocol(settings.header_timeout_s),
+                            http=header_deadline_protocol(settings.header_timeout_s, settings.max_open_connections),
                             limit_concurrency=settings.max_connections, timeout_keep_alive=settings.keep_alive_s)
     server = _uvicorn_server(config)
     uvicorn_log = logging.getLogger("uvicorn.error")

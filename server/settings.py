@@ -66,7 +66,10 @@ class Settings(BaseSettings):
                             "2048 x 2048 by default: 1080p, 2K stereo halves, 2048x1536 fit, 4K frames do not")
 
     # Connections (uvicorn): bounded, so that half-open or slow clients cannot hold the service.
-    max_connections: int = Field(64, ge=1, le=100_000, description="open connections and tasks; beyond: 503")
+    max_connections: int = Field(64, ge=1, le=100_000, description="connections past their request head, and "
+                                 "tasks; beyond: 503 (connections still waiting for a request head do not count)")
+    max_open_connections: int = Field(256, ge=1, le=100_000, description="open connections of every kind, waiting "
+                                      "for a request head included; beyond: a new one is closed at once")
     header_timeout_s: float = Field(10.0, gt=0, le=3600, description="request line and headers must arrive "
                                     "within this many seconds of connecting (or of the previous response)")
     body_timeout_s: float = Field(30.0, gt=0, le=3600, description="a request body must arrive within this "

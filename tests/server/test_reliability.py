@@ -501,3 +501,52 @@ def test_a_body_still_arriving_when_the_shutdown_ends_gets_a_503(default_planner
     assert reply.startswith(b"HTTP/1.1 503") and b"shutting_down" in reply, reply[:300]
     errors = [r for r in caplog.records if r.levelno >= logging.ERROR]
     assert not errors, [r.getMessage()[:200] for r in errors]
+
+
+def _slow_heads(port: int, n: int) -> list[socket.socket]:
+    """n connections that send the start of a request head and never the rest."""
+    out = []
+    for _ in range(n):
+        s = socket.create_connection(("127.0.0.1", port), timeout=5)
+        s.sendall(b"POST /v1/plan HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+        out.append(s)
+    time.sleep(0.3)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("slow_connections", [64, 128])
+def test_slow_header_connections_do_not_lock_others_out(default_planner, example_form, example_png,
+                                                         slow_connections):
+    """Issue 33's attack: one local client opens 64 or 128 connections and sends their heads slowly (it used to
+    fill CANONNAV_MAX_CONNECTIONS, 64, and every other request got a 503). Waiting for a head, they take no
+    request's place: another client's plans go through."""
+    app = create_app(Settings(port=0, access_log=False, log_level="error", header_timeout_s=30.0),
+                     planner=default_planner)
+    with _Uvicorn(app) as server:
+        slow = _slow_heads(server.port, slow_connections)
+        with httpx.Client(timeout=30) as client:
+            codes = [client.post(f"{server.url}/v1/plan", data=example_form,
+                                 files={"image": ("a.png", example_png, "image/png")}).status_code for _ in range(3)]
+        for s in slow:
+            s.close()
+    assert codes == [200, 200, 200], codes
+
+
+@pytest.mark.slow
+def test_past_max_open_connections_a_new_one_is_closed_at_once(default_planner):
+    app = create_app(Settings(port=0, access_log=False, log_level="error", header_timeout_s=30.0,
+                              max_open_connections=8), planner=default_planner)
+    with _Uvicorn(app) as server:
+        slow = _slow_heads(server.port, 12)
+        closed = 0
+        for s in slow:
+            s.settimeout(0.5)
+            try:
+                closed += s.recv(1) == b""
+            except ConnectionResetError:  # closed with the client's bytes unread: a reset
+                closed += 1
+            except TimeoutError:
+                pass
+            s.close()
+    assert closed == 4, closed  # 8 held open, the next 4 closed at once
