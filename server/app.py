@@ -141,8 +141,7 @@ def document_deployment(app: FastAPI, settings: Settings) -> None:
         schema = plain()
         batch = schema.get("components", {}).get("schemas", {}).get("NavdpReset", {}).get("properties", {})
         if "batch_size" in batch:
-            batch["batch_size"]["maximum"] = min(settings.navdp_max_batch,
-                                                 settings.max_concurrency + settings.max_queue)
+            batch["batch_size"]["maximum"] = settings.navdp_max_batch
         if settings.api_token is None:
             app.openapi_schema = schema
             return schema

@@ -20,6 +20,7 @@ encode RGB arrays with ``cv2.imencode``), so no BGR/RGB swap is made here.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Annotated, Any, Literal
 
@@ -257,12 +258,9 @@ async def navigator_reset(body: NavdpReset, service: ServiceDep, state: NavdpDep
     yaw = s.navdp_yaw_deg if body.yaw_deg is None else body.yaw_deg
     position = (s.navdp_camera_x_m if body.x_m is None else body.x_m,
                 s.navdp_camera_y_m if body.y_m is None else body.y_m)
-    limit = min(s.navdp_max_batch, service.limiter.capacity)
-    if body.batch_size > limit:  # a step plans every frame: k frames cost k plan slots
-        why = ("CANONNAV_NAVDP_MAX_BATCH" if limit == s.navdp_max_batch else
-               "the plan slots + queue, CANONNAV_MAX_CONCURRENCY + CANONNAV_MAX_QUEUE")
+    if body.batch_size > s.navdp_max_batch:  # a step plans every frame: the work of one request is bounded
         raise ApiError(422, "invalid_field", f"batch_size {body.batch_size}: a step plans every frame, and this "
-                       f"service takes at most {limit} per step ({why})", "batch_size")
+                       f"service takes at most {s.navdp_max_batch} per step (CANONNAV_NAVDP_MAX_BATCH)", "batch_size")
     model = s.navdp_camera_model if body.camera_model is None else body.camera_model
     # the settings' coefficients belong to the settings' lens model: a body that names a model gives its own
     dist = body.dist if body.dist is not None else s.navdp_dist if body.camera_model is None else None
@@ -320,17 +318,23 @@ def batch_inputs(form: NavdpStepForm, session: NavdpSession) -> tuple[np.ndarray
     return np.stack([goals.goal_x, goals.goal_y], axis=1), previous
 
 
-def plan_batch(planner: Planner, data: bytes, header: ImageHeader, max_pixels: int, camera: Camera,
-               goals: np.ndarray, previous: list[np.ndarray | None], seeds: list[int | None]
-               ) -> tuple[list[Plan], float]:
-    """Worker thread: decode the stacked image, plan each frame; returns the plans and the decode seconds."""
-    start = time.perf_counter()
-    stacked = decode_image(data, header, max_pixels, "image", to_rgb=False)
-    decode_s = time.perf_counter() - start
+def batch_steps(planner: Planner, data: bytes, header: ImageHeader, max_pixels: int, camera: Camera,
+                goals: np.ndarray, previous: list[np.ndarray | None], seeds: list[int | None]
+                ) -> tuple[list[Callable[[], Plan]], dict[str, Any]]:
+    """One worker-thread step per frame of the stacked image (the limiter gives the slot back between them): the
+    first decodes the image, each plans its frame. Returns the steps and a dict that gets ``decode_s``."""
+    shared: dict[str, Any] = {}
     h = camera.image_size[1]  # type: ignore[index]
-    plans = [plan_or_422(planner, STEP_FIELDS, stacked[i * h:(i + 1) * h], camera, goals[i],
-                         previous_path=previous[i], seed=seeds[i]) for i in range(len(goals))]
-    return plans, decode_s
+
+    def step(i: int) -> Plan:
+        if i == 0:
+            start = time.perf_counter()
+            shared["stacked"] = decode_image(data, header, max_pixels, "image", to_rgb=False)
+            shared["decode_s"] = time.perf_counter() - start
+        return plan_or_422(planner, STEP_FIELDS, shared["stacked"][i * h:(i + 1) * h], camera, goals[i],
+                           previous_path=previous[i], seed=seeds[i])
+
+    return [lambda i=i: step(i) for i in range(len(goals))], shared
 
 
 @router.post("/pointgoal_step", response_model=NavdpStepResponse,
@@ -347,9 +351,9 @@ async def pointgoal_step(form: Annotated[NavdpStepForm, Form(media_type="multipa
     goals, previous = batch_inputs(form, session)
     epochs = list(session.epochs)
     seeds = [None if session.rng is None else int(session.rng.integers(2**63)) for _ in range(len(goals))]
-    (plans, decode_s), waited_s = await service.limiter.run(
-        plan_batch, service.planner, data, header, s.max_pixels, camera, goals, previous, seeds,
-        cost=len(goals), abandoned=client_gone(request))
+    steps, shared = batch_steps(service.planner, data, header, s.max_pixels, camera, goals, previous, seeds)
+    plans, waited_s = await service.limiter.run_steps(steps, abandoned=client_gone(request))
+    decode_s = shared["decode_s"]
     # NavDP's response has no field for it: log only (the view figures of the batch's first plan: one image)
     service.request_warning("POST /pointgoal_step", camera, plans[0] if plans else None)
     for i, plan in enumerate(plans):

@@ -108,8 +108,8 @@ class Settings(BaseSettings):
                                                               "(pinhole: OpenCV's standard; fisheye: cv2.fisheye)")
     navdp_dist: list[float] | None = Field(None, max_length=14, description="NavDP camera distortion coefficients "
                                            "of navdp_camera_model, a JSON list (unset: none)")
-    navdp_max_batch: int = Field(8, ge=1, le=64, description="NavDP frames per step (batch_size); each frame "
-                                 "costs one plan slot in admission")
+    navdp_max_batch: int = Field(8, ge=1, le=64, description="NavDP frames per step (batch_size); a step takes "
+                                 "one admission place and plans its frames one slot at a time")
 
     @field_validator("api_token")
     @classmethod

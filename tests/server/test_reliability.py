@@ -87,7 +87,7 @@ def test_navdp_step_refuses_a_frame_of_another_resolution(nav):
 
 
 
-# --- 1. bounded work per request: NavDP batches cost one plan slot per frame ---------------------------------
+# --- 1. bounded work per request, fair admission: a batch takes one place and the slot one plan at a time --------
 
 
 def test_navdp_reset_refuses_a_batch_over_the_limit(default_planner):
@@ -98,37 +98,43 @@ def test_navdp_reset_refuses_a_batch_over_the_limit(default_planner):
         assert "at most 4 per step (CANONNAV_NAVDP_MAX_BATCH)" in r.json()["detail"]
         assert c.post("/navigator_reset", json={**body, "batch_size": 4}).status_code == 200
     with TestClient(create_app(Settings(max_concurrency=1, max_queue=2), planner=default_planner)) as c:
-        r = c.post("/navigator_reset", json={**body, "batch_size": 4})  # 4 plans > 1 slot + 2 queued
-        assert r.status_code == 422 and "CANONNAV_MAX_CONCURRENCY + CANONNAV_MAX_QUEUE" in r.json()["detail"]
+        # a batch of 4 takes one admission place, so it fits 1 slot + 2 queued
+        assert c.post("/navigator_reset", json={**body, "batch_size": 4}).status_code == 200
 
 
-def test_a_batch_takes_as_many_admission_places_as_it_has_frames():
+def test_a_batch_takes_one_place_and_gives_the_slot_back_between_its_plans():
+    """The rule: one admission place per request; the slot per plan, FIFO. A single plan that arrives while a
+    batch of 4 runs is planned after the batch's current plan, not after all four."""
     import threading
 
     from canonnav.server.concurrency import PlanLimiter
     from canonnav.server.errors import ApiError
 
-    release = threading.Event()
+    order: list[str] = []
+    gate = threading.Event()
 
-    def work(x):
-        if x == "batch":
-            release.wait(10)  # the batch holds its slot and its 4 places while it runs
-        return x
+    def plan(name: str):
+        def run() -> str:
+            if name == "batch-0":
+                gate.wait(10)  # the batch's first plan holds the slot until the single one has queued
+            order.append(name)
+            return name
+        return run
 
     async def main() -> None:
-        limiter = PlanLimiter(1, 4, 1)
-        first = asyncio.ensure_future(limiter.run(work, "batch", cost=4))
+        limiter = PlanLimiter(1, 1, 1)  # 2 places: the batch and one more request
+        batch = asyncio.ensure_future(limiter.run_steps([plan(f"batch-{i}") for i in range(4)]))
         await asyncio.sleep(0.05)
-        with pytest.raises(ApiError) as info:  # 4 of the 5 places are taken: a batch of 2 does not fit
-            await limiter.run(work, "b2", cost=2)
-        assert info.value.status == 503 and "a batch of 2 plans" in info.value.detail
-        single = asyncio.ensure_future(limiter.run(work, "one"))  # ...a single plan does
-        await asyncio.sleep(0.01)
-        release.set()
-        assert (await first)[0] == "batch" and (await single)[0] == "one"
+        single = asyncio.ensure_future(limiter.run(plan("single")))
+        await asyncio.sleep(0.05)
+        with pytest.raises(ApiError) as info:  # both places taken: a third request is refused
+            await limiter.run(plan("third"))
+        assert info.value.status == 503 and "no room for this request" in info.value.detail
+        gate.set()
+        results, _ = await batch
+        assert results == [f"batch-{i}" for i in range(4)] and (await single)[0] == "single"
+        assert order == ["batch-0", "single", "batch-1", "batch-2", "batch-3"]  # one batch plan, then the single
         assert (limiter.running, limiter.queued, limiter.rejected) == (0, 0, 1)
-        with pytest.raises(ValueError, match="cost"):
-            await limiter.run(work, "x", cost=6)
 
     asyncio.run(main())
 
