@@ -199,11 +199,7 @@ class NoSniffMiddleware:
         self.app = app
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-
-        async def send_nosniff(message: Message) -> None:
+        async def send_nosniff(message: Message) -> None:  # any scope: only an HTTP response start is touched
             if message["type"] == "http.response.start":
                 headers = [(k, v) for k, v in message.get("headers", []) if k.lower() != b"x-content-type-options"]
                 message = {**message, "headers": [*headers, (b"x-content-type-options", b"nosniff")]}
