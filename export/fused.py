@@ -70,18 +70,15 @@ GUARDED = ("intrinsics", "distortion", "pitch_deg", "height_m", "roll_deg", "yaw
 def _glue_specs(m: Manifest) -> list[GraphSpec]:
     c, n, b, t = m.canonical_camera, m.num_waypoints, m.num_candidates, len(m.diffusion.sampler)
     image = torch.randint(0, 256, (37, 53, 3), dtype=torch.uint8)
+    camera = (image, torch.tensor([40.0, 40.0, 26.0, 18.0]), torch.zeros(DIST_COEFFS), torch.tensor(10.0),
+              torch.tensor(0.5), torch.tensor(3.0), torch.tensor(-2.0), torch.tensor([0.3, -0.1]),
+              torch.tensor([4.0, 1.0]), torch.tensor(False))  # image, the camera's inputs, goal, fisheye
     guard = GraphSpec("guard", InputGuard(input_bounds()).eval(),
-                      (image, torch.tensor([40.0, 40.0, 26.0, 18.0]), torch.zeros(DIST_COEFFS), torch.tensor(10.0),
-                       torch.tensor(0.5), torch.tensor(3.0), torch.tensor(-2.0), torch.tensor([0.3, -0.1]),
-                       torch.tensor([4.0, 1.0]), torch.tensor(False), torch.randn(t, b, n, 2), torch.randn(n, 2),
-                       torch.tensor(True)),
+                      (*camera, torch.randn(t, b, n, 2), torch.randn(n, 2), torch.tensor(True)),
                       ("image", *GUARDED[:9], "noise", "previous_path", "has_previous"),
                       (*GUARDED, "inputs_ok", "input_errors"), {"image": {0: "height", 1: "width"}})
     gate = GraphSpec("gate", PathGate().eval(), (torch.randn(n, 2), torch.tensor(True)), ("path", "ok"), ("path",), {})
-    pre = GraphSpec("pre", Preprocess(c).eval(),
-                    (image, torch.tensor([40.0, 40.0, 26.0, 18.0]), torch.zeros(DIST_COEFFS), torch.tensor(10.0),
-                     torch.tensor(0.5), torch.tensor(3.0), torch.tensor(-2.0), torch.tensor([0.3, -0.1]),
-                     torch.tensor([4.0, 1.0]), torch.tensor(False)),
+    pre = GraphSpec("pre", Preprocess(c).eval(), camera,
                     ("image", "intrinsics", "distortion", "pitch_deg", "height_m", "roll_deg", "yaw_deg", "camera_xy",
                      "goal", "fisheye"),
                     ("canonical", "canonical_valid", "goal_tilde", "scale", "canonical_image"),

@@ -21,7 +21,8 @@ from canonnav.runtime.viz_source import draw_source_view
 
 from .kit import MessageKit
 
-__all__ = ["ENCODINGS", "annotated_image", "image_to_rgb", "plan_markers", "plan_path", "rgb_to_image"]
+__all__ = ["ENCODINGS", "annotated_image", "image_to_rgb", "plan_markers", "plan_path", "rgb_to_image",
+           "transform_stamped"]
 
 ENCODINGS = {"rgb8": cv2.COLOR_BGR2RGB, "bgr8": None, "rgba8": cv2.COLOR_RGBA2BGR, "bgra8": cv2.COLOR_BGRA2BGR,
              "mono8": cv2.COLOR_GRAY2BGR}
@@ -66,6 +67,18 @@ def rgb_to_image(kit: MessageKit, header: Any, rgb: np.ndarray) -> Any:
 def _bytes(kit: MessageKit, array: np.ndarray) -> Any:
     """uint8[] payload: a numpy array for rosbags, bytes for rospy / rclpy."""
     return array.ravel() if kit.numpy_arrays else array.tobytes()
+
+
+def transform_stamped(kit: MessageKit, stamp_ns: int, parent: str, child: str, xyz: Any, xyzw: Any) -> Any:
+    """A ``geometry_msgs/TransformStamped`` parent -> child: translation (3,) metres, rotation (x, y, z, w)."""
+    x, y, z = (float(v) for v in xyz)
+    qx, qy, qz, qw = (float(v) for v in xyzw)
+    return kit.new("geometry_msgs/msg/TransformStamped",
+                   header=kit.new("std_msgs/msg/Header", stamp=kit.time(stamp_ns), frame_id=parent),
+                   child_frame_id=child,
+                   transform=kit.new("geometry_msgs/msg/Transform",
+                                     translation=kit.new("geometry_msgs/msg/Vector3", x=x, y=y, z=z),
+                                     rotation=kit.new("geometry_msgs/msg/Quaternion", x=qx, y=qy, z=qz, w=qw)))
 
 
 def _pose(kit: MessageKit, x: float = 0.0, y: float = 0.0, yaw: float = 0.0) -> Any:

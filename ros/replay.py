@@ -34,7 +34,7 @@ from canonnav.runtime.viz_source import draw_plan_views
 from .adapter import AdapterConfig, AdapterError, PlanningAdapter, PlanResult
 from .bag import FORMATS, BagWriter, bag_format, open_bag
 from .kit import stamp_ns
-from .messages import annotated_image, plan_markers, plan_path, rgb_to_image
+from .messages import annotated_image, plan_markers, plan_path, rgb_to_image, transform_stamped
 from .transforms import CONVENTIONS, TransformBuffer
 
 __all__ = ["IMAGE_TYPES", "ReplaySummary", "Topics", "build_parser", "find_topics", "replay", "run"]
@@ -140,18 +140,11 @@ class ReplaySummary:
 
 def _copy_tf(kit: Any, msg: Any) -> Any:
     """A TFMessage re-made with the output's message types."""
-    out = []
-    for t in msg.transforms:
-        tr, r = t.transform.translation, t.transform.rotation
-        out.append(kit.new("geometry_msgs/msg/TransformStamped",
-                           header=kit.new("std_msgs/msg/Header", stamp=kit.time(stamp_ns(t.header.stamp)),
-                                          frame_id=t.header.frame_id),
-                           child_frame_id=t.child_frame_id,
-                           transform=kit.new("geometry_msgs/msg/Transform",
-                                             translation=kit.new("geometry_msgs/msg/Vector3", x=tr.x, y=tr.y, z=tr.z),
-                                             rotation=kit.new("geometry_msgs/msg/Quaternion", x=r.x, y=r.y, z=r.z,
-                                                              w=r.w))))
-    return kit.new("tf2_msgs/msg/TFMessage", transforms=out)
+    return kit.new("tf2_msgs/msg/TFMessage", transforms=[
+        transform_stamped(kit, stamp_ns(t.header.stamp), t.header.frame_id, t.child_frame_id,
+                          (t.transform.translation.x, t.transform.translation.y, t.transform.translation.z),
+                          (t.transform.rotation.x, t.transform.rotation.y, t.transform.rotation.z,
+                           t.transform.rotation.w)) for t in msg.transforms])
 
 
 def _write_plan(bag: BagWriter, result: PlanResult, base_frame: str, unknown_q: float, image: bool) -> None:
@@ -190,7 +183,7 @@ def replay(bag: str | Path, planner: Any, config: AdapterConfig, topics: dict[st
             else:
                 adapter.on_odometry(msg)
         wanted = {found.image, found.camera_info, found.goal}
-        conns = [c for c in reader.connections if c.topic in wanted] + tf_conns
+        conns = [c for c in reader.connections if c.topic in wanted] + (tf_conns if out is not None else [])
         images = sum(c.msgcount for c in conns if c.topic == found.image)
         base_frame = adapter.base_frame
         unknown_q = planner.manifest.traversability["out_of_view_value"]
@@ -266,18 +259,10 @@ def _video(path: str | Path, fps: float, shape: tuple[int, ...]) -> Any:
     return writer
 
 
-class _NoBar:
-    def update(self, n: int) -> None: ...
-
-    def close(self) -> None: ...
-
-
 def _progress(total: int, enabled: bool) -> Any:
-    if not enabled:
-        return _NoBar()
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="frame", desc="replay")
+    return tqdm(total=total, unit="frame", desc="replay", disable=not enabled)
 
 
 def _goal(text: str) -> tuple[float, float]:

@@ -384,9 +384,7 @@ def _record(args: argparse.Namespace) -> int:
         camera = parse_cameras([json.loads(args.camera)])[0]
         rec = record_drive(args.out, camera, args.family, args.world_seed, args.route, args.seconds, args.format,
                            args.compressed, args.resolution, camera_hz=args.camera_hz, overwrite=args.overwrite)
-    except ImportError as exc:
-        raise CliError(str(exc)) from None
-    except (ValueError, FileExistsError) as exc:
+    except (ImportError, ValueError, FileExistsError) as exc:  # a missing extra, a bad camera, an existing --out
         raise CliError(str(exc)) from None
     print(json.dumps({"out": str(args.out), "format": args.format, "images": len(rec.image_stamps),
                       "goal_odom": rec.goal_odom, "camera": {k: v for k, v in vars(rec.camera).items()}}))

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from canonnav.ros.bag import BagWriter
+from canonnav.ros.messages import transform_stamped
 from canonnav.ros.transforms import OPTICAL_TO_BODY, Mount, Transform, transform_from_mount
 from canonnav.runtime import Camera
 
@@ -69,11 +70,7 @@ def _quat_msg(kit, rotation: np.ndarray):
 
 
 def _tf_msg(kit, stamp: int, parent: str, child: str, t: Transform):
-    header = kit.new("std_msgs/msg/Header", stamp=kit.time(stamp), frame_id=parent)
-    tr = kit.new("geometry_msgs/msg/Transform",
-                 translation=kit.new("geometry_msgs/msg/Vector3", x=float(t.translation[0]), y=float(t.translation[1]),
-                                     z=float(t.translation[2])), rotation=_quat_msg(kit, t.rotation))
-    return kit.new("geometry_msgs/msg/TransformStamped", header=header, child_frame_id=child, transform=tr)
+    return transform_stamped(kit, stamp, parent, child, t.translation, t.quaternion)
 
 
 def static_chain(camera: Camera) -> list[tuple[str, str, Transform]]:
@@ -128,10 +125,9 @@ def record_drive(out: str | Path, camera: CameraConfig, family: str = "outdoor",
     robot = Robot(world, start, RobotConfig())
     cam = camera.camera(*resolution)
     every = max(1, round(control_hz / camera_hz))
-    odom_from_world = Transform(np.array([[math.cos(start[2]), math.sin(start[2]), 0.0],
-                                          [-math.sin(start[2]), math.cos(start[2]), 0.0], [0.0, 0.0, 1.0]]),
-                                np.zeros(3))
-    odom_from_world = Transform(odom_from_world.rotation, -odom_from_world.rotation @ np.array([*start[:2], 0.0]))
+    cy, sy = math.cos(start[2]), math.sin(start[2])
+    rot = np.array([[cy, sy, 0.0], [-sy, cy, 0.0], [0.0, 0.0, 1.0]])  # odom: the world at the start pose
+    odom_from_world = Transform(rot, -rot @ np.array([*start[:2], 0.0]))
     goal = odom_from_world.apply(np.array([*path[-1], 0.0]))[:2]
     rec = Recording(camera=cam, goal_odom=(float(goal[0]), float(goal[1])))
     image_topic = "/camera/color/image_raw" + ("/compressed" if compressed else "")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
+from contextlib import contextmanager
 from types import SimpleNamespace
 
 import pytest
@@ -37,6 +38,16 @@ class SlowAdapter:
         return SimpleNamespace(stamp_ns=self.planned[-1])
 
 
+@contextmanager
+def running(core: LiveCore):
+    """The core's worker thread, started and stopped."""
+    core.start()
+    try:
+        yield core
+    finally:
+        core.stop()
+
+
 def _wait(cond, timeout=10.0):
     deadline = time.monotonic() + timeout
     while not cond():
@@ -46,8 +57,7 @@ def _wait(cond, timeout=10.0):
 
 def test_the_callback_returns_while_a_plan_runs_and_the_newest_frame_wins():
     adapter, published = SlowAdapter(), []
-    core = LiveCore(adapter, published.append, clock=lambda: 0, max_age_s=0.0).start()
-    try:
+    with running(LiveCore(adapter, published.append, clock=lambda: 0, max_age_s=0.0)) as core:
         core.on_image(_image(1.0))
         assert adapter.started.wait(5)  # the worker is inside plan(), blocked
         done = threading.Event()
@@ -63,8 +73,6 @@ def test_the_callback_returns_while_a_plan_runs_and_the_newest_frame_wins():
         _wait(lambda: len(published) == 2)
         assert adapter.planned == [1_000_000_000, 1_300_000_000]  # 1.1 and 1.2 were replaced by 1.3
         assert (core.stats.images, core.stats.superseded, core.stats.plans) == (4, 2, 2)
-    finally:
-        core.stop()
 
 
 def test_a_plan_older_than_max_age_is_dropped_and_counted():
@@ -90,29 +98,23 @@ def test_a_missing_input_is_counted_and_the_worker_lives_on():
 
     adapter, published = Failing(), []
     adapter.release.set()
-    core = LiveCore(adapter, published.append, clock=lambda: 0, max_age_s=0.0).start()
-    try:
+    with running(LiveCore(adapter, published.append, clock=lambda: 0, max_age_s=0.0)) as core:
         core.on_image(_image(1.0))
         _wait(lambda: core.stats.failed.get("camera_info") == 1)
         core.on_image(_image(2.0))
         _wait(lambda: len(published) == 1)
-    finally:
-        core.stop()
 
 
 def test_the_rate_cap_skips_images_that_come_too_soon():
     adapter = SlowAdapter()
     adapter.release.set()
     published = []
-    core = LiveCore(adapter, published.append, clock=lambda: 0, rate_hz=2.0, max_age_s=0.0).start()
-    try:
+    with running(LiveCore(adapter, published.append, clock=lambda: 0, rate_hz=2.0, max_age_s=0.0)) as core:
         for t in (1.0, 1.2, 1.4, 1.5, 1.7, 2.0):
             core.on_image(_image(t))
             _wait(lambda: core._slot is None)
         _wait(lambda: adapter.planned[-1:] == [2_000_000_000])
         assert adapter.planned == [1_000_000_000, 1_500_000_000, 2_000_000_000]
-    finally:
-        core.stop()
 
 
 def test_bad_settings_are_refused():
