@@ -30,7 +30,7 @@ from canonnav.runtime.camera import input_bounds
 from canonnav.runtime.manifest import Manifest, load_manifest
 from canonnav.runtime.sampler import DiffusionSampler
 
-from .fused_glue import DIST_COEFFS, LENS_BINS, UNDISTORT_ITERATIONS, Postprocess, Preprocess, SamplerToWaypoints
+from .fused_glue import DIST_COEFFS, Postprocess, Preprocess, SamplerToWaypoints
 from .fused_guard import INPUT_CHECKS, InputGuard, PathGate
 from .manifest import graph_entry
 from .onnx_export import GraphSpec, export_graph
@@ -81,7 +81,7 @@ def _glue_specs(m: Manifest) -> list[GraphSpec]:
     pre = GraphSpec("pre", Preprocess(c).eval(), camera,
                     ("image", "intrinsics", "distortion", "pitch_deg", "height_m", "roll_deg", "yaw_deg", "camera_xy",
                      "goal", "fisheye"),
-                    ("canonical", "canonical_valid", "goal_tilde", "scale", "canonical_image"),
+                    ("canonical", "canonical_valid", "goal_tilde", "scale", "canonical_image", "lens_fold_deg"),
                     {"image": {0: "height", 1: "width"}})
     to_tau = GraphSpec("to_waypoints", SamplerToWaypoints(m.trajectory_normalization).eval(), (torch.randn(b, n, 2),),
                        ("z",), ("tau",), {})
@@ -178,8 +178,8 @@ def build_fused(m: Manifest, path: Path) -> list[str]:
     ]
     outputs = {o: f"post/{o}" for o in Postprocess.OUTPUTS}
     outputs.update({"path": "gate/path", "canonical_image": "pre/canonical_image",
-                    "canonical_valid": "pre/canonical_valid", "inputs_ok": "guard/inputs_ok",
-                    "input_errors": "guard/input_errors"})
+                    "canonical_valid": "pre/canonical_valid", "lens_fold_deg": "pre/lens_fold_deg",
+                    "inputs_ok": "guard/inputs_ok", "input_errors": "guard/input_errors"})
     fused = _compose(parts, fused_inputs(m), outputs, name=f"{m.name}-planner")
     onnx.checker.check_model(fused)
     onnx.save(fused, str(path))
@@ -201,7 +201,6 @@ def fuse_model_dir(model_dir: Path, out: Path | None = None) -> Manifest:
     parts = build_fused(src, directory / FUSED_FILE)
     fused = {"file": FUSED_FILE, "composed_of": {g: src.graphs[g].sha256 for g in parts},
              "precision": {g: src.graph_precision(g) for g in parts}, "distortion_coefficients": DIST_COEFFS,
-             "undistort_iterations": UNDISTORT_ITERATIONS, "lens_bins": LENS_BINS,
              "input_checks": list(INPUT_CHECKS), "input_bounds": input_bounds(), "contract": "docs/onnx-contract.md"}
     manifest = dataclasses.replace(src, graphs={**src.graphs, "planner": graph_entry(directory / FUSED_FILE)},
                                    fused=fused)

@@ -15,13 +15,10 @@ then sampled as ``cv2.remap`` samples uint8 images with float maps
 A fisheye camera (input ``fisheye`` true) takes the first 4 distortion entries as OpenCV's fisheye k1..k4
 (``fisheye_glue.fisheye_distort``) and its lens view is the ray's angle below the fold angle
 (``fisheye_glue.fold_angle``); the pinhole branch then runs with zero distortion and is discarded.
-Validity is the runtime's: the ray is in front of the camera, inside the lens's view and lands in
-[0, W-1] x [0, H-1]. The lens view (the image border traced in undistorted coordinates,
-``canonicalize.within_lens_view``) is the border's 4 x 64 points undistorted with OpenCV's fixed-point
-iteration (``UNDISTORT_ITERATIONS`` unrolled), and a ray is inside when it lies on the origin's side of the
-border edge that holds its bearing (looked up through ``LENS_BINS`` bearing bins). That equals the runtime's
-even-odd test for every border that is star-shaped about the principal point, i.e. every lens whose
-distortion does not fold (the camera check keeps the principal point inside the image).
+Validity is the runtime's: the ray is in front of the camera, less than the lens's fold angle off its axis
+(``runtime.lens``: ``fused_lens.standard_fold_angle`` or ``fisheye_glue.fold_angle``) and its forward projection
+lands in [0, W-1] x [0, H-1]. ``lens_fold_deg`` is ``lens.fold_in_image``: the fold angle in degrees when an image
+corner lies past the largest radius the model images, else 0.
 """
 
 from __future__ import annotations
@@ -37,19 +34,9 @@ from canonnav.runtime.sampler import TrajectoryNormalization
 from canonnav.runtime.selection import TIE_TOL, SelectionParams
 
 from .fisheye_glue import fisheye_distort, fold_angle
-from .fused_lens import (
-    DIST_COEFFS,
-    LENS_BINS,
-    UNDISTORT_ITERATIONS,
-    border_pixels,
-    distort,
-    edge_table,
-    inside_lens,
-    undistort,
-)
+from .fused_lens import DIST_COEFFS, distort, radial_distorted_radius, standard_fold_angle
 
-__all__ = ["DIST_COEFFS", "LENS_BINS", "UNDISTORT_ITERATIONS", "Postprocess", "Preprocess", "SamplerToWaypoints",
-           "distort", "undistort"]
+__all__ = ["DIST_COEFFS", "Postprocess", "Preprocess", "SamplerToWaypoints", "distort"]
 
 def _remap_linear(image: torch.Tensor, u: torch.Tensor, v: torch.Tensor, width: torch.Tensor,
                   height: torch.Tensor) -> torch.Tensor:
@@ -107,7 +94,8 @@ class Preprocess(nn.Module):
     roll_deg (), yaw_deg (), camera_xy (2,) m in the base frame, goal (2,) m in the base frame, fisheye () bool
     (OpenCV's fisheye model, k1..k4 = distortion[:4]) -> canonical
     (1, H~, W~, 3) uint8, canonical_valid (H~, W~) bool, goal_tilde (1, 2) (of the goal in the camera's ground
-    frame), scale () = height_m, canonical_image (H~, W~, 3)."""
+    frame), scale () = height_m, canonical_image (H~, W~, 3), lens_fold_deg () (0: the lens does not fold inside
+    the image)."""
 
     def __init__(self, canonical: CanonicalCamera) -> None:
         super().__init__()
@@ -136,18 +124,23 @@ class Preprocess(nn.Module):
         xf, yf, theta = fisheye_distort(xn, yn, kb)
         xd, yd = torch.where(fisheye, xf, xd), torch.where(fisheye, yf, yd)
         u, v = fx * xd + cx, fy * yd + cy
-        bu, bv = border_pixels(width, height)
-        bx, by = undistort((bu - cx) / fx, (bv - cy) / fy, polynomial)
-        in_lens = ((fisheye & (theta < fold_angle(kb)))  # logical ops: onnxruntime has no Where for bools
-                   | (~fisheye & inside_lens(xn, yn, bx, by, edge_table(bx, by))))
-        usable = usable & in_lens
+        fold = torch.where(fisheye, fold_angle(kb), standard_fold_angle(polynomial))  # () rad, at most pi/2
+        usable = usable & (theta < fold)  # theta = atan r of the undistorted ray, either model
+        # lens.fold_in_image: an image corner past the largest radius the model images (its radius at the fold)
+        t2 = fold * fold
+        limit = torch.where(fisheye, fold * (1.0 + t2 * (kb[0] + t2 * (kb[1] + t2 * (kb[2] + t2 * kb[3])))),
+                            radial_distorted_radius(torch.clamp(fold, max=math.pi / 2 - 1e-3), polynomial))
+        corner_x, corner_y = torch.maximum(cx, width - 1 - cx) / fx, torch.maximum(cy, height - 1 - cy) / fy
+        corner = torch.sqrt(corner_x * corner_x + corner_y * corner_y)  # lens.image_corner_radius
+        folds = (fold < math.pi / 2) & (corner > limit)
+        lens_fold_deg = torch.where(folds, fold * (180.0 / math.pi), torch.zeros_like(fold))
         valid = usable & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)  # (P,)
         warped = torch.where(valid, _remap_linear(image, u, v, width, height), 0.0)  # (3, P)
         canonical = warped.to(torch.uint8).transpose(0, 1).reshape(1, *self.size, 3)  # (1, H~, W~, 3)
         goal = goal - camera_xy  # the camera's ground frame (geometry.to_camera_ground)
         r = torch.sqrt(goal[0] * goal[0] + goal[1] * goal[1])
         goal_tilde = torch.stack([r / height_m, torch.atan2(goal[1], goal[0])])[None]
-        return canonical, valid.reshape(self.size), goal_tilde, height_m * 1.0, canonical[0]
+        return canonical, valid.reshape(self.size), goal_tilde, height_m * 1.0, canonical[0], lens_fold_deg
 
 
 class SamplerToWaypoints(nn.Module):

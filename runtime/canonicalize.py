@@ -11,9 +11,9 @@ So R must map source-camera coordinates to canonical coordinates, as here.
 A fisheye camera (``Camera.camera_model == "fisheye"``) takes ``cv2.fisheye.initUndistortRectifyMap`` with the
 same R and K~: the same warp through OpenCV's Kannala-Brandt model.
 
-OpenCV divides by the ray's z without checking its sign, and the polynomial distortion folds back
-outside the calibrated area (a fisheye's beyond its fold angle), so both cases land on real source pixels; they
-are masked out here.
+OpenCV divides by the ray's z without checking its sign, and either lens polynomial folds back past its peak
+(``lens``: a plumb_bob fit can peak inside the image), so rays behind the camera and rays past the fold both
+land on real source pixels; they are masked out here (``within_lens_view``).
 """
 
 from __future__ import annotations
@@ -29,19 +29,14 @@ import numpy as np
 from .camera import Camera
 from .checks import check_image, finite_float, positive_int
 from .errors import InputError
-from .fisheye import fold_angle
+from .lens import view_angle
 
 logger = logging.getLogger(__name__)
 
 BEHIND_EPS = 1e-6
 """Unit rays with source-camera z at or below this are treated as behind the camera."""
 
-BORDER_SAMPLES_PER_SIDE = 64
-"""Points per image side used to trace the undistorted image border (distortion extent)."""
-
 MAPS_CACHE_SIZE = 16
-
-_UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
 
 
 @dataclass(frozen=True)
@@ -124,53 +119,21 @@ def _canonical_rays(canonical: CanonicalCamera) -> np.ndarray:
     return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
 
 
-def _undistorted_border(camera: Camera) -> np.ndarray:
-    """Source image border traced in undistorted normalized coordinates, closed polygon (M, 2)."""
-    width, height = camera.image_size  # type: ignore[misc]
-    n = BORDER_SAMPLES_PER_SIDE
-    xs, ys = np.linspace(0.0, width - 1.0, n), np.linspace(0.0, height - 1.0, n)
-    border = np.concatenate(
-        [
-            np.stack([xs, np.zeros(n)], axis=-1),  # top, left -> right
-            np.stack([np.full(n, width - 1.0), ys], axis=-1),  # right, top -> bottom
-            np.stack([xs[::-1], np.full(n, height - 1.0)], axis=-1),  # bottom, right -> left
-            np.stack([np.zeros(n), ys[::-1]], axis=-1),  # left, bottom -> top
-        ]
-    )  # (4n, 2)
-    undist = cv2.undistortPoints(
-        border.reshape(-1, 1, 2), camera.K(), camera.dist_array(), criteria=_UNDISTORT_CRITERIA
-    )
-    return undist.reshape(-1, 2)
-
-
-def _inside_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """Even-odd point-in-polygon test; points (..., 2), polygon (M, 2) -> (...) bool."""
-    x, y = points[..., 0], points[..., 1]
-    inside = np.zeros(x.shape, dtype=bool)
-    x0, y0 = polygon[:, 0], polygon[:, 1]
-    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
-    for ax, ay, bx, by in zip(x0, y0, x1, y1, strict=True):
-        if ay == by:
-            continue
-        crosses = (ay > y) != (by > y)
-        x_cross = ax + (y - ay) * (bx - ax) / (by - ay)
-        inside ^= crosses & (x < x_cross)
-    return inside
-
-
 def within_lens_view(normalized: np.ndarray, camera: Camera) -> np.ndarray:
-    """Which undistorted normalized rays (..., 2) the camera really images -> (...) bool.
+    """Which undistorted normalized rays (..., 2) the camera's lens images one to one -> (...) bool: those less
+    than its view angle off the optical axis (``lens.view_angle``: the fold of its distortion polynomial, either
+    model; every ray for an undistorted pinhole). Used by the canonical warp, the training labels and the source
+    overlay, so all call the same pixels seen; whether the ray lands inside the image is the caller's test.
 
-    A pinhole sees every ray in front of it (all True). With distortion the polynomial folds far-off rays
-    back into the image, so a ray counts only inside the image border traced in undistorted coordinates. A
-    fisheye sees a ray less than its fold angle (``fisheye.fold_angle``) off the optical axis.
-    Used by the canonical warp and by the training labels, so both call the same pixels seen.
+    This replaced a test against the image border traced backwards (``cv2.undistortPoints`` of 4 x 64 border
+    pixels): on a lens that folds inside the image the border has no preimage past the fold, the iteration
+    returns points that belong to no ray, and the fused graph's and this test cut different pixels (4,515 of a
+    480x360 plumb_bob frame). The forward rule is exact for every lens (``tests/runtime/test_lens.py`` checks it
+    against ``cv2.projectPoints``).
     """
-    if camera.fisheye:
-        return np.arctan(np.hypot(normalized[..., 0], normalized[..., 1])) < fold_angle(camera.dist)
     if camera.dist is None:
         return np.ones(normalized.shape[:-1], dtype=bool)
-    return _inside_polygon(normalized, _undistorted_border(camera))
+    return np.arctan(np.hypot(normalized[..., 0], normalized[..., 1])) < view_angle(camera)
 
 
 @functools.lru_cache(maxsize=MAPS_CACHE_SIZE)

@@ -111,7 +111,8 @@ class FusedPlanner:
         seen = view_fraction(valid)
         in_view = goal_in_view(feeds["goal"].astype(np.float64) - [camera.x_m, camera.y_m], valid,
                                self.manifest.canonical_camera)
-        view_why = view_warning(seen, in_view, self.manifest.view.get("warn_below_fraction"))
+        fold = float(out["lens_fold_deg"]) if "lens_fold_deg" in out else 0.0  # 0: no fold inside the image
+        view_why = view_warning(seen, in_view, self.manifest.view.get("warn_below_fraction"), fold or None)
         if warn and view_why is not None:
             warnings.warn(view_why, ViewWarning, stacklevel=2)
         return Plan(path=f64["path"], selected=int(out["selected"]), candidates=f64["candidates"],

@@ -21,6 +21,7 @@ from .canonicalize import prepare_input
 from .checks import finite_array
 from .errors import InputError
 from .geometry import from_camera_ground, goal_to_canonical, to_camera_ground
+from .lens import fold_in_image
 from .manifest import Manifest, ModelError, load_manifest
 from .sampler import DiffusionSampler
 from .selection import select_path
@@ -287,6 +288,14 @@ class Planner:
         canon, valid, _ = prepare_input(image_rgb, camera, self.canonical, self.canonicalizes)
         return canon, valid
 
+    def lens_fold(self, image_rgb: np.ndarray, camera: Camera) -> float | None:
+        """The fold angle (deg) of ``camera``'s lens model when it folds back inside the (H, W, 3) image
+        (``lens.fold_in_image``: those pixels are left out of the canonical view), else None; None as well for a
+        model without canonicalization (its input is a resize)."""
+        if not self.canonicalizes:
+            return None
+        return fold_in_image(camera.with_image_size(image_rgb.shape[1], image_rgb.shape[0]))
+
     def _denoise(self, f_cond: np.ndarray, noise: np.ndarray, lap: Any) -> np.ndarray:
         """f_cond (1, D), noise (T, B, N, 2) -> x_0 (B, N, 2) in diffusion space.
 
@@ -363,7 +372,7 @@ class Planner:
             raise InputError("camera", f"the camera sees {100 * seen:.1f} % of the canonical view, below this "
                                        f"deployment's min_view_fraction {100 * self.min_view_fraction:g} %: check "
                                        f"pitch, roll and yaw, the lens model and the image size")
-        view_why = view_warning(seen, in_view, self.view_warn_below)
+        view_why = view_warning(seen, in_view, self.view_warn_below, self.lens_fold(image_rgb, camera))
         if warn and (why := self.range_warning(camera)) is not None:
             warnings.warn(why, CameraRangeWarning, stacklevel=2)
         if warn and view_why is not None:

@@ -7,7 +7,8 @@ False), and the network still returns a confident-looking path. Every plan there
 ``view_fraction`` (seen pixels / all canonical pixels) and ``goal_in_view`` (the goal's bearing from the camera
 falls on a canonical column the camera saw); below the model's ``view.warn_below_fraction`` (manifest) or with
 the goal out of view the planner warns (``ViewWarning``), and a deployment may refuse plans below its own
-``min_view_fraction`` (``InputError`` naming ``camera``).
+``min_view_fraction`` (``InputError`` naming ``camera``). A lens whose calibrated model folds back inside the
+image (``lens.fold_in_image``) is warned about too: the pixels past its fold are left out.
 
 For scale (the embedded default's 336x256 canonical camera, 90 deg across): an 80 deg camera pitched 12 deg
 sees 0.63 of it, a 90 deg one 0.78, a 60 deg one 0.36, a level 45 deg one 0.17, a 45 deg one pitched 35 deg
@@ -51,9 +52,15 @@ def goal_in_view(goal_ground: np.ndarray, valid: np.ndarray, canonical: Canonica
     return 0 <= column < valid.shape[1] and bool(valid[:, column].any())
 
 
-def view_warning(fraction: float, in_view: bool, warn_below: float | None) -> str | None:
-    """The warning text for a plan, or None: too little seen (below ``warn_below``), or the goal out of view."""
+def view_warning(fraction: float, in_view: bool, warn_below: float | None,
+                 lens_fold_deg: float | None = None) -> str | None:
+    """The warning text for a plan, or None: too little seen (below ``warn_below``), the goal out of view, or a
+    lens model that folds back inside the image (``lens_fold_deg``: its fold angle, ``lens.fold_in_image``)."""
     parts = []
+    if lens_fold_deg is not None:
+        parts.append(f"the lens calibration folds back {lens_fold_deg:.1f} deg off the optical axis, inside the "
+                     "image: the pixels past the fold are left out of the canonical view (calibrate with a model "
+                     "that covers the whole image: more coefficients, rational_polynomial, or fisheye)")
     if warn_below is not None and fraction < warn_below:
         parts.append(f"the camera sees {100 * fraction:.1f} % of the canonical view (below the model's "
                      f"{100 * warn_below:g} %): check pitch, roll and yaw, the lens model and the image size")

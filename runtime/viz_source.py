@@ -56,8 +56,7 @@ def project_ground(points_m: np.ndarray, camera: Camera) -> np.ndarray:
 
     The camera's optical frame sees the point p at R^T (-(y - y_m), h, x - x_m): the level view's coordinates
     (X right, Y down, Z forward, from the camera at (x_m, y_m, h)) taken back through R, the source -> level
-    rotation of the canonical warp. ``camera.image_size`` must be set for a distorted pinhole (the lens check
-    traces its image border)."""
+    rotation of the canonical warp."""
     pts = np.asarray(points_m, np.float64)
     shape = pts.shape[:-1]
     g = to_camera_ground(pts.reshape(-1, 2), (camera.x_m, camera.y_m))  # (M, 2)

@@ -162,7 +162,7 @@ def decode_and_canonicalize(planner: Planner, data: bytes, header: ImageHeader, 
         raise ApiError(422, "unplannable", f"OpenCV rejected the camera or image: {exc.msg}") from None
     warped = time.perf_counter()
     out = {"image_png": png_base64(canon), "valid_png": png_base64(valid.astype(np.uint8) * 255),
-           "valid_fraction": float(valid.mean())}
+           "valid_fraction": float(valid.mean()), "lens_fold_deg": planner.lens_fold(image, camera)}
     ms = {"decode": decoded - start, "canonicalize": warped - decoded, "encode": time.perf_counter() - warped}
     return {**out, "timings_ms": {k: round(v * 1e3, 3) for k, v in ms.items()}}
 
@@ -188,7 +188,8 @@ async def canonicalize(form: Annotated[CameraForm, Form(media_type="multipart/fo
                canonicalize=p.canonicalizes, horizon_row=c.cy if p.canonicalizes else None,
                model=service.model_block(),
                warning=_join(service.request_warning("POST /v1/canonicalize", camera),
-                             view_warning(out["valid_fraction"], True, p.view_warn_below)))
+                             view_warning(out["valid_fraction"], True, p.view_warn_below,
+                                          out.pop("lens_fold_deg"))))
     return out
 
 

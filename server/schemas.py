@@ -186,7 +186,8 @@ class PlanResponse(BaseModel):
     goal_in_view: bool = Field(description="the goal's bearing falls where the camera saw (false: behind, beside "
                                            "or past the edge of its view)")
     view_warning: str | None = Field(None, description="why the view is too little to trust: below the model's "
-                                                       "view.warn_below_fraction, or the goal out of view")
+                                                       "view.warn_below_fraction, the goal out of view, or a lens "
+                                                       "model that folds back inside the image")
     model: ModelBlock
     warning: str | None = Field(None, description="set when the model is untrained (plans not meaningful), "
                                                   "the camera is mounted below the model's min_camera_height_m "
@@ -219,8 +220,9 @@ class CanonicalizeResponse(BaseModel):
                                                   "as x -> infinity); null without canonicalization")
     timings_ms: dict[str, float] = Field(description="queue_wait, decode, canonicalize, encode")
     model: ModelBlock
-    warning: str | None = Field(None, description="as in /v1/plan: untrained model or camera below the "
-                                                  "model's min_camera_height_m")
+    warning: str | None = Field(None, description="as in /v1/plan: untrained model, camera below the "
+                                                  "model's min_camera_height_m, too little of the canonical "
+                                                  "view seen, or a lens model that folds back inside the image")
 
 
 class Health(BaseModel):

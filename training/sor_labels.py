@@ -12,6 +12,7 @@ from canonnav.dataset import Footprint
 from canonnav.runtime.camera import Camera
 from canonnav.runtime.canonicalize import BEHIND_EPS, rotation_level_from_camera, within_lens_view
 from canonnav.runtime.fisheye import lens_limit, theta_distorted, theta_from_distorted
+from canonnav.runtime.lens import undistort_pixels
 
 from .bev_labels import OCCUPIED, UNKNOWN, Extent, ground_in_camera
 
@@ -70,7 +71,10 @@ def near_field_radius(camera: Camera) -> float:
     elif camera.dist is None:
         ray = (pixel.reshape(2) - [camera.cx, camera.cy]) / [camera.fx, camera.fy]
     else:
-        ray = cv2.undistortPoints(pixel, camera.K(), camera.dist_array()).reshape(2)
+        rays, ok = undistort_pixels(pixel.reshape(1, 2), camera)  # a pixel past a lens's fold has no ray
+        if not ok[0]:
+            return 0.0
+        ray = rays[0]
     level = rotation_level_from_camera(camera.pitch_deg, 0.0, camera.roll_deg, camera.yaw_deg) @ [*ray, 1.0]
     if not level[1] > 1e-9:  # at or above the horizon
         return 0.0
@@ -96,10 +100,10 @@ def in_blind_region(points: np.ndarray, camera: Camera) -> np.ndarray:
         u, v = uv.reshape(-1, 2).T
         return near | (seen & (v > height - 0.5) & (u >= -0.5) & (u <= width - 0.5))
     bottom = np.stack([np.linspace(-0.5, width - 0.5, 64), np.full(64, height - 0.5)], axis=-1)  # (64, 2) pixels
-    if camera.dist is None:
-        edge = (bottom - [camera.cx, camera.cy]) / [camera.fx, camera.fy]
-    else:
-        edge = cv2.undistortPoints(bottom.reshape(-1, 1, 2), camera.K(), camera.dist_array()).reshape(-1, 2)
+    edge, ok = undistort_pixels(bottom, camera)  # the bottom edge's rays; past a lens's fold none
+    if not ok.any():
+        return near
+    edge = edge[ok]
     edge = edge[np.argsort(edge[:, 0])]
     within = (xn >= edge[0, 0]) & (xn <= edge[-1, 0])
     return near | (front & within & (yn > np.interp(xn, edge[:, 0], edge[:, 1])))

@@ -39,11 +39,17 @@ def node_client():
     return node
 
 
-@pytest.mark.parametrize("stem", ["outdoor_path", "low_wide_distorted", "rolled_fisheye"])
+@pytest.mark.parametrize("stem", ["outdoor_path", "low_wide_distorted", "rolled_fisheye", "folding_lens"])
 def test_node_client_reproduces_the_python_plan(node_client, fused_default_dir, tmp_path, stem) -> None:
+    """The three examples and the first through a plumb_bob lens that folds inside the image (warned in both)."""
     from canonnav.runtime.fused import FusedPlanner
 
-    meta = json.loads((EXAMPLES / f"{stem}.json").read_text())
+    camera_file = EXAMPLES / f"{stem}.json"
+    if stem == "folding_lens":
+        stem, camera_file = "outdoor_path", tmp_path / "folding.json"
+        meta = json.loads((EXAMPLES / f"{stem}.json").read_text())
+        camera_file.write_text(json.dumps({**meta, "dist": [-0.28, 0.09, 0.0012, -0.0009, -0.015]}))
+    meta = json.loads(camera_file.read_text())
     cam = Camera(meta["fx"], meta["fy"], meta["cx"], meta["cy"], meta["pitch_deg"], meta["height_m"], dist=meta["dist"],
                  roll_deg=meta.get("roll_deg", 0.0), camera_model=meta.get("camera_model", "pinhole"))
     fused = FusedPlanner.load(fused_default_dir, threads=1)
@@ -52,7 +58,7 @@ def test_node_client_reproduces_the_python_plan(node_client, fused_default_dir, 
     ref = fused.plan(read_image(EXAMPLES / f"{stem}.png"), cam, meta["goal"], noise=noise)
     out = tmp_path / "plan.json"
     done = subprocess.run([node_client, str(CLIENT / "bin" / "plan.mjs"), "--model", str(fused_default_dir),
-                           "--image", str(EXAMPLES / f"{stem}.png"), "--camera", str(EXAMPLES / f"{stem}.json"),
+                           "--image", str(EXAMPLES / f"{stem}.png"), "--camera", str(camera_file),
                            "--noise", str(tmp_path / "noise.npy"), "--threads", "1", "--json", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
@@ -65,10 +71,11 @@ def test_node_client_reproduces_the_python_plan(node_client, fused_default_dir, 
     assert summary["model"] == fused.manifest.name
     assert abs(summary["view_fraction"] - ref.view_fraction) <= 1e-3 and summary["goal_in_view"] == ref.goal_in_view
     assert summary["view_warning"] == ref.view_warning
+    assert ("folds back" in (ref.view_warning or "")) == (camera_file.name == "folding.json")
     if stem == "outdoor_path":  # a goal behind the robot: the same warning, in the same words
         behind = fused.plan(read_image(EXAMPLES / f"{stem}.png"), cam, (-3.0, 0.0), noise=noise, warn=False)
         done = subprocess.run([node_client, str(CLIENT / "bin" / "plan.mjs"), "--model", str(fused_default_dir),
-                               "--image", str(EXAMPLES / f"{stem}.png"), "--camera", str(EXAMPLES / f"{stem}.json"),
+                               "--image", str(EXAMPLES / f"{stem}.png"), "--camera", str(camera_file),
                                "--noise", str(tmp_path / "noise.npy"), "--goal", "-3", "0", "--threads", "1"],
                               capture_output=True, text=True, timeout=300)
         assert done.returncode == 0, done.stderr

@@ -1,8 +1,9 @@
 """planner.onnx: its torch glue against OpenCV and the runtime, and the whole fused plan against the Python planner.
 
-Parity under the same injected noise on the examples (one distorted, one a rolled fisheye) and on 24 simulator
+Parity under the same injected noise on the examples (one distorted, one a rolled fisheye), on 24 simulator
 frames with varied cameras (half of them given a distortion vector, a third a rolled and yawed mount, a quarter a
-fisheye lens, one folding inside the view): same selected index, path within 1e-4 m, canonical image within one
+fisheye lens, one folding inside the view) and on three frames through plumb_bob and rational lenses that fold
+inside the image: same selected index, path within 1e-4 m, canonical image within one
 grey level on >= 99 % of valid pixels (measured: <= 12 of 86,016 pixels differ, by one level), validity masks
 equal on >= 99.99 % of pixels (measured: all equal).
 """
@@ -22,19 +23,16 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from canonnav.export.fisheye_glue import fisheye_distort, fold_angle  # noqa: E402
-from canonnav.export.fused_lens import (  # noqa: E402
-    LENS_BINS,
-    border_pixels,
-    distort,
-    edge_table,
-    inside_lens,
-    undistort,
-)
+from canonnav.export.fused_glue import Preprocess  # noqa: E402
+from canonnav.export.fused_lens import distort, radial_distorted_radius, standard_fold_angle  # noqa: E402
 from canonnav.runtime import Camera, Planner  # noqa: E402
-from canonnav.runtime.canonicalize import within_lens_view  # noqa: E402
+from canonnav.runtime.canonicalize import CanonicalCamera, canonical_maps  # noqa: E402
 from canonnav.runtime.errors import InputError  # noqa: E402
 from canonnav.runtime.fisheye import fold_angle as runtime_fold_angle  # noqa: E402
 from canonnav.runtime.fused import FusedPlanner  # noqa: E402
+from canonnav.runtime.lens import fold_in_image  # noqa: E402
+from canonnav.runtime.radial import distorted_radius  # noqa: E402
+from canonnav.runtime.radial import fold_angle as runtime_standard_fold_angle  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 LENSES = {
@@ -43,6 +41,11 @@ LENSES = {
     "pincushion": np.r_[0.08, 0.01, 0.0, 0.0, 0.0, np.zeros(9)],
     "rational": np.r_[0.1, -0.05, 0.001, -0.002, 0.01, 0.02, 0.003, 0.001, np.zeros(6)],
     "full": np.r_[0.1, -0.05, 0.001, -0.002, 0.01, 0.02, 0.003, 0.001, 0.001, -0.001, 0.002, 0.0005, 0.02, -0.03],
+}
+FOLDING = {  # plumb_bob and rational fits whose radial polynomial peaks inside a typical image (issue 33)
+    "plumb_bob_fold": np.r_[-0.28, 0.09, 0.0012, -0.0009, -0.015, np.zeros(9)],
+    "strong_barrel_fold": np.r_[-0.35, 0.05, 0.0, 0.0, 0.0, np.zeros(9)],
+    "rational_fold": np.r_[-0.4, 0.02, 0.0, 0.0, 0.001, 0.05, 0.01, 0.0, np.zeros(6)],
 }
 
 FISHEYES = {"equidistant": (0.0, 0.0, 0.0, 0.0), "wide": (0.02, -0.01, 0.003, -0.001),
@@ -61,9 +64,38 @@ def test_distortion_matches_opencv(lens) -> None:
     uv, _ = cv2.projectPoints(pts.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), np.eye(3), k)
     xd, yd = distort(_t(pts[:, 0]), _t(pts[:, 1]), _t(k))
     np.testing.assert_allclose(np.c_[xd, yd], uv.reshape(-1, 2), atol=2e-6)
-    ref = cv2.undistortPoints(uv.reshape(-1, 1, 2), np.eye(3), k, criteria=(3, 100, 1e-10)).reshape(-1, 2)
-    xu, yu = undistort(_t(uv[:, 0, 0]), _t(uv[:, 0, 1]), _t(k))
-    np.testing.assert_allclose(np.c_[xu, yu], ref, atol=2e-6)
+
+
+@pytest.mark.parametrize("lens", sorted(LENSES | FOLDING))
+def test_standard_fold_angle_matches_the_runtime(lens) -> None:
+    k = (LENSES | FOLDING)[lens]
+    want = runtime_standard_fold_angle(k)
+    assert float(standard_fold_angle(_t(k))) == pytest.approx(want, abs=2e-6)
+    assert (want < np.pi / 2) == (lens in FOLDING)
+    if want < np.pi / 2:
+        assert float(radial_distorted_radius(_t(want), _t(k))) == pytest.approx(distorted_radius(want, k), rel=1e-5)
+
+
+@pytest.mark.parametrize(("lens", "fisheye"), [(name, False) for name in sorted(FOLDING)]
+                         + [("barrel", False), ("folding", True), ("wide", True)])
+def test_the_graphs_lens_view_and_fold_equal_the_runtimes(lens, fisheye) -> None:
+    """The fused warp's validity mask and lens_fold_deg against the runtime's canonical maps and lens.fold_in_image,
+    on lenses that fold inside the image (the case the old border test got wrong by 4,515 pixels)."""
+    k = np.r_[FISHEYES[lens], np.zeros(10)] if fisheye else (LENSES | FOLDING)[lens]
+    canonical = CanonicalCamera(fx=168.0, fy=168.0, cx=167.5, cy=127.5, width=336, height=256)
+    cam = Camera(260.0, 260.0, 240.0, 180.0, 10.0, 0.6, dist=tuple(k[:4]) if fisheye else tuple(k),
+                 roll_deg=4.0, camera_model="fisheye" if fisheye else "pinhole", image_size=(480, 360))
+    _, _, want = canonical_maps(cam, canonical)
+    image = torch.zeros((360, 480, 3), dtype=torch.uint8)
+    out = Preprocess(canonical)(image, _t([260.0, 260.0, 240.0, 180.0]), _t(k), _t(10.0), _t(0.6), _t(4.0), _t(0.0),
+                                _t([0.0, 0.0]), _t([3.0, 0.0]), torch.tensor(fisheye))
+    got, fold = out[1].numpy(), float(out[5])
+    assert 0.2 < want.mean() <= 1.0
+    assert (got != want).sum() <= 2, f"{lens}: {(got != want).sum()} of {want.size} pixels differ"
+    expected = fold_in_image(cam)
+    assert (fold > 0) == (expected is not None), lens
+    if expected is not None:
+        assert fold == pytest.approx(expected, abs=1e-3)
 
 
 @pytest.mark.parametrize("lens", sorted(FISHEYES))
@@ -77,19 +109,6 @@ def test_fisheye_distortion_and_fold_match_opencv_and_the_runtime(lens) -> None:
     np.testing.assert_allclose(np.c_[xd, yd], uv.reshape(-1, 2), atol=2e-6 * np.abs(uv).max())
     np.testing.assert_allclose(theta, np.arctan(np.hypot(pts[:, 0], pts[:, 1])), atol=1e-6)
     assert float(fold_angle(_t(k))) == pytest.approx(runtime_fold_angle(k), abs=2e-6)
-
-
-@pytest.mark.parametrize("lens", ["barrel", "pincushion", "full"])
-def test_lens_view_matches_the_runtime(lens) -> None:
-    """The polar border test equals the runtime's even-odd polygon test except within a hair of the border."""
-    cam = Camera(300.0, 300.0, 330.0, 230.0, 0.0, 0.5, dist=tuple(LENSES[lens]), image_size=(640, 480))
-    g = np.random.default_rng(1).uniform(-2.5, 2.5, (20000, 2))
-    ref = within_lens_view(g, cam)
-    bu, bv = border_pixels(_t(640.0), _t(480.0))
-    bx, by = undistort((bu - cam.cx) / cam.fx, (bv - cam.cy) / cam.fy, _t(LENSES[lens]))
-    got = inside_lens(_t(g[:, 0]), _t(g[:, 1]), bx, by, edge_table(bx, by)).numpy()
-    assert 0.1 < ref.mean() < 0.95
-    assert (got != ref).sum() == 0, f"{(got != ref).sum()} of {len(g)} rays differ ({LENS_BINS} bins)"
 
 
 @pytest.fixture(scope="module")
@@ -168,7 +187,12 @@ def _compare(name, fused, planner, image, cam, goal, seed, previous=None) -> dic
 def test_fused_plan_matches_the_python_planner(fused_default) -> None:
     fused, planner = fused_default
     cases = list(_examples()) + list(_sim_frames())
-    assert len(cases) >= 27
+    for (name, image, cam, goal), lens in zip(cases[3:6], sorted(FOLDING), strict=True):  # wide, folding lenses
+        wide = Camera(0.6 * cam.fx, 0.6 * cam.fy, cam.cx, cam.cy, cam.pitch_deg, cam.height_m,
+                      dist=tuple(FOLDING[lens]))
+        assert fold_in_image(wide.with_image_size(image.shape[1], image.shape[0])) is not None, lens
+        cases.append((f"{name}-{lens}", image, wide, goal))
+    assert len(cases) >= 30
     for k, (name, image, cam, goal) in enumerate(cases):
         out = _compare(name, fused, planner, image, cam, goal, seed=k)
         if k < 3:  # with the plan's own path as the previous one: s_temp in play

@@ -240,6 +240,13 @@ def test_the_view_figures_and_their_warning(client: TestClient, example_png: byt
                         data={k: v for k, v in {**example_form, "yaw_deg": "90"}.items()
                               if k not in ("goal_x", "goal_y", "seed")}).json()
     assert canon["valid_fraction"] < 0.05 and "canonical view" in canon["warning"]
+    folding = {**example_form, "dist": "[-0.28, 0.09, 0.0012, -0.0009, -0.015]"}  # peaks inside the 640x480 frame
+    folded = post_plan(client, example_png, folding).json()
+    assert "lens calibration folds back 58.3 deg" in folded["view_warning"]
+    assert folded["view_warning"] in folded["warning"] and folded["view_fraction"] > 0.5
+    canon = client.post("/v1/canonicalize", files={"image": ("s.png", example_png, "image/png")},
+                        data={k: v for k, v in folding.items() if k not in ("goal_x", "goal_y", "seed")}).json()
+    assert "lens calibration folds back 58.3 deg" in canon["warning"]
 
 
 def test_a_deployment_refuses_plans_from_too_little_view(default_planner, example_png: bytes,

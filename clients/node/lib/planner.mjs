@@ -42,8 +42,9 @@ export function gaussianNoise(count, seed = 0) {
 }
 
 // How much the camera saw (runtime/view.py, the same figures and words): the fraction of canonical pixels
-// seen, whether the goal's bearing falls on a seen canonical column, the warning below the manifest's threshold.
-export function viewFigures(valid, goalGround, canonical, warnBelow) {
+// seen, whether the goal's bearing falls on a seen canonical column, the warning below the manifest's threshold
+// or when the lens model folds back inside the image (lensFoldDeg: the graph's lens_fold_deg, 0 = no fold).
+export function viewFigures(valid, goalGround, canonical, warnBelow, lensFoldDeg = 0) {
   const [h, w] = valid.dims;
   let seen = 0;
   for (let i = 0; i < valid.data.length; i++) if (valid.data[i]) seen++;
@@ -55,6 +56,11 @@ export function viewFigures(valid, goalGround, canonical, warnBelow) {
     if (column >= 0 && column < w) for (let r = 0; r < h && !inView; r++) inView = Boolean(valid.data[r * w + column]);
   }
   const parts = [];
+  if (lensFoldDeg > 0) {
+    parts.push(`the lens calibration folds back ${lensFoldDeg.toFixed(1)} deg off the optical axis, inside the ` +
+      "image: the pixels past the fold are left out of the canonical view (calibrate with a model that covers " +
+      "the whole image: more coefficients, rational_polynomial, or fisheye)");
+  }
   if (warnBelow !== undefined && warnBelow !== null && fraction < warnBelow) {
     parts.push(`the camera sees ${(100 * fraction).toFixed(1)} % of the canonical view (below the model's ` +
       `${+(100 * warnBelow).toFixed(6)} %): check pitch, roll and yaw, the lens model and the image size`);
@@ -168,7 +174,8 @@ export class FusedPlanner {
       goal_beyond_horizon: Boolean(out.goal_beyond_horizon.data[0]),
       num_tied: Number(out.num_tied.data[0]),
       ...viewFigures(out.canonical_valid, [goal[0] - (camera.x_m ?? 0), goal[1] - (camera.y_m ?? 0)],
-        this.manifest.canonical_camera, this.manifest.view?.warn_below_fraction),
+        this.manifest.canonical_camera, this.manifest.view?.warn_below_fraction,
+        "lens_fold_deg" in out ? Number(out.lens_fold_deg.data[0]) : 0),
       canonical_image: out.canonical_image,
       canonical_valid: out.canonical_valid,
       timings_ms: { fused: ms },
