@@ -9,8 +9,9 @@ default): the same plan (the example scene, the same injected noise) in
 
 Per mode: plan p50 / p90, encoder, denoise (all steps and per step), ratio to torch eager fp32, achieved
 GFLOP/s (FLOPs counted on the torch modules) and the fraction of this machine's GEMM peak measured in the
-same run (fp32, bf16, int8); for the onnxruntime fast modes the accuracy-gate figures against the fp32 loop
-(random weights: beside the fp32 thread noise floor, not gated). ``--json OUT`` writes the same.
+same run (fp32, bf16, int8); for the onnxruntime fast modes gate v2's tier-1 figures against the fp32 loop
+and ``passed`` (``gate``; null for random weights, which cannot judge precision). ``--json OUT`` writes the
+same.
 """
 
 from __future__ import annotations
@@ -28,11 +29,12 @@ import numpy as np
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from canonnav.runtime import CliError
 from canonnav.runtime.canonicalize import prepare_input
 from canonnav.runtime.geometry import goal_to_canonical
 
 from .config import CONFIG_NAMES, ModelConfig, get_config
-from .gate import example_scenes, gate_scenes
+from .gate import gate_scenes
 from .model_dir import build_network, export_model_dir
 from .optimize import build_fast_dir
 from .reference import torch_plan
@@ -134,7 +136,7 @@ def bench(config: str, runs: int, threads: int, model: Path | None = None, modes
     from canonnav.runtime.manifest import load_manifest
 
     from .onnx_export import export_graph, sampler_spec
-    from .optimize import fp32_noise_floor, gate_figures
+    from .optimize import gate_figures
     from .recover import unet_from_onnx
 
     torch.set_num_threads(threads)
@@ -153,13 +155,14 @@ def bench(config: str, runs: int, threads: int, model: Path | None = None, modes
     twin = _eager_twin(cfg, unet, net)
     if not (root / "sampler.onnx").is_file() or keep is None:
         export_graph(sampler_spec(unet, src.diffusion, cfg.cond_dim, src.num_waypoints), root / "sampler.onnx")
-    scene = example_scenes()[0]
-    calib = gate_scenes(calibration, 32, examples=False) if calibration else example_scenes()
     scenes = gate_scenes(gate)
+    if not scenes:
+        raise CliError("no scenes to time and gate: run from a clone (its examples/) or pass --gate DATA")
+    scene = scenes[0]
+    calib = gate_scenes(calibration, 32, examples=False) if calibration else scenes[:8]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         reference = Planner(src, threads=threads, sampler="loop")
-        floor = fp32_noise_floor(src, reference, scenes, threads)  # the same for every mode: once
         flops = plan_flops(twin, cfg)
         result: dict[str, Any] = {
             "config": cfg.name, "model": src.name, "trained": src.trained, "threads": threads, "runs": runs,
@@ -172,7 +175,8 @@ def bench(config: str, runs: int, threads: int, model: Path | None = None, modes
         for mode in modes:
             fast = build_fast_dir(src, root / mode, mode, calib, threads=threads, sampler_onnx=root / "sampler.onnx")
             row = _planner_mode(Planner(fast, threads=threads, sampler="graph"), scene, runs)
-            row["gate"] = gate_figures(src, fast, scenes, threads, reference=reference, floor=floor)
+            row["gate"] = gate_figures(src, fast, scenes, threads, reference=reference)
+            row["passed"] = row["gate"]["passed"] if src.trained else None  # random weights cannot judge it
             row["precision"] = fast.precision
             result["modes"][f"onnxruntime {mode} (fused sampler)"] = row
     _derive(result)
@@ -212,13 +216,15 @@ def format_table(r: dict[str, Any]) -> str:
              f"{sum(r['gflop_per_plan'].values()):.1f} GFLOP (encoder {r['gflop_per_plan']['encoder']:.1f}, "
              f"denoise {r['gflop_per_plan']['denoise']:.1f}); GEMM peak GFLOP/s: {peaks}",
              f"{'mode':<42}{'p50':>8}{'p90':>8}{'enc':>7}{'den':>8}{'/step':>7}{'x torch':>8}{'GFLOP/s':>9}"
-             f"{'%peak':>7}  gate: same / path max / cand median (m)"]
+             f"{'%peak':>7}  gate v2: set ratio matched/chamfer, same where clear, sel. ADE diff high, pass"]
     for name, m in r["modes"].items():
         gate = ""
         if "gate" in m:
-            g, floor = m["gate"]["fast"], m["gate"]["fp32_noise_floor"]
-            gate = (f"{g['agreement']:.0%} / {g['selected_path_dev_m']['max']:.4f} / "
-                    f"{g['candidate_dev_m']['median']:.4f} (floor {floor['candidate_dev_m']['max']:.1e})")
+            t = m["gate"]["tier1"]
+            sel = t["paired"].get("selected_ade", {}).get("high")
+            gate = (f"{t['set_ratio']['matched']:.3f}/{t['set_ratio']['chamfer']:.3f}, "
+                    f"{t['same_candidate']['clear']:.0%}, {'-' if sel is None else f'{sel:+.3f} m'}, "
+                    f"{ {True: 'yes', False: 'no', None: 'not gated'}[m['passed']]}")
         lines.append(f"{name:<42}{m['total']['p50']:>8.1f}{m['total']['p90']:>8.1f}{m['encoder']:>7.1f}"
                      f"{m['denoise']:>8.1f}{m['denoise_per_step']:>7.1f}{m['ratio_to_torch_fp32']:>8.2f}"
                      f"{m['gflops']:>9.0f}{100 * m['fraction_of_peak']:>6.0f}%  {gate}")

@@ -9,12 +9,14 @@ reverse steps unrolled with the FiLM parameters computed once per plan. ``--prec
 quantizes the sampler's convolutions statically (QDQ, per-channel, calibrated on f_cond recorded from the
 planner on the ``--calibration`` dataset's frames) and the encoder's MatMuls dynamically.
 
-The result is planned against the source's fp32 four-graph plans on the examples plus the ``--gate``
-dataset's frames under the same injected noise (``gate.compare_planners``). A trained model that fails
-the gate is not written (exit 2 with the figures); an untrained one records the figures beside the fp32
-noise floor (the same fp32 plans at another thread count), since random weights cannot judge precision.
-The manifest records ``precision`` per graph, the ``quantization`` parameters with the calibration data's
-sha256, and the ``accuracy_gate`` figures.
+The result is judged by gate v2's tier 1 (``gate``): planned against the source's fp32 four-graph plans on
+the examples plus the ``--gate`` dataset's frames, four noise draws each, the same noise for both: its
+candidate sets must move far less than a new seed moves them, its min-ADE and selected-path ADE to the expert
+and its untraversable fraction must be non-inferior to fp32 (paired bootstrap), and where fp32's choice is
+clear it must choose the same candidate. A trained model that fails the gate is not written (exit 2 with the
+reasons); an untrained one records the figures, since random weights cannot judge precision. The manifest
+records ``precision`` per graph, the ``quantization`` parameters with the calibration data's sha256, and the
+``accuracy_gate`` figures (``version`` 2).
 """
 
 from __future__ import annotations
@@ -33,13 +35,13 @@ from canonnav.runtime import CliError, Planner
 from canonnav.runtime.manifest import GRAPH_NAMES, Manifest, load_manifest
 
 from .config import ModelConfig
-from .gate import GateThresholds, Scene, compare_planners, gate_scenes, passes
+from .gate import GateThresholds, Scene, compare_planners, format_gate, gate_scenes, passes
 from .manifest import graph_entry
 from .onnx_export import export_graph, sampler_spec
 from .quantize import quantize_graph, quantize_static_graph
 from .recover import unet_from_onnx
 
-__all__ = ["PRECISIONS", "build_fast_dir", "build_parser", "fp32_noise_floor", "gate_figures", "optimize", "run"]
+__all__ = ["PRECISIONS", "build_fast_dir", "build_parser", "gate_figures", "optimize", "run"]
 
 log = logging.getLogger(__name__)
 PRECISIONS = ("fp32", "int8-encoder", "int8")
@@ -62,7 +64,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--calibration-scenes", type=int, default=32, help="frames of --calibration used (default 32)")
     p.add_argument("--gate", type=Path, default=None, metavar="DATA",
                    help="canonnav dataset of gate frames (planned with the examples against fp32)")
-    p.add_argument("--min-gate-scenes", type=int, default=50, help="refuse a gate on fewer scenes (default 50)")
+    p.add_argument("--min-gate-scenes", type=int, default=200,
+                   help="refuse a gate on fewer scenes (default 200: examples and simulator frames of >= 24 cameras)")
     p.add_argument("--name", default=None, help="model name (default: <source name>-<precision>)")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads of the gate's planners")
     return p
@@ -142,37 +145,30 @@ def optimize(model_dir: Path, out: Path, precision: str, calibration: list[Scene
     src = load_manifest(model_dir)
     fast = build_fast_dir(src, out, precision, calibration, name, threads, sampler_onnx=sampler_onnx,
                           fp32_steps=fp32_steps)
-    figures = gate_figures(src, fast, gate, threads)
-    ok, why = passes(figures["fast"], thresholds)
-    figures.update({"thresholds": dataclasses.asdict(thresholds), "passed": ok, "reasons": why,
-                    "gated": src.trained})
-    if src.trained and not ok:
+    figures = gate_figures(src, fast, gate, threads, thresholds=thresholds)
+    if src.trained and not figures["passed"]:
         shutil.rmtree(out)
-        raise CliError(f"{precision} fails the accuracy gate against fp32: {'; '.join(why)} ({figures['fast']})")
-    if not ok:
-        log.warning("untrained model: gate figures recorded, not enforced (%s)", "; ".join(why))
+        raise CliError(f"{precision} fails the accuracy gate against fp32: {'; '.join(figures['reasons'])}")
+    if not figures["passed"]:
+        log.warning("untrained model: gate figures recorded, not enforced (%s)", "; ".join(figures["reasons"]))
     manifest = dataclasses.replace(load_manifest(out), accuracy_gate=figures)
     manifest.write(out)
     return load_manifest(out)
 
 
-def fp32_noise_floor(src: Manifest, reference: Planner, scenes: list[Scene], threads: int) -> dict[str, Any]:
-    """The fp32 loop against itself at another thread count: how far pure rounding moves the plans."""
-    return compare_planners(reference, Planner(src, threads=1 if threads != 1 else 2, sampler="loop"), scenes)
-
-
 def gate_figures(src: Manifest, fast: Manifest, scenes: list[Scene], threads: int,
-                 reference: Planner | None = None, floor: dict[str, Any] | None = None) -> dict[str, Any]:
-    """The fast mode against the source's fp32 loop, beside the fp32 thread-count noise floor (``reference``
-    and ``floor`` when the caller already has them)."""
+                 reference: Planner | None = None, thresholds: GateThresholds | None = None) -> dict[str, Any]:
+    """Gate v2's tier-1 figures of the fast mode against the source's fp32 loop (``reference`` when the caller
+    already has it), its verdict and reasons: what the manifest's ``accuracy_gate`` records."""
+    thresholds = thresholds or GateThresholds()
     reference = reference or Planner(src, threads=threads, sampler="loop")
-    floor = floor or fp32_noise_floor(src, reference, scenes, threads)
-    figures = compare_planners(reference, Planner(fast, threads=threads, sampler="graph"), scenes)
-    log.info("gate on %d scenes: agreement %.1f%%, selected path max %.4f m, median candidate %.4f m "
-             "(fp32 thread noise floor: %.2g m)", figures["scenes"], 100 * figures["agreement"],
-             figures["selected_path_dev_m"]["max"], figures["candidate_dev_m"]["median"],
-             floor["candidate_dev_m"]["max"])
-    return {"fast": figures, "fp32_noise_floor": floor,
+    tier1 = compare_planners(reference, Planner(fast, threads=threads, sampler="graph"), scenes, thresholds)
+    ok, why = passes(tier1, thresholds)
+    log.info("gate v2 on %d scenes x %d seeds: set ratio %.3f matched / %.3f chamfer, same candidate %.1f%% "
+             "where clear; %s", tier1["scenes"], thresholds.seeds, tier1["set_ratio"]["matched"],
+             tier1["set_ratio"]["chamfer"], 100 * tier1["same_candidate"]["clear"], "passes" if ok else why)
+    return {"version": 2, "tier1": tier1, "thresholds": dataclasses.asdict(thresholds), "passed": ok,
+            "reasons": why, "gated": src.trained,
             "scenes": [s.name for s in scenes][:8] + ([f"... {len(scenes)} in all"] if len(scenes) > 8 else [])}
 
 
@@ -186,8 +182,6 @@ def run(args: argparse.Namespace) -> int:
     calibration = gate_scenes(args.calibration, args.calibration_scenes, examples=False) if args.calibration else []
     manifest = optimize(args.model or default_model_dir(), args.out, args.precision, calibration, scenes,
                         name=args.name, threads=args.threads, fp32_steps=args.fp32_steps)
-    gate = manifest.accuracy_gate["fast"]
-    print(f"{manifest.directory / 'manifest.json'}  precision {manifest.precision or 'fp32'}; gate on "
-          f"{gate['scenes']} scenes: same candidate {gate['agreement']:.1%}, selected path max "
-          f"{gate['selected_path_dev_m']['max']:.4f} m, median candidate {gate['candidate_dev_m']['median']:.4f} m")
+    print(f"{manifest.directory / 'manifest.json'}  precision {manifest.precision or 'fp32'}; "
+          f"{format_gate(manifest.accuracy_gate)}")
     return 0

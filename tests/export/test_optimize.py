@@ -13,6 +13,8 @@ torch = pytest.importorskip("torch")
 
 from canonnav.export.config import get_config  # noqa: E402
 from canonnav.export.gate import GateThresholds, compare_planners, example_scenes, passes  # noqa: E402
+
+FEW_SEEDS = GateThresholds(seeds=1)  # the gate's arithmetic is tests/export/test_gate.py's; here: its wiring
 from canonnav.export.model_dir import build_network, export_model_dir  # noqa: E402
 from canonnav.export.recover import unet_from_onnx  # noqa: E402
 from canonnav.export.sampler_graph import UnrolledSampler  # noqa: E402
@@ -81,8 +83,9 @@ def optimized(small_model, tmp_path_factory):
     root = tmp_path_factory.mktemp("fast")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        fp32 = optimize(src, root / "fp32", "fp32", [], scenes)
-        int8 = optimize(src, root / "int8", "int8", scenes, scenes, sampler_onnx=fp32.directory / "sampler.onnx")
+        fp32 = optimize(src, root / "fp32", "fp32", [], scenes, thresholds=FEW_SEEDS)
+        int8 = optimize(src, root / "int8", "int8", scenes, scenes, sampler_onnx=fp32.directory / "sampler.onnx",
+                        thresholds=FEW_SEEDS)
     return src, fp32, int8
 
 
@@ -90,8 +93,10 @@ def optimized(small_model, tmp_path_factory):
 def test_fused_fp32_plans_like_the_loop(optimized, example_image):
     src, fp32, _ = optimized
     assert set(fp32.graphs) == {"encoder", "sor_head", "denoiser", "traversability", "sampler"}
-    assert fp32.precision == {} and fp32.accuracy_gate["fast"]["agreement"] == 1.0
-    assert fp32.accuracy_gate["fast"]["candidate_dev_m"]["max"] < 1e-3  # float32 reassociation, metres
+    gate = fp32.accuracy_gate
+    assert fp32.precision == {} and gate["version"] == 2 and gate["tier1"]["same_candidate"]["all"] == 1.0
+    assert gate["tier1"]["set_distance_m"]["matched"] < 1e-4  # float32 reassociation, metres
+    assert gate["tier1"]["set_ratio"]["matched"] < 1e-3 and gate["passed"] is True
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         loop, graph = Planner.load(src, warmup=False), Planner.load(fp32.directory, warmup=False)
@@ -113,25 +118,20 @@ def test_int8_is_recorded_and_its_gate_figures_kept(optimized):
     assert q["format"] == "QDQ" and q["calibration_feeds"] == len(example_scenes())
     assert len(q["calibration_sha256"]) == 64
     gate = int8.accuracy_gate
-    assert gate["gated"] is False and gate["scenes"] and "fp32_noise_floor" in gate  # random weights: reported only
-    assert 0.0 < gate["fast"]["candidate_dev_m"]["median"]  # int8 does move the candidates
+    assert gate["gated"] is False and gate["scenes"] and gate["version"] == 2  # random weights: reported only
+    assert 0.0 < gate["tier1"]["set_distance_m"]["matched"]  # int8 does move the candidates
+    assert gate["thresholds"]["max_set_ratio"] == 0.2 and isinstance(gate["passed"], bool)
     summary = int8.summary()
     assert summary["precision"]["sampler"] == "int8-qdq" and summary["precision"]["denoiser"] == "fp32"
     on_disk = json.loads((int8.directory / "manifest.json").read_text())
     assert on_disk["precision"] == int8.precision and on_disk["provenance"]["optimized_from"]["name"] == "small"
 
 
-def test_gate_rules():
-    same = {"agreement": 1.0, "selected_path_dev_m": {"max": 0.0}, "candidate_dev_m": {"median": 0.0}}
-    assert passes(same) == (True, [])
-    bad = {"agreement": 0.9, "selected_path_dev_m": {"max": 0.06}, "candidate_dev_m": {"median": 0.03}}
-    ok, why = passes(bad, GateThresholds())
-    assert not ok and len(why) == 3
-
-
-def test_a_planner_against_itself_deviates_by_nothing(default_planner):
-    figures = compare_planners(default_planner, default_planner, example_scenes())
-    assert figures["agreement"] == 1.0 and figures["candidate_dev_m"]["max"] == 0.0
+def test_a_planner_against_itself_passes_with_ratio_zero(default_planner):
+    figures = compare_planners(default_planner, default_planner, example_scenes(), FEW_SEEDS)
+    assert figures["set_ratio"] == {"matched": 0.0, "chamfer": 0.0} and figures["same_candidate"]["all"] == 1.0
+    assert figures["seed_set_distance_m"]["chamfer"] > 0.01  # another seed does move the candidates
+    assert passes(figures) == (True, [])
 
 
 def test_trained_model_failing_the_gate_is_not_written(tmp_path, monkeypatch):
@@ -140,11 +140,11 @@ def test_trained_model_failing_the_gate_is_not_written(tmp_path, monkeypatch):
     from canonnav.models import default_model_dir
     from canonnav.runtime import CliError
 
-    failing = {"fast": {"agreement": 0.5, "selected_path_dev_m": {"max": 1.0, "median": 1.0},
-                        "candidate_dev_m": {"median": 1.0, "p95": 1.0, "max": 1.0}, "scenes": 2}}
+    failing = {"version": 2, "passed": False, "reasons": ["matched set distance 0.90 of a new seed's > 0.2"],
+               "gated": True}
     monkeypatch.setattr(opt, "gate_figures", lambda *a, **k: dict(failing))
     monkeypatch.setattr(opt, "build_fast_dir", lambda src, out, *a, **k: out.mkdir(parents=True) or src)
-    with pytest.raises(CliError, match="fails the accuracy gate"):
+    with pytest.raises(CliError, match="fails the accuracy gate.*0.90 of a new seed"):
         opt.optimize(default_model_dir(), tmp_path / "fast", "int8", [], example_scenes())
     assert not (tmp_path / "fast").exists()
 
