@@ -163,6 +163,7 @@ def bench(config: str, runs: int, threads: int, model: Path | None = None, modes
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         reference = Planner(src, threads=threads, sampler="loop")
+        reference_plans: dict = {}  # the fp32 plans of the gate, shared by every mode
         flops = plan_flops(twin, cfg)
         result: dict[str, Any] = {
             "config": cfg.name, "model": src.name, "trained": src.trained, "threads": threads, "runs": runs,
@@ -175,7 +176,7 @@ def bench(config: str, runs: int, threads: int, model: Path | None = None, modes
         for mode in modes:
             fast = build_fast_dir(src, root / mode, mode, calib, threads=threads, sampler_onnx=root / "sampler.onnx")
             row = _planner_mode(Planner(fast, threads=threads, sampler="graph"), scene, runs)
-            row["gate"] = gate_figures(src, fast, scenes, threads, reference=reference)
+            row["gate"] = gate_figures(src, fast, scenes, threads, reference=reference, cache=reference_plans)
             row["passed"] = row["gate"]["passed"] if src.trained else None  # random weights cannot judge it
             row["precision"] = fast.precision
             result["modes"][f"onnxruntime {mode} (fused sampler)"] = row

@@ -19,6 +19,9 @@ near-ties. So the fast mode and the fp32 reference plan the same scenes under th
   of the score, whose components lie in [-inf, 1] and whose weights sum to about 1): below that the two
   candidates are a near-tie by the model's own measure and either is a correct choice.
 
+A sampler with fewer steps (DDIM, ``Planner(scheduler="ddim")``) is fed the same x_T and the first of the same
+step noises, so its candidates pair with fp32's by index too.
+
 Tier 2 (closed loop, for a mode to ship) is the benchmark's paired subgoal bootstrap (``canonnav.sim.stats``).
 Random weights hide quantization error (a random ViT is near identity), so an untrained model's figures are
 recorded, not enforced.
@@ -234,9 +237,13 @@ def passes(figures: dict[str, Any], thresholds: GateThresholds = GateThresholds(
 
 
 def compare_planners(reference: Planner, candidate: Planner, scenes: list[Scene],
-                     thresholds: GateThresholds = GateThresholds(), seed: int = 0) -> dict[str, Any]:
-    """Tier-1 figures of ``candidate`` against ``reference`` on ``scenes`` x ``thresholds.seeds`` noise draws."""
+                     thresholds: GateThresholds = GateThresholds(), seed: int = 0,
+                     cache: dict[tuple[int, int], tuple[Plan, Plan]] | None = None) -> dict[str, Any]:
+    """Tier-1 figures of ``candidate`` against ``reference`` on ``scenes`` x ``thresholds.seeds`` noise draws.
+    ``cache``: the reference's plans per (scene, seed), kept between calls that gate several modes against the
+    same reference on the same scenes (two of every three plans are the reference's)."""
     m = reference.manifest
+    cache = {} if cache is None else cache
     rows = []
     for k, scene in enumerate(scenes):
         expert = None
@@ -246,9 +253,13 @@ def compare_planners(reference: Planner, candidate: Planner, scenes: list[Scene]
             same_noise, other_noise = (
                 reference.sampler.draw_noise(np.random.default_rng((seed, k, j, offset)), reference.num_candidates,
                                              reference.num_waypoints) for offset in (0, 1))
-            a = reference.plan(scene.image, scene.camera, scene.goal, noise=same_noise, warn=False)
-            b = candidate.plan(scene.image, scene.camera, scene.goal, noise=same_noise, warn=False)
-            c = reference.plan(scene.image, scene.camera, scene.goal, noise=other_noise, warn=False)
+            if (k, j) not in cache:
+                cache[k, j] = (reference.plan(scene.image, scene.camera, scene.goal, noise=same_noise, warn=False),
+                               reference.plan(scene.image, scene.camera, scene.goal, noise=other_noise, warn=False))
+            a, c = cache[k, j]
+            # a sampler with fewer steps (DDIM) takes the same x_T and the first of the same z's
+            b = candidate.plan(scene.image, scene.camera, scene.goal, noise=same_noise[: candidate.sampler.num_steps],
+                               warn=False)
             rows.append({"scene": scene.name, **scene_row(a, b, c, expert)})
     return summarize(rows, thresholds)
 

@@ -157,12 +157,16 @@ def optimize(model_dir: Path, out: Path, precision: str, calibration: list[Scene
 
 
 def gate_figures(src: Manifest, fast: Manifest, scenes: list[Scene], threads: int,
-                 reference: Planner | None = None, thresholds: GateThresholds | None = None) -> dict[str, Any]:
-    """Gate v2's tier-1 figures of the fast mode against the source's fp32 loop (``reference`` when the caller
-    already has it), its verdict and reasons: what the manifest's ``accuracy_gate`` records."""
+                 reference: Planner | None = None, thresholds: GateThresholds | None = None,
+                 cache: dict | None = None, candidate: Planner | None = None) -> dict[str, Any]:
+    """Gate v2's tier-1 figures of the fast mode against the source's fp32 loop (``reference`` and its plans,
+    ``cache``, when the caller already has them), its verdict and reasons: what the manifest's
+    ``accuracy_gate`` records. ``candidate``: the fast mode's planner, when it is not ``fast``'s sampler graph
+    (e.g. a DDIM scheduler on the source itself)."""
     thresholds = thresholds or GateThresholds()
     reference = reference or Planner(src, threads=threads, sampler="loop")
-    tier1 = compare_planners(reference, Planner(fast, threads=threads, sampler="graph"), scenes, thresholds)
+    candidate = candidate or Planner(fast, threads=threads, sampler="graph")
+    tier1 = compare_planners(reference, candidate, scenes, thresholds, cache=cache)
     ok, why = passes(tier1, thresholds)
     log.info("gate v2 on %d scenes x %d seeds: set ratio %.3f matched / %.3f chamfer, same candidate %.1f%% "
              "where clear; %s", tier1["scenes"], thresholds.seeds, tier1["set_ratio"]["matched"],

@@ -59,6 +59,7 @@ def system_info(planner: Planner) -> dict[str, Any]:
         "available_providers": ort.get_available_providers(),
         "intra_op_threads": planner.threads if planner.threads is not None else "onnxruntime default",
         "provider_options": planner.provider_options, "sampler": planner.sampler_mode,
+        "scheduler": planner.sampler.describe(),
         "precision": {g: m.graph_precision(g) for g in m.graphs},
         "model": {"name": m.name, "config": m.config, "trained": planner.trained,
                   "num_candidates": planner.num_candidates, "num_waypoints": planner.num_waypoints,

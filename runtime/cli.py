@@ -34,6 +34,7 @@ from .errors import CliError, InputError
 from .imagefile import read_frame
 from .manifest import load_manifest
 from .planner import Plan, Planner
+from .sampler import SCHEDULERS
 from .viz import write_image
 from .viz_source import draw_plan_views
 
@@ -63,6 +64,13 @@ def model_args(p: argparse.ArgumentParser) -> None:
                         "device_type and load_config; README 'Speed')")
     p.add_argument("--sampler", choices=("auto", "graph", "loop"), default="auto",
                    help="the fused sampler graph (when the model has one) or the per-step loop")
+    p.add_argument("--scheduler", choices=SCHEDULERS, default="ddpm",
+                   help="ddpm (default): the model's reverse steps, the paper's sampler; ddim: fewer steps on the "
+                        "same weights (--steps), a faster mode that changes the plans (docs/speed.md)")
+    p.add_argument("--steps", type=at_least(1), default=None,
+                   help="reverse steps of --scheduler ddim (of the model's timesteps, spaced evenly from the last)")
+    p.add_argument("--eta", type=float, default=0.0,
+                   help="--scheduler ddim: 0 (default) deterministic from the initial noise, 1 the DDPM posterior's")
     p.add_argument("-v", "--verbose", action="count", default=0, help="log more (-v info, -vv debug)")
 
 
@@ -180,13 +188,14 @@ def load_planner(args: argparse.Namespace) -> Planner:
     logs warnings)."""
     return Planner.load(args.model, providers=args.providers, threads=args.threads, warmup=False,
                         provider_options=args.provider_options, sampler=args.sampler,
-                        strict_providers=args.strict_providers)
+                        strict_providers=args.strict_providers, scheduler=args.scheduler, steps=args.steps,
+                        eta=args.eta)
 
 
 def model_block(planner: Planner) -> dict[str, Any]:
     m = planner.manifest
     return {"name": m.name, "schema_version": m.schema_version, "manifest_sha256": m.sha256,
-            "trained": planner.trained}
+            "trained": planner.trained, "sampler": planner.sampler.describe()}
 
 
 def format_summary(plan: Plan, model: dict[str, Any], warned: list[str], viz: Path | None = None,

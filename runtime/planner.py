@@ -23,11 +23,12 @@ from .errors import InputError
 from .geometry import from_camera_ground, goal_to_canonical, to_camera_ground
 from .lens import fold_in_image
 from .manifest import Manifest, ModelError, load_manifest
-from .sampler import DiffusionSampler
+from .sampler import SCHEDULERS, DiffusionSampler
 from .selection import select_path
 from .view import ViewWarning, check_min_view_fraction, goal_in_view, view_fraction, view_warning
 
-__all__ = ["CameraRangeWarning", "Plan", "Planner", "UntrainedModelWarning", "SIGMOID_ROUNDING", "head_probability"]
+__all__ = ["CameraRangeWarning", "Plan", "Planner", "UntrainedModelWarning", "SIGMOID_ROUNDING", "head_probability",
+           "make_sampler"]
 
 log = logging.getLogger(__name__)
 
@@ -168,13 +169,37 @@ def _check_provider_options(options: object, requested: list[str] | None, provid
     return [by_name.get(p, {}) for p in providers]
 
 
-def _sampler_mode(mode: object, manifest: Manifest) -> str:
+def _sampler_mode(mode: object, manifest: Manifest, scheduler: str = "ddpm") -> str:
     if mode not in SAMPLER_MODES:
         raise InputError("sampler", f"sampler must be one of {SAMPLER_MODES}, got {mode!r}")
+    if mode == "graph" and scheduler != "ddpm":
+        raise InputError("sampler", f"the sampler graph unrolls the model's DDPM steps; scheduler {scheduler!r} "
+                                    "runs the per-step loop (sampler 'loop' or 'auto')")
     has_graph = "sampler" in manifest.graphs
     if mode == "graph" and not has_graph:
         raise ModelError(f"model {manifest.name!r} has no sampler graph (add one with canonnav optimize)")
-    return "graph" if has_graph and mode != "loop" else "loop"
+    return "graph" if has_graph and mode != "loop" and scheduler == "ddpm" else "loop"
+
+
+def make_sampler(manifest: Manifest, scheduler: object = "ddpm", steps: object = None,
+                 eta: object = 0.0) -> DiffusionSampler:
+    """The reverse sampler of the plans: the manifest's DDPM steps (``ddpm``, the paper's, ``steps`` None or their
+    count), or DDIM over ``steps`` of its timesteps with ``eta`` (``ddim``; ``DiffusionSampler.ddim``).
+    InputError naming ``scheduler``, ``steps`` or ``eta``."""
+    if scheduler not in SCHEDULERS:
+        raise InputError("scheduler", f"scheduler must be one of {SCHEDULERS}, got {scheduler!r}")
+    ddpm = DiffusionSampler.from_schedule(manifest.diffusion)
+    if scheduler == "ddpm":
+        if steps is not None and steps != ddpm.num_steps:
+            raise InputError("steps", f"the ddpm scheduler runs the model's {ddpm.num_steps} steps, got steps "
+                                      f"{steps!r}: fewer steps need scheduler 'ddim'")
+        return ddpm
+    count = len(manifest.diffusion.alphas_cumprod)
+    if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= count:
+        raise InputError("steps", f"scheduler 'ddim' needs steps, an integer in [1, {count}], got {steps!r}")
+    if isinstance(eta, bool) or not isinstance(eta, int | float) or not 0.0 <= float(eta) <= 1.0:
+        raise InputError("eta", f"eta must be a number in [0, 1], got {eta!r}")
+    return DiffusionSampler.ddim(manifest.diffusion, steps, float(eta))
 
 
 class Planner:
@@ -182,8 +207,10 @@ class Planner:
 
     def __init__(self, manifest: Manifest, providers: list[str] | None = None, threads: int | None = None,
                  provider_options: list[dict[str, Any]] | None = None, sampler: str = "auto",
-                 strict_providers: bool = False, min_view_fraction: float = 0.0) -> None:
+                 strict_providers: bool = False, min_view_fraction: float = 0.0, scheduler: str = "ddpm",
+                 steps: int | None = None, eta: float = 0.0) -> None:
         self.manifest = manifest
+        self.sampler = make_sampler(manifest, scheduler, steps, eta)  # refused before any session starts
         self.min_view_fraction = check_min_view_fraction(min_view_fraction)  # refuse plans below (0: never)
         self.view_warn_below = manifest.view.get("warn_below_fraction")  # warn below (manifest; None: never)
         self.providers, unavailable = _check_providers(providers, strict_providers)
@@ -193,14 +220,13 @@ class Planner:
                           f"{ort.get_available_providers()}); planning on {self.providers}",
                           ProviderFallbackWarning, stacklevel=3)
         self.threads = threads
-        self.sampler_mode = _sampler_mode(sampler, manifest)
+        self.sampler_mode = _sampler_mode(sampler, manifest, self.sampler.scheduler)
         self._recording: dict[str, list[dict[str, np.ndarray]]] | None = None
         self.canonical = manifest.canonical_camera
         self.canonicalizes = manifest.canonicalize  # False only for the Table 2 ablation models
         self.num_waypoints = manifest.num_waypoints
         self.num_candidates = manifest.num_candidates
         self.waypoint_spacing_m = manifest.waypoint_spacing_m
-        self.sampler = DiffusionSampler.from_schedule(manifest.diffusion)
         self.normalization = manifest.trajectory_normalization
         self.min_camera_height_m = manifest.trajectory_normalization.min_camera_height_m
         self.selection = manifest.selection
@@ -224,7 +250,8 @@ class Planner:
     @classmethod
     def load(cls, model_dir: str | Path | None = None, providers: list[str] | None = None,
              threads: int | None = None, warmup: bool = True, provider_options: list[dict[str, Any]] | None = None,
-             sampler: str = "auto", strict_providers: bool = False, min_view_fraction: float = 0.0) -> Planner:
+             sampler: str = "auto", strict_providers: bool = False, min_view_fraction: float = 0.0,
+             scheduler: str = "ddpm", steps: int | None = None, eta: float = 0.0) -> Planner:
         """Load and verify a model directory (``None``: the embedded default), then run one warm-up plan.
 
         ``providers`` in order of preference; those not available here are dropped with a
@@ -232,14 +259,18 @@ class Planner:
         ``planner.providers`` says what runs), or refused (InputError) with ``strict_providers``.
         ``provider_options``: one dict per requested provider (e.g. TensorRT's ``trt_engine_cache_path``,
         ``trt_fp16_enable``). ``min_view_fraction``: refuse (InputError naming ``camera``) a plan whose camera saw
-        less of the canonical view than this (``view``; 0: never refuse, the manifest's threshold only warns)."""
+        less of the canonical view than this (``view``; 0: never refuse, the manifest's threshold only warns).
+        ``scheduler``: ``ddpm`` (default, the paper's sampler: the manifest's steps) or ``ddim`` with ``steps`` of the
+        model's timesteps and ``eta`` (0: deterministic from x_T), a faster mode chosen explicitly and reported in
+        ``planner.sampler.describe()`` (``GET /v1/model``); it runs the per-step loop and takes (T, B, N, 2) noise
+        with its own T."""
         if model_dir is None:
             from canonnav.models import default_model_dir
 
             model_dir = default_model_dir()
         planner = cls(load_manifest(model_dir), providers=providers, threads=threads,
                       provider_options=provider_options, sampler=sampler, strict_providers=strict_providers,
-                      min_view_fraction=min_view_fraction)
+                      min_view_fraction=min_view_fraction, scheduler=scheduler, steps=steps, eta=eta)
         if warmup:
             planner.warmup()
         return planner

@@ -7,6 +7,10 @@ Step j of T (timestep t = T-1-j), with the coefficients of the manifest's ``diff
 
 Noise layout (``(T, B, N, 2)``): ``noise[0]`` is the initial x_T, ``noise[j]`` (j >= 1) the z of step j-1.
 The last step adds no noise, so T arrays are needed in all.
+
+The manifest's table is the paper's sampler (DDPM, 10 steps). :meth:`DiffusionSampler.ddim` builds a table of
+the same form for DDIM (Song et al. 2021) on the same eps-model: fewer steps, chosen explicitly
+(``Planner.load(..., scheduler="ddim", steps=5)``), never silently.
 """
 
 from __future__ import annotations
@@ -16,13 +20,16 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["REPRESENTATIONS", "STEP_KEYS", "DiffusionSampler", "DiffusionSchedule", "TrajectoryNormalization"]
+__all__ = ["REPRESENTATIONS", "SCHEDULERS", "STEP_KEYS", "DiffusionSampler", "DiffusionSchedule",
+           "TrajectoryNormalization", "ddim_timesteps"]
 
 
 STEP_KEYS = ("x0_from_xt", "x0_from_eps", "mean_x0", "mean_xt", "std")
 """The per-step coefficients of ``diffusion.sampler[j]``, in the order the update uses them."""
 
 
+SCHEDULERS = ("ddpm", "ddim")
+"""ddpm: the manifest's reverse steps (the paper's sampler, the reference); ddim: fewer steps on the same weights."""
 REPRESENTATIONS = ("positions", "increments")
 """What the diffusion space holds per waypoint: the height-normalized waypoint itself, or its step from the
 previous waypoint (the first from the robot), as NoMaD and the paper's "following prior work" diffuse."""
@@ -150,6 +157,8 @@ class DiffusionSampler:
     timesteps: np.ndarray
     coefficients: np.ndarray  # columns: x0_from_xt, x0_from_eps, mean_x0, mean_xt, std
     clip: float
+    scheduler: str = "ddpm"
+    eta: float = 0.0  # DDIM's stochasticity (0: deterministic from x_T; 1: DDPM-like posterior noise)
 
     @classmethod
     def from_schedule(cls, schedule: DiffusionSchedule) -> DiffusionSampler:
@@ -158,6 +167,37 @@ class DiffusionSampler:
         timesteps = np.array([s["timestep"] for s in steps], dtype=np.int64)
         clip = float(schedule.clip_sample_range) if schedule.clip_sample else float("inf")
         return cls(timesteps=timesteps, coefficients=coeffs, clip=clip)
+
+    @classmethod
+    def ddim(cls, schedule: DiffusionSchedule, steps: int, eta: float = 0.0) -> DiffusionSampler:
+        """DDIM over ``steps`` of the model's timesteps (``ddim_timesteps``), from its ``alphas_cumprod``.
+
+        Step t -> t' (abar = alphas_cumprod, abar' = 1 after the last step), with x0 clipped as in DDPM and the
+        eps consistent with the clipped x0, eps' = (x_t - sqrt(abar) x0) / sqrt(1 - abar) (diffusers'
+        ``use_clipped_model_output``; it keeps the update in the table's form):
+            sigma = eta sqrt((1 - abar') / (1 - abar)) sqrt(1 - abar / abar'),  c = sqrt(1 - abar' - sigma^2)
+            x_t' = sqrt(abar') x0 + c eps' + sigma z
+        i.e. mean_x0 = sqrt(abar') - c sqrt(abar) / sqrt(1 - abar), mean_xt = c / sqrt(1 - abar), std = sigma.
+        With eta = 1 and every timestep this is the DDPM posterior of ``fixed_small`` variance."""
+        if isinstance(eta, bool) or not isinstance(eta, int | float) or not 0.0 <= float(eta) <= 1.0:
+            raise ValueError(f"eta must be a number in [0, 1], got {eta!r}")
+        abar = np.asarray(schedule.alphas_cumprod, np.float64)
+        ts = ddim_timesteps(len(abar), steps)
+        rows = []
+        for k, t in enumerate(ts):
+            a, a_prev = abar[t], (abar[ts[k + 1]] if k + 1 < len(ts) else 1.0)
+            sigma = float(eta) * np.sqrt((1 - a_prev) / (1 - a) * (1 - a / a_prev))
+            c = np.sqrt(max(1 - a_prev - sigma ** 2, 0.0))
+            rows.append([1 / np.sqrt(a), np.sqrt(1 / a - 1), np.sqrt(a_prev) - c * np.sqrt(a) / np.sqrt(1 - a),
+                         c / np.sqrt(1 - a), sigma])
+        clip = float(schedule.clip_sample_range) if schedule.clip_sample else float("inf")
+        return cls(timesteps=np.asarray(ts, np.int64), coefficients=np.asarray(rows, np.float32), clip=clip,
+                   scheduler="ddim", eta=float(eta))
+
+    def describe(self) -> dict[str, object]:
+        """What samples the plans: scheduler, steps, eta and the timesteps, as ``GET /v1/model`` reports it."""
+        return {"scheduler": self.scheduler, "steps": self.num_steps, "eta": self.eta if self.scheduler == "ddim"
+                else None, "timesteps": [int(t) for t in self.timesteps]}
 
     @property
     def num_steps(self) -> int:
@@ -185,3 +225,12 @@ class DiffusionSampler:
             if on_step is not None:
                 on_step(j)
         return x
+
+
+def ddim_timesteps(num_train_timesteps: int, steps: int) -> list[int]:
+    """The ``steps`` timesteps of a DDIM run over a model trained with ``num_train_timesteps``, in execution order:
+    "trailing" spacing (Lin et al. 2024; diffusers' ``timestep_spacing="trailing"``), round(T - k T / steps) - 1,
+    which starts at the last timestep (pure noise) however few the steps: 10 -> 5 gives [9, 7, 5, 3, 1]."""
+    if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= num_train_timesteps:
+        raise ValueError(f"steps must be an integer in [1, {num_train_timesteps}], got {steps!r}")
+    return [int(t) for t in np.round(np.arange(num_train_timesteps, 0, -num_train_timesteps / steps)) - 1]

@@ -62,7 +62,8 @@ def load_planner(settings: Settings) -> Planner:
         planner = Planner.load(settings.model_dir, providers=settings.providers, threads=settings.threads,
                                provider_options=settings.provider_options, sampler=settings.sampler,
                                strict_providers=settings.strict_providers,
-                               min_view_fraction=settings.min_view_fraction)
+                               min_view_fraction=settings.min_view_fraction, scheduler=settings.scheduler,
+                               steps=settings.steps, eta=settings.eta)
     for w in caught:
         log.warning("%s", w.message)
     pinned = settings.expected_manifest_sha256

@@ -66,7 +66,7 @@ async def model_summary(service: ServiceDep) -> dict[str, Any]:
     if not service.settings.expose_model_path:  # where the service's files live is nobody's business by default
         summary.pop("directory", None)
     return {**summary, "traversability": dict(p.manifest.traversability), "providers": list(p.providers),
-            "provider_options": p.provider_options, "sampler": p.sampler_mode}
+            "provider_options": p.provider_options, "sampler": p.sampler_mode, "scheduler": p.sampler.describe()}
 
 
 @router.get("/metrics", tags=["ops"], summary="Prometheus metrics (text exposition format)",

@@ -264,3 +264,6 @@ class ModelSummary(BaseModel):
     providers: list[str]
     provider_options: list[dict[str, str]] | None = None
     sampler: str = Field(description="graph: the fused sampler graph; loop: the per-step denoiser loop")
+    scheduler: dict[str, Any] = Field(description="what samples the plans: scheduler (ddpm: the model's steps, the "
+                                                  "paper's; ddim: fewer, chosen explicitly), steps, eta (ddim) and "
+                                                  "the timesteps")

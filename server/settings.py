@@ -46,6 +46,12 @@ class Settings(BaseSettings):
                           "device_type and load_config")
     sampler: Literal["auto", "graph", "loop"] = Field(
         "auto", description="the model's fused sampler graph (auto: when it has one) or the per-step loop")
+    scheduler: Literal["ddpm", "ddim"] = Field(
+        "ddpm", description="ddpm: the model's reverse steps (the paper's sampler); ddim: fewer steps on the same "
+                            "weights (steps), a faster mode that changes the plans (GET /v1/model reports it)")
+    steps: int | None = Field(None, ge=1, le=1000, description="reverse steps of the ddim scheduler")
+    eta: float = Field(0.0, ge=0.0, le=1.0, description="ddim: 0 deterministic from the initial noise, 1 the DDPM "
+                                                         "posterior's noise")
     threads: int | None = Field(None, ge=1, description="onnxruntime intra-op threads per session")
 
     # Binding.

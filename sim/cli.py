@@ -84,6 +84,11 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                         "(default 0: off, the robot keeps pushing until the timeout)")
     e.add_argument("--resolution", type=_resolution, default=(320, 240), help="render size WxH")
     e.add_argument("--threads", type=_positive, default=None, help="onnxruntime intra-op threads")
+    e.add_argument("--scheduler", choices=("ddpm", "ddim"), default="ddpm",
+                   help="the canonnav planners' sampler: ddpm (the model's steps) or ddim with --steps (a fast "
+                        "mode under test; its rows are named canonnav:MODEL@ddimK)")
+    e.add_argument("--steps", type=_positive, default=None, help="reverse steps of --scheduler ddim")
+    e.add_argument("--eta", type=float, default=0.0, help="--scheduler ddim: 0 deterministic, 1 DDPM-like noise")
     e.add_argument("--json", type=Path, default=None, help="write the summary and every subgoal result")
     e.add_argument("--out", type=Path, default=None,
                    help="folder for table.md, cameras.md, delta_sr_hfov.png, delta_sr_pitch.png, episode_<family>.png")
@@ -166,6 +171,13 @@ def _cameras(path: Path | None):
         raise CliError(f"--cameras {path}: {exc}") from None
 
 
+def _sampling(args: argparse.Namespace) -> dict[str, Any]:
+    """--scheduler, --steps, --eta as Planner.load's keywords (empty: the model's DDPM steps)."""
+    if args.scheduler == "ddpm" and args.steps is None:
+        return {}
+    return {"scheduler": args.scheduler, "steps": args.steps, "eta": args.eta}
+
+
 def _planners(args: argparse.Namespace) -> list:
     from canonnav.runtime import ModelError
 
@@ -178,7 +190,7 @@ def _planners(args: argparse.Namespace) -> list:
     for name in args.planner:
         for model in args.model if name in with_model else [None]:
             try:
-                out.append(make_planner(name, model, threads=args.threads))
+                out.append(make_planner(name, model, threads=args.threads, sampling=_sampling(args)))
             except (ModelError, FileNotFoundError, ValueError) as exc:
                 raise CliError(f"--model {model}: {exc}") from None
     seen: dict[str, int] = {}
@@ -262,7 +274,8 @@ def _ray_planners(ray, planners: list, threads: int | None, models: dict[str, An
             key, files = model_files(p.planner.manifest.directory)
             if key not in models:
                 models[key] = ray.put(files)
-        specs.append(PlannerSpec(p.kind, p.name, key, threads=threads or 1))
+        specs.append(PlannerSpec(p.kind, p.name, key, threads=threads or 1,
+                                 sampling=tuple(sorted(getattr(p, "sampling", {}).items()))))
     return specs
 
 

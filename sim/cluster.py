@@ -42,6 +42,7 @@ class PlannerSpec:
     row: str  # the name in the results (after the serial run's de-duplication)
     model_key: str | None = None  # sha256 of the model directory's files; the files travel in the object store
     threads: int | None = 1
+    sampling: tuple[tuple[str, Any], ...] = ()  # Planner.load's scheduler, steps, eta (sorted items)
 
 
 def model_files(model_dir: Path) -> tuple[str, dict[str, bytes]]:
@@ -60,7 +61,7 @@ _WORKER: dict[str, Any] = {}
 def _planner(spec: PlannerSpec, models: dict[str, Any]):
     from .planners import make_planner
 
-    key = (spec.kind, spec.row, spec.model_key, spec.threads)
+    key = (spec.kind, spec.row, spec.model_key, spec.threads, spec.sampling)
     cache = _WORKER.setdefault("planners", {})
     if key not in cache:
         model_dir = None
@@ -76,7 +77,7 @@ def _planner(spec: PlannerSpec, models: dict[str, Any]):
                     tmp.rename(model_dir)  # atomic: a second worker on this node finds it whole
                 except OSError:
                     pass  # another worker was first
-        planner = make_planner(spec.kind, model_dir, threads=spec.threads)
+        planner = make_planner(spec.kind, model_dir, threads=spec.threads, sampling=dict(spec.sampling))
         planner.name = spec.row
         cache[key] = planner
     return cache[key]

@@ -18,6 +18,7 @@ import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -100,14 +101,19 @@ class OraclePlanner:
 class CanonNavPlanner:
     kind, needs_image = "canonnav", True
 
-    def __init__(self, model_dir: str | Path | None = None, threads: int | None = None) -> None:
+    def __init__(self, model_dir: str | Path | None = None, threads: int | None = None,
+                 sampling: dict[str, Any] | None = None) -> None:
         from canonnav.runtime import Planner, UntrainedModelWarning
 
+        self.sampling = dict(sampling or {})  # Planner.load's scheduler, steps, eta (a fast mode under test)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UntrainedModelWarning)
-            self.planner = Planner.load(model_dir, threads=threads)
+            self.planner = Planner.load(model_dir, threads=threads, **self.sampling)
         self.model_dir = str(model_dir) if model_dir is not None else "default"
         self.name = f"canonnav:{Path(self.model_dir).name}"  # the table row; the manifest name is in .planner
+        if self.sampling.get("scheduler", "ddpm") != "ddpm":
+            d = self.planner.sampler.describe()
+            self.name += f"@{d['scheduler']}{d['steps']}" + (f"-eta{d['eta']:g}" if d["eta"] else "")
         self.num_waypoints = self.planner.num_waypoints
 
     def bind(self, world, expert: Expert) -> None:
@@ -141,9 +147,10 @@ class TrueTraversabilityPlanner(CanonNavPlanner):
 
     kind = "canonnav-true-q"
 
-    def __init__(self, model_dir: str | Path | None = None, threads: int | None = None) -> None:
-        super().__init__(model_dir, threads=threads)
-        self.name = f"canonnav-true-q:{Path(self.model_dir).name}"
+    def __init__(self, model_dir: str | Path | None = None, threads: int | None = None,
+                 sampling: dict[str, Any] | None = None) -> None:
+        super().__init__(model_dir, threads=threads, sampling=sampling)
+        self.name = self.name.replace("canonnav:", "canonnav-true-q:", 1)
 
     def bind(self, world, expert: Expert) -> None:
         self.world, self.radius_m = world, expert.config.robot_radius_m
@@ -157,13 +164,15 @@ class TrueTraversabilityPlanner(CanonNavPlanner):
         return Decision(path=p.candidates[sel.index], candidates=p.candidates, traversability=q)
 
 
-def make_planner(name: str, model_dir: str | Path | None = None, threads: int | None = None):
-    """``canonnav`` or ``canonnav-true-q`` (the model in ``model_dir``), ``straight`` or ``oracle`` (their
-    straight lines take N and the spacing from ``model_dir``'s manifest, the embedded default's when None)."""
+def make_planner(name: str, model_dir: str | Path | None = None, threads: int | None = None,
+                 sampling: dict[str, Any] | None = None):
+    """``canonnav`` or ``canonnav-true-q`` (the model in ``model_dir``, sampled as ``sampling`` says: Planner.load's
+    scheduler, steps and eta), ``straight`` or ``oracle`` (their straight lines take N and the spacing from
+    ``model_dir``'s manifest, the embedded default's when None)."""
     if name == "canonnav":
-        return CanonNavPlanner(model_dir, threads=threads)
+        return CanonNavPlanner(model_dir, threads=threads, sampling=sampling)
     if name == "canonnav-true-q":
-        return TrueTraversabilityPlanner(model_dir, threads=threads)
+        return TrueTraversabilityPlanner(model_dir, threads=threads, sampling=sampling)
     if name in ("straight", "oracle"):
         straight = StraightPlanner(*model_horizon(model_dir))
         return straight if name == "straight" else OraclePlanner(straight)

@@ -70,7 +70,7 @@ def test_plan_example(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Non
     assert np.asarray(result["traversability"]).shape == (B, N)
     assert 0 <= result["selected"] < B
     assert result["path"] == result["candidates"][result["selected"]]
-    assert set(result["model"]) == {"name", "schema_version", "manifest_sha256", "trained"}
+    assert set(result["model"]) == {"name", "schema_version", "manifest_sha256", "trained", "sampler"}
     assert result["model"]["trained"] is DEFAULT_TRAINED and len(result["model"]["manifest_sha256"]) == 64
     assert set(STAGES) - {"denoise_all"} == set(result["timings_ms"])
     for flag in (["--json"], ["--json", "-"]):  # the whole plan on stdout, same seed, same plan
@@ -107,6 +107,16 @@ def test_flags_override_camera_file(capsys: pytest.CaptureFixture[str]) -> None:
     assert json.loads(moved)["path"] != json.loads(ref)["path"]
     code, _, err = run([*base, "--pitch-deg", "85"], capsys)
     assert code == 2 and "pitch_deg" in err and "--pitch-deg" in err
+
+
+def test_the_ddim_scheduler_is_chosen_explicitly(capsys: pytest.CaptureFixture[str]) -> None:
+    base = ["plan", "--image", str(IMAGE), "--camera", str(CAMERA), "--no-candidates", "--json"]
+    code, out, err = run([*base, "--scheduler", "ddim", "--steps", "4"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["model"]["sampler"] == {"scheduler": "ddim", "steps": 4, "eta": 0.0,
+                                                   "timesteps": [9, 7, 4, 1]}
+    code, _, err = run([*base, "--steps", "4"], capsys)  # fewer steps are never taken silently
+    assert code == 2 and "steps" in err and "ddim" in err
 
 
 def test_distorted_example(capsys: pytest.CaptureFixture[str]) -> None:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from prometheus_client.parser import text_string_to_metric_families
+from pydantic import ValidationError
 
 from canonnav.models import default_model_dir
 from canonnav.runtime import Camera, CameraRangeWarning, Planner
@@ -39,6 +40,24 @@ def test_healthz_readyz_model(client: TestClient) -> None:
     assert summary["num_candidates"] == B and summary["num_waypoints"] == N
     assert set(summary["graphs"]) == {"encoder", "sor_head", "denoiser", "traversability", "planner"}
     assert summary["providers"] == ["CPUExecutionProvider"]
+    assert summary["scheduler"] == {"scheduler": "ddpm", "steps": 10, "eta": None, "timesteps": list(range(9, -1, -1))}
+
+
+def test_a_ddim_service_says_so_and_plans(example_png: bytes, example_form: dict[str, str]) -> None:
+    """CANONNAV_SCHEDULER=ddim CANONNAV_STEPS=5: the planner runs DDIM and GET /v1/model reports it."""
+    from canonnav.server.app import load_planner
+
+    settings = Settings(scheduler="ddim", steps=5)
+    planner = load_planner(settings)
+    with TestClient(create_app(settings, planner=planner)) as c:
+        assert c.get("/v1/model").json()["scheduler"] == {"scheduler": "ddim", "steps": 5, "eta": 0.0,
+                                                          "timesteps": [9, 7, 5, 3, 1]}
+        response = post_plan(c, example_png, example_form)
+    assert response.status_code == 200, response.text
+    assert sorted(k for k in response.json()["timings_ms"] if k.startswith("denoise_")) == [
+        f"denoise_{j}" for j in range(5)]
+    with pytest.raises(ValidationError):
+        Settings(eta=2.0)
 
 
 def asgi_call(client: TestClient, method: str, path: str, headers: dict[str, str] | None = None

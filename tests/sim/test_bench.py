@@ -340,3 +340,18 @@ def test_a_camera_pitched_up_runs_and_level_or_down_cases_keep_their_seeds(block
     context = setup(cfg, need_images=False, world=world, paths=[path])
     res = run_benchmark(cfg, [make_planner("straight")], progress=False, record_episode=False, context=context)
     assert len(res["results"]) == 2
+
+
+def test_a_ddim_planner_is_its_own_row_and_travels_to_ray_workers() -> None:
+    """sim eval --scheduler ddim --steps 5: the planner samples with DDIM, its row says so, its spec carries it."""
+    from canonnav.sim.cli import _ray_planners
+
+    planner = make_planner("canonnav", None, threads=1, sampling={"scheduler": "ddim", "steps": 5, "eta": 0.0})
+    assert planner.name == "canonnav:default@ddim5" and planner.planner.sampler.num_steps == 5
+    assert make_planner("canonnav", None, threads=1).name == "canonnav:default"
+
+    class Ray:  # the object store's put, as _ray_planners uses it
+        put = staticmethod(lambda files: "ref")
+
+    (spec,) = _ray_planners(Ray, [planner], 1, {})
+    assert dict(spec.sampling) == {"scheduler": "ddim", "steps": 5, "eta": 0.0}
