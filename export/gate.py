@@ -20,7 +20,11 @@ near-ties. So the fast mode and the fp32 reference plan the same scenes under th
   candidates are a near-tie by the model's own measure and either is a correct choice.
 
 A sampler with fewer steps (DDIM, ``Planner(scheduler="ddim")``) is fed the same x_T and the first of the same
-step noises, so its candidates pair with fp32's by index too.
+step noises, but its noise path is not fp32's (DDPM adds fresh noise at each of its ten steps), so no sample of
+it can stay at a fifth of a seed's distance from its fp32 twin, however good the sampler: for such a mode
+(``noise_paired`` false) the gate asks instead that its candidate set be no further from fp32's than another
+fp32 draw is (Chamfer ratio <= ``max_resampled_ratio``, 1.1), the matched ratio is reported only, and the
+expert and untraversable tests carry the judgement.
 
 Tier 2 (closed loop, for a mode to ship) is the benchmark's paired subgoal bootstrap (``canonnav.sim.stats``).
 Random weights hide quantization error (a random ViT is near identity), so an untrained model's figures are
@@ -71,12 +75,14 @@ class Scene:
 @dataclass(frozen=True)
 class GateThresholds:
     """Tier 1 of gate v2 (see the module docstring). seeds: noise draws per scene; max_set_ratio: fast-vs-fp32
-    set distance over fp32's seed-to-seed one; ade_margin_m, untraversable_margin: non-inferiority margins of
+    set distance over fp32's seed-to-seed one; max_resampled_ratio: the Chamfer one for a sampler whose noise path
+    differs from fp32's (DDIM); ade_margin_m, untraversable_margin: non-inferiority margins of
     the paired interval (metres, fraction); tie_margin: fp32 top-two score gap above which the same candidate is
     required; min_same_candidate: that rate; confidence: of the bootstrap interval."""
 
     seeds: int = 4
     max_set_ratio: float = 0.2
+    max_resampled_ratio: float = 1.1
     ade_margin_m: float = 0.02
     untraversable_margin: float = 0.02
     tie_margin: float = 0.02
@@ -182,9 +188,11 @@ def paired_interval(fast: np.ndarray, fp32: np.ndarray, confidence: float = 0.95
     return mean, float(ci.low), float(ci.high)
 
 
-def summarize(rows: list[dict[str, Any]], thresholds: GateThresholds = GateThresholds()) -> dict[str, Any]:
+def summarize(rows: list[dict[str, Any]], thresholds: GateThresholds = GateThresholds(),
+              noise_paired: bool = True) -> dict[str, Any]:
     """Gate v2's tier-1 figures from ``scene_row`` rows, each with its ``scene`` key (seeds of one scene are
-    averaged before the bootstrap, which resamples scenes)."""
+    averaged before the bootstrap, which resamples scenes); ``noise_paired``: the mode samples with fp32's own
+    noise path (a precision mode), not another sampler's."""
     if not rows:
         raise ValueError("the gate needs at least one scene")
     scenes = sorted({r["scene"] for r in rows})
@@ -197,7 +205,7 @@ def summarize(rows: list[dict[str, Any]], thresholds: GateThresholds = GateThres
     matched, chamfer = np.mean([r["matched"] for r in rows]), np.mean([r["chamfer"] for r in rows])
     clear = [r for r in rows if r["gap"] > thresholds.tie_margin]
     out: dict[str, Any] = {
-        "scenes": len(scenes), "plans": len(rows),
+        "scenes": len(scenes), "plans": len(rows), "noise_paired": noise_paired,
         "set_distance_m": {"matched": float(matched), "chamfer": float(chamfer)},
         "seed_set_distance_m": {"matched": float(seed_matched), "chamfer": float(seed_chamfer)},
         "set_ratio": {"matched": float(matched / seed_matched) if seed_matched > 0 else 0.0,
@@ -220,9 +228,13 @@ def summarize(rows: list[dict[str, Any]], thresholds: GateThresholds = GateThres
 def passes(figures: dict[str, Any], thresholds: GateThresholds = GateThresholds()) -> tuple[bool, list[str]]:
     """Whether ``summarize`` figures pass tier 1; the reasons when they do not."""
     why = []
-    for kind, ratio in figures["set_ratio"].items():
-        if ratio > thresholds.max_set_ratio:
-            why.append(f"{kind} set distance {ratio:.2f} of a new seed's > {thresholds.max_set_ratio}")
+    if figures.get("noise_paired", True):
+        for kind, ratio in figures["set_ratio"].items():
+            if ratio > thresholds.max_set_ratio:
+                why.append(f"{kind} set distance {ratio:.2f} of a new seed's > {thresholds.max_set_ratio}")
+    elif (ratio := figures["set_ratio"]["chamfer"]) > thresholds.max_resampled_ratio:
+        why.append(f"chamfer set distance {ratio:.2f} of a new seed's > {thresholds.max_resampled_ratio} (another "
+                   "sampler: no further from fp32 than a new fp32 draw)")
     for key, p in figures["paired"].items():
         margin = thresholds.untraversable_margin if key == "untraversable" else thresholds.ade_margin_m
         if p["high"] > margin:
@@ -261,7 +273,9 @@ def compare_planners(reference: Planner, candidate: Planner, scenes: list[Scene]
             b = candidate.plan(scene.image, scene.camera, scene.goal, noise=same_noise[: candidate.sampler.num_steps],
                                warn=False)
             rows.append({"scene": scene.name, **scene_row(a, b, c, expert)})
-    return summarize(rows, thresholds)
+    paired = (candidate.sampler.num_steps == reference.sampler.num_steps
+              and np.array_equal(candidate.sampler.coefficients, reference.sampler.coefficients))
+    return summarize(rows, thresholds, noise_paired=paired)
 
 
 def format_gate(gate: dict[str, Any]) -> str:
@@ -269,6 +283,8 @@ def format_gate(gate: dict[str, Any]) -> str:
     t = gate["tier1"]
     paired = ", ".join(f"{k} {p['diff']:+.3f} [{p['low']:+.3f}, {p['high']:+.3f}]" for k, p in t["paired"].items())
     verdict = "passes" if gate["passed"] else "fails" + ("" if gate["gated"] else " (untrained: not enforced)")
+    if gate["reasons"]:
+        verdict += f" ({'; '.join(gate['reasons'])})"
     return (f"gate v2 {verdict} on {t['scenes']} scenes x {t['plans'] // max(t['scenes'], 1)} seeds: set ratio "
             f"{t['set_ratio']['matched']:.3f} matched / {t['set_ratio']['chamfer']:.3f} chamfer, same candidate "
             f"{t['same_candidate']['clear']:.1%} where clear ({t['same_candidate']['all']:.1%} of all); fast - fp32: "

@@ -136,3 +136,22 @@ def test_the_same_candidate_is_required_only_where_the_choice_is_clear() -> None
     clear = summarize(swap_top_two(0.5))
     assert clear["same_candidate"]["clear"] == 0.0
     assert any("same candidate" in w for w in passes(clear, GateThresholds(ade_margin_m=1.0))[1])
+
+
+def test_another_sampler_is_held_to_a_new_seeds_distance_not_a_fifth_of_it() -> None:
+    """A sampler with its own noise path (DDIM): its set as far from fp32's as a new seed's passes the sets; one
+    twice as far fails; the matched ratio is reported, not gated."""
+    def resampled(a, rng):
+        return _plan(_fans(rng), a.scores)
+
+    rows = _rows(resampled)
+    figures = summarize(rows, noise_paired=False)
+    assert figures["set_ratio"]["matched"] > 0.5 and figures["noise_paired"] is False
+    assert not any("set distance" in w for w in passes(figures)[1])
+    assert any("matched set distance" in w for w in passes(summarize(rows))[1])  # as a precision mode: fails
+
+    def wider(a, rng):
+        return _plan(_fans(rng, spread=1.2), a.scores)
+
+    ok, why = passes(summarize(_rows(wider), noise_paired=False), GateThresholds(ade_margin_m=10.0))
+    assert not ok and any("chamfer set distance" in w and "another sampler" in w for w in why)
