@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["case_key", "cell_figures", "laid_out", "load_results", "paired", "paired_samples", "pitch_spread",
-           "pitch_sr", "subgoal_bootstrap", "success_rate", "wilson"]
+__all__ = ["case_key", "cell_figures", "collisions_per_100m", "laid_out", "load_results", "paired", "paired_samples",
+           "pitch_spread", "pitch_sr", "subgoal_bootstrap", "success_rate", "tier2_gate", "wilson"]
 
 
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
@@ -38,9 +38,10 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
 
 
 def subgoal_bootstrap(rs: list[dict], stat: Callable[[list[dict]], float], draws: int = 2000,
-                      seed: int = 0) -> tuple[float, float]:
-    """95 % percentile interval of ``stat(results)`` when whole subgoals (every case sharing an interval, route
-    and subgoal index: all cameras, every planner) are drawn with replacement, as many as there are."""
+                      seed: int = 0, level: float = 0.95) -> tuple[float, float]:
+    """``level`` (95 %) percentile interval of ``stat(results)`` when whole subgoals (every case sharing an
+    interval, route and subgoal index: all cameras, every planner) are drawn with replacement, as many as there
+    are."""
     groups = defaultdict(list)
     for r in rs:
         groups[(r["interval_m"], r["route"], r["index"])].append(r)
@@ -48,7 +49,8 @@ def subgoal_bootstrap(rs: list[dict], stat: Callable[[list[dict]], float], draws
     for _ in range(draws):
         values.append(stat([r for _k in range(len(keys)) for r in groups[rng.choice(keys)]]))
     values.sort()
-    return (values[int(0.025 * draws)], values[min(draws - 1, int(0.975 * draws))])
+    tail = (1.0 - level) / 2
+    return (values[int(tail * draws)], values[min(draws - 1, int((1.0 - tail) * draws))])
 
 
 def success_rate(rs: list[dict]) -> float:
@@ -76,11 +78,10 @@ def cell_figures(rs: list[dict]) -> dict:
     for d in intervals:
         c = [r for r in rs if r["interval_m"] == d]
         k, n = sum(r["success"] for r in c), len(c)
-        dist = sum(r["distance_m"] for r in c)
         cells[d] = {"k": k, "n": n, "sr": 100 * k / n, "wilson": wilson(k, n),
                     "subgoals": len({(r["route"], r["index"]) for r in c}),
                     "bootstrap": subgoal_bootstrap(c, success_rate),
-                    "coll_per_100m": 100 * sum(r["collisions"] for r in c) / dist if dist else 0.0,
+                    "coll_per_100m": collisions_per_100m(c),
                     "recoveries_per_subgoal": sum(r.get("recoveries", 0) for r in c) / n}
     short = [r for r in rs if r["interval_m"] == intervals[0]]
     return {"cells": cells, "pitch": pitch_sr(short), "spread": pitch_spread(short),
@@ -137,6 +138,46 @@ def paired(a: list[dict], b: list[dict]) -> dict:
     return out
 
 
+def collisions_per_100m(rs: list[dict]) -> float:
+    """Collisions per 100 m driven over results."""
+    dist = sum(r["distance_m"] for r in rs)
+    return 100 * sum(r["collisions"] for r in rs) / dist if dist else 0.0
+
+
+def tier2_gate(fast: list[dict], fp32: list[dict], sr_margin_pp: float = 3.0, coll_margin: float = 0.10,
+               level: float = 0.90) -> dict:
+    """Tier 2 of the fast-mode gate (closed loop, one family): the same cases run by the fast mode and by fp32,
+    paired case by case. Passes when the ``level`` (90 %) subgoal-bootstrap interval of the SR difference
+    (fast - fp32) lies inside +-``sr_margin_pp`` and the interval's upper end of the collisions-per-100 m
+    difference is at most ``coll_margin`` (10 %) of fp32's rate. Only cases both ran are compared."""
+    ka, kb = {case_key(r): r for r in fast}, {case_key(r): r for r in fp32}
+    keys = sorted(set(ka) & set(kb))
+    if not keys:
+        raise ValueError("the two runs share no case")
+    rows = [{**ka[k], "b": kb[k]} for k in keys]
+
+    def sr_diff(rs: list[dict]) -> float:
+        return success_rate(rs) - success_rate([r["b"] for r in rs])
+
+    def coll_diff(rs: list[dict]) -> float:
+        return collisions_per_100m(rs) - collisions_per_100m([r["b"] for r in rs])
+
+    base_coll = collisions_per_100m([r["b"] for r in rows])
+    sr_lo, sr_hi = subgoal_bootstrap(rows, sr_diff, level=level)
+    coll_lo, coll_hi = subgoal_bootstrap(rows, coll_diff, level=level)
+    why = []
+    if sr_lo < -sr_margin_pp or sr_hi > sr_margin_pp:
+        why.append(f"SR difference {level:.0%} interval [{sr_lo:+.1f}, {sr_hi:+.1f}] pp not inside +-{sr_margin_pp:g}")
+    if coll_hi > coll_margin * base_coll:
+        why.append(f"collisions/100 m up to {coll_hi:+.1f} over fp32's {base_coll:.1f} (> {coll_margin:.0%})")
+    return {"cases": len(rows), "subgoals": len({(r["interval_m"], r["route"], r["index"]) for r in rows}),
+            "sr": {"fast": success_rate(rows), "fp32": success_rate([r["b"] for r in rows]), "diff": sr_diff(rows),
+                   "interval": (sr_lo, sr_hi)},
+            "coll_per_100m": {"fast": collisions_per_100m(rows), "fp32": base_coll, "diff": coll_diff(rows),
+                              "interval": (coll_lo, coll_hi)},
+            "level": level, "passed": not why, "reasons": why}
+
+
 def paired_samples(a: list[dict], b: list[dict], figure: str, draws: int = 2000, seed: int = 0) -> dict:
     """Open-loop rows of two ``canonnav evaluate --json`` runs on the same samples -> ``{"mean": mean of A - B,
     "ci95": (lo, hi) by resampling samples, "a_lower_share": share of samples with A < B}``. ValueError when the
@@ -180,16 +221,33 @@ def _print_paired(a_name: str, b_name: str, paths: list[str]) -> None:
               f"[{s['diff_95'][0]:+.1f}, {s['diff_95'][1]:+.1f}] pp")
 
 
+def _print_tier2(fast: str, fp32: str, paths: list[str]) -> None:
+    rows = load_results(paths)
+    for family in sorted({f for f, _ in rows}):
+        if (family, fast) not in rows or (family, fp32) not in rows:
+            continue
+        g = tier2_gate(rows[family, fast], rows[family, fp32])
+        sr, coll = g["sr"], g["coll_per_100m"]
+        print(f"{family}: {fast} vs {fp32}, {g['cases']} cases ({g['subgoals']} subgoals): SR {sr['fast']:.1f} vs "
+              f"{sr['fp32']:.1f}, diff {sr['diff']:+.1f} [{sr['interval'][0]:+.1f}, {sr['interval'][1]:+.1f}] pp; "
+              f"coll/100 m {coll['fast']:.1f} vs {coll['fp32']:.1f}, diff {coll['diff']:+.1f} "
+              f"[{coll['interval'][0]:+.1f}, {coll['interval'][1]:+.1f}] ({g['level']:.0%}): "
+              f"{'passes' if g['passed'] else 'fails: ' + '; '.join(g['reasons'])}")
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``cells FILE...`` or ``paired PLANNER_A PLANNER_B FILE...``; prints the figures."""
+    """``cells FILE...``, ``paired PLANNER_A PLANNER_B FILE...`` or ``tier2 FAST FP32 FILE...``; prints the
+    figures."""
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) >= 2 and argv[0] == "cells":
         _print_cells(argv[1:])
     elif len(argv) >= 4 and argv[0] == "paired":
         _print_paired(argv[1], argv[2], argv[3:])
+    elif len(argv) >= 4 and argv[0] == "tier2":
+        _print_tier2(argv[1], argv[2], argv[3:])
     else:
-        print("usage: python -m canonnav.sim.stats cells FILE... | paired PLANNER_A PLANNER_B FILE...",
-              file=sys.stderr)
+        print("usage: python -m canonnav.sim.stats cells FILE... | paired PLANNER_A PLANNER_B FILE... | "
+              "tier2 FAST FP32 FILE...", file=sys.stderr)
         return 2
     return 0
 

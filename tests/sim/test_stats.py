@@ -16,6 +16,7 @@ from canonnav.sim.stats import (
     pitch_spread,
     subgoal_bootstrap,
     success_rate,
+    tier2_gate,
     wilson,
 )
 
@@ -87,3 +88,28 @@ def test_results_files_pool_by_route_layout_and_print(tmp_path, capsys):
     assert main(["paired", "a", "a", str(tmp_path / "a.json")]) == 0
     assert "A-B +0.0" in capsys.readouterr().out
     assert main([]) == 2
+
+
+def test_tier2_gate_hand_worked():
+    """The fast-mode gate's closed-loop tier: identical runs pass with a zero interval; a mode that loses two of
+    forty subgoals outright (5 pp) fails the +-3 pp rule; one that collides twice as often fails the 10 %."""
+    fp32 = [case(i, p, True) for i in range(40) for p in (0.0, 20.0)]
+    same = tier2_gate([{**r, "planner": "fast"} for r in fp32], fp32)
+    assert same["passed"] and same["sr"]["interval"] == (0.0, 0.0) and same["cases"] == 80 and same["subgoals"] == 40
+    worse = [{**r, "success": r["index"] >= 2} for r in fp32]
+    g = tier2_gate(worse, fp32)
+    assert g["sr"]["diff"] == pytest.approx(-5.0) and not g["passed"] and "SR difference" in g["reasons"][0]
+    bumpy = [{**r, "collisions": 1} for r in fp32]
+    base = [{**r, "collisions": 1 if r["index"] % 2 else 0} for r in fp32]
+    g = tier2_gate(bumpy, base)
+    assert g["coll_per_100m"]["fp32"] == pytest.approx(100 * 40 / 480) and not g["passed"]
+    assert any("collisions" in w for w in g["reasons"])
+    with pytest.raises(ValueError, match="no case"):
+        tier2_gate(fp32, [{**r, "index": r["index"] + 100} for r in fp32])
+
+
+def test_the_bootstrap_level_narrows_the_interval():
+    rs = [case(i, 0.0, i % 3 == 0) for i in range(60)]
+    lo95, hi95 = subgoal_bootstrap(rs, success_rate)
+    lo90, hi90 = subgoal_bootstrap(rs, success_rate, level=0.90)
+    assert lo95 <= lo90 < hi90 <= hi95 and (hi90 - lo90) < (hi95 - lo95)
