@@ -155,3 +155,13 @@ def test_another_sampler_is_held_to_a_new_seeds_distance_not_a_fifth_of_it() -> 
 
     ok, why = passes(summarize(_rows(wider), noise_paired=False), GateThresholds(ade_margin_m=10.0))
     assert not ok and any("chamfer set distance" in w and "another sampler" in w for w in why)
+
+
+def test_the_gates_examples_keep_their_lens_and_mount() -> None:
+    from canonnav.export.gate import example_scenes
+
+    scenes = {s.name: s for s in example_scenes()}
+    assert {"outdoor_path", "low_wide_distorted", "rolled_fisheye"} <= set(scenes)
+    fisheye = scenes["rolled_fisheye"].camera
+    assert fisheye.fisheye and fisheye.roll_deg == 8.0 and len(fisheye.dist) == 4
+    assert all(s.trajectory is None for s in scenes.values())  # no expert: only the set and head figures
