@@ -20,6 +20,8 @@ from .format import (
     write_index,
     write_shard,
 )
+from .waypoints import resample_waypoints
 
 __all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READABLE_VERSIONS", "DatasetIndex", "Footprint", "Sample", "Shard",
-           "camera_from_fields", "camera_from_sample", "open_dataset", "write_index", "write_shard"]
+           "camera_from_fields", "camera_from_sample", "open_dataset", "resample_waypoints", "write_index",
+           "write_shard"]

@@ -40,13 +40,13 @@ from typing import Any
 
 import numpy as np
 
-from canonnav.dataset import Shard, camera_from_sample, open_dataset
+from canonnav.dataset import Shard, camera_from_sample, open_dataset, resample_waypoints
 from canonnav.runtime import Camera, InputError, Plan, Planner
 from canonnav.runtime.camera_file import load_camera_file
 from canonnav.runtime.imagefile import read_frame
 
-__all__ = ["GateThresholds", "Scene", "compare_planners", "example_scenes", "examples_dir", "expert_waypoints",
-           "format_gate", "gate_scenes", "paired_interval", "passes", "scene_row", "set_distances", "summarize"]
+__all__ = ["GateThresholds", "Scene", "compare_planners", "example_scenes", "examples_dir", "format_gate",
+           "gate_scenes", "paired_interval", "passes", "scene_row", "set_distances", "summarize"]
 
 log = logging.getLogger(__name__)
 
@@ -123,20 +123,6 @@ def gate_scenes(data: str | Path | None, limit: int | None = None, examples: boo
                 scenes.append(Scene(f"{shard_path.stem}/{i}", s.image, camera_from_sample(s),
                                     (float(s.goal[0]), float(s.goal[1])), np.asarray(s.trajectory, np.float64)))
     return scenes[:limit] if limit is not None else scenes
-
-
-def expert_waypoints(trajectory: np.ndarray, num: int, spacing_m: float) -> np.ndarray:
-    """The expert's path (M, 2) -> (num, 2) waypoints every ``spacing_m`` of arc length from the robot (the
-    training targets' resampling: the origin prepended, the last point repeated past the path's end)."""
-    pts = np.asarray(trajectory, np.float64).reshape(-1, 2)
-    if len(pts) == 0 or np.hypot(*pts[0]) > 1e-9:
-        pts = np.vstack([np.zeros((1, 2)), pts])
-    seg = np.hypot(*np.diff(pts, axis=0).T)
-    keep = np.concatenate([[True], seg > 1e-12])
-    arc = np.concatenate([[0.0], np.cumsum(seg)])[keep]
-    pts = pts[keep]
-    at = np.minimum(spacing_m * np.arange(1, num + 1), arc[-1])
-    return np.stack([np.interp(at, arc, pts[:, 0]), np.interp(at, arc, pts[:, 1])], -1)
 
 
 def _ade(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -260,7 +246,7 @@ def compare_planners(reference: Planner, candidate: Planner, scenes: list[Scene]
     for k, scene in enumerate(scenes):
         expert = None
         if scene.trajectory is not None and len(scene.trajectory):
-            expert = expert_waypoints(scene.trajectory, m.num_waypoints, m.waypoint_spacing(scene.camera.height_m))
+            expert = resample_waypoints(scene.trajectory, m.num_waypoints, m.waypoint_spacing(scene.camera.height_m))
         for j in range(thresholds.seeds):
             same_noise, other_noise = (
                 reference.sampler.draw_noise(np.random.default_rng((seed, k, j, offset)), reference.num_candidates,

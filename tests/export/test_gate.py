@@ -10,7 +10,6 @@ import pytest
 
 from canonnav.export.gate import (
     GateThresholds,
-    expert_waypoints,
     paired_interval,
     passes,
     scene_row,
@@ -43,12 +42,6 @@ def test_set_distances_hand_worked() -> None:
     assert set_distances(a, moved) == pytest.approx((0.1, 0.1))
     swapped = a[::-1]  # the same set in another order: matched by index it moved 1 m, as a set not at all
     assert set_distances(a, swapped) == pytest.approx((1.0, 0.0))
-
-
-def test_expert_waypoints_resample_by_arc_length() -> None:
-    path = np.array([[1.0, 0.0], [1.0, 1.0]])  # the origin is prepended: 1 m ahead, then 1 m left
-    np.testing.assert_allclose(expert_waypoints(path, 4, 0.5), [[0.5, 0], [1, 0], [1, 0.5], [1, 1]])
-    np.testing.assert_allclose(expert_waypoints(path, 6, 0.5)[-2:], [[1, 1], [1, 1]])  # stopped at the end
 
 
 def test_paired_interval() -> None:
