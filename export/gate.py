@@ -23,8 +23,9 @@ A sampler with fewer steps (DDIM, ``Planner(scheduler="ddim")``) is fed the same
 step noises, but its noise path is not fp32's (DDPM adds fresh noise at each of its ten steps), so no sample of
 it can stay at a fifth of a seed's distance from its fp32 twin, however good the sampler: for such a mode
 (``noise_paired`` false) the gate asks instead that its candidate set be no further from fp32's than another
-fp32 draw is (Chamfer ratio <= ``max_resampled_ratio``, 1.1), the matched ratio is reported only, and the
-expert and untraversable tests carry the judgement.
+fp32 draw is (Chamfer ratio <= ``max_resampled_ratio``, 1.1); the matched ratio and the same-candidate rate
+(its candidate i is not fp32's candidate i) are reported only, and the expert and untraversable tests carry the
+judgement.
 
 Tier 2 (closed loop, for a mode to ship) is the benchmark's paired subgoal bootstrap (``canonnav.sim.stats``).
 Random weights hide quantization error (a random ViT is near identity), so an untrained model's figures are
@@ -228,7 +229,8 @@ def passes(figures: dict[str, Any], thresholds: GateThresholds = GateThresholds(
             why.append(f"{key}: fast - fp32 up to {p['high']:.3f}{unit} ({thresholds.confidence:.0%} interval) > "
                        f"{margin}{unit}")
     same = figures["same_candidate"]
-    if same["clear"] < thresholds.min_same_candidate:
+    if figures.get("noise_paired", True) and same["clear"] < thresholds.min_same_candidate:  # another sampler's
+        # candidate i is not fp32's candidate i: which index it picks says nothing (the expert figures judge it)
         why.append(f"same candidate in {same['clear']:.1%} of the {same['clear_plans']} plans with a top-two gap > "
                    f"{thresholds.tie_margin} < {thresholds.min_same_candidate:.0%}")
     return not why, why

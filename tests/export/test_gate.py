@@ -140,7 +140,7 @@ def test_another_sampler_is_held_to_a_new_seeds_distance_not_a_fifth_of_it() -> 
     rows = _rows(resampled)
     figures = summarize(rows, noise_paired=False)
     assert figures["set_ratio"]["matched"] > 0.5 and figures["noise_paired"] is False
-    assert not any("set distance" in w for w in passes(figures)[1])
+    assert not any("set distance" in w or "same candidate" in w for w in passes(figures)[1])  # indices unpaired
     assert any("matched set distance" in w for w in passes(summarize(rows))[1])  # as a precision mode: fails
 
     def wider(a, rng):
