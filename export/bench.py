@@ -30,6 +30,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from canonnav.runtime import CliError
+from canonnav.runtime.bench import cpu_info
 from canonnav.runtime.canonicalize import prepare_input
 from canonnav.runtime.geometry import goal_to_canonical
 
@@ -91,16 +92,33 @@ def plan_flops(net, cfg: ModelConfig) -> dict[str, float]:
     return {"encoder": float(enc.get_total_flops()), "denoise": float(den.get_total_flops()) * cfg.num_diffusion_steps}
 
 
-def gemm_peaks(threads: int, size: int = 2048, runs: int = 5) -> dict[str, float]:
-    """This machine's GEMM rate in GFLOP/s (GOP/s for int8) at ``threads``: torch fp32, torch bf16 (AMX where
-    present), onnxruntime int8 (dynamically quantized MatMul, the kernel the INT8 modes use)."""
-    import onnx
+def _session_rate(path: Path, threads: int, x: np.ndarray, flops: float, runs: int) -> float:
+    """GFLOP/s of the one-MatMul graph at ``path`` on onnxruntime's CPU provider at ``threads``."""
     import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    sess = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    for _ in range(2):
+        sess.run(None, {"x": x})
+    t = time.perf_counter()
+    for _ in range(runs):
+        sess.run(None, {"x": x})
+    return flops * runs / (time.perf_counter() - t) / 1e9
+
+
+def gemm_peaks(threads: int, size: int = 2048, runs: int = 5) -> dict[str, float]:
+    """This machine's GEMM rate in GFLOP/s (GOP/s for int8) at ``threads``, measured with the kernels the modes
+    run: ``fp32`` onnxruntime's fp32 MatMul (the runtime's kernel, and the fp32 ceiling the bench compares
+    against), ``int8`` its dynamically quantized MatMul (the INT8 modes' kernel), ``bf16`` torch's bf16 matmul
+    (AMX or AVX-512 BF16 where present: torch's own modes), and ``torch_fp32`` for the torch eager rows (a BLAS
+    that this machine's settings slow, e.g. ``OPENBLAS_CORETYPE``, shows here, not in ``fp32``)."""
+    import onnx
     from onnx import TensorProto, helper, numpy_helper
     from onnxruntime.quantization import QuantType, quantize_dynamic
 
     out, flops = {}, 2.0 * size**3
-    for name, dtype in (("fp32", torch.float32), ("bf16", torch.bfloat16)):
+    for name, dtype in (("torch_fp32", torch.float32), ("bf16", torch.bfloat16)):
         a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
         for _ in range(2):
             a @ b
@@ -112,20 +130,13 @@ def gemm_peaks(threads: int, size: int = 2048, runs: int = 5) -> dict[str, float
     graph = helper.make_graph([helper.make_node("MatMul", ["x", "w"], ["y"])], "g",
                               [helper.make_tensor_value_info("x", TensorProto.FLOAT, [size, size])],
                               [helper.make_tensor_value_info("y", TensorProto.FLOAT, [size, size])], [w])
+    x = np.random.randn(size, size).astype(np.float32)
     with tempfile.TemporaryDirectory() as tmp:
         fp32, int8 = Path(tmp) / "m.onnx", Path(tmp) / "q.onnx"
         onnx.save(helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)]), fp32)
         quantize_dynamic(fp32, int8, weight_type=QuantType.QInt8)
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        sess = ort.InferenceSession(str(int8), opts, providers=["CPUExecutionProvider"])
-        x = {"x": np.random.randn(size, size).astype(np.float32)}
-        for _ in range(2):
-            sess.run(None, x)
-        t = time.perf_counter()
-        for _ in range(runs):
-            sess.run(None, x)
-        out["int8"] = flops * runs / (time.perf_counter() - t) / 1e9
+        out["fp32"] = _session_rate(fp32, threads, x, flops, runs)
+        out["int8"] = _session_rate(int8, threads, x, flops, runs)
     return out
 
 
@@ -168,7 +179,7 @@ def bench(config: str, runs: int, threads: int, model: Path | None = None, modes
         result: dict[str, Any] = {
             "config": cfg.name, "model": src.name, "trained": src.trained, "threads": threads, "runs": runs,
             "steps": cfg.num_diffusion_steps, "gflop_per_plan": {k: v / 1e9 for k, v in flops.items()},
-            "peak_gflops": gemm_peaks(threads), "gate_scenes": len(scenes), "modes": {},
+            "peak_gflops": gemm_peaks(threads), "cpu": cpu_info(), "gate_scenes": len(scenes), "modes": {},
         }
         result["modes"]["torch eager fp32"] = _torch_mode(twin, reference, scene, runs, bf16=False)
         result["modes"]["torch eager bf16 autocast"] = _torch_mode(twin, reference, scene, runs, bf16=True)
@@ -201,7 +212,9 @@ def _derive(r: dict[str, Any]) -> None:
     base = r["modes"]["torch eager fp32"]["total"]["p50"]
     total_gflop = sum(r["gflop_per_plan"].values())
     for name, row in r["modes"].items():
-        peak = r["peak_gflops"]["bf16" if "bf16" in name else "int8" if "int8" in name else "fp32"]
+        peaks = r["peak_gflops"]
+        peak = peaks["bf16" if "bf16" in name else "int8" if "int8" in name else
+                     "torch_fp32" if name.startswith("torch") and "torch_fp32" in peaks else "fp32"]
         row["ratio_to_torch_fp32"] = base / row["total"]["p50"]
         row["denoise_per_step"] = row["denoise"] / r["steps"]
         row["gflops"] = total_gflop / (row["total"]["p50"] / 1e3)
@@ -212,7 +225,10 @@ def _derive(r: dict[str, Any]) -> None:
 
 def format_table(r: dict[str, Any]) -> str:
     peaks = ", ".join(f"{k} {v:.0f}" for k, v in r["peak_gflops"].items())
-    lines = [f"# {r['model']} ({r['config']}, {'trained' if r['trained'] else 'random weights'}), "
+    cpu = r.get("cpu", {})
+    isa = ", ".join(k for k, v in cpu.get("flags", {}).items() if v) or "no flags read"
+    lines = [f"# CPU: {cpu.get('model', 'unknown')} ({isa}; {cpu.get('usable_cores', '?')} usable cores)",
+             f"# {r['model']} ({r['config']}, {'trained' if r['trained'] else 'random weights'}), "
              f"{r['threads']} threads, {r['runs']} plans per mode; plan = "
              f"{sum(r['gflop_per_plan'].values()):.1f} GFLOP (encoder {r['gflop_per_plan']['encoder']:.1f}, "
              f"denoise {r['gflop_per_plan']['denoise']:.1f}); GEMM peak GFLOP/s: {peaks}",
