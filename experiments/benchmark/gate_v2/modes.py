@@ -5,8 +5,8 @@ fp32 loop in the same run (issue 31, lever 1: re-gate the modes already built).
         --family outdoor indoor --seed 300 --resolution 320x240
     MUJOCO_GL=egl canonnav sim generate --out CAL --worlds 2 --cameras-per-world 4 --samples-per-camera 4 \
         --family outdoor indoor --seed 200 --resolution 320x240
-    python experiments/benchmark/gate_v2_modes.py --model models/default --gate GATE --calibration CAL \
-        --json experiments/benchmark/gate_v2_default.json [--recipes ddim5 ...]
+    python experiments/benchmark/gate_v2/modes.py --model models/default --gate GATE --calibration CAL \
+        --json experiments/benchmark/gate_v2/default.json [--recipes ddim5 ...]
 
 Every recipe is gated against the same fp32 plans (computed once); a failing recipe's figures are kept (this
 script writes what ``canonnav optimize`` would refuse to write). Timing: plan p50 of ``--runs`` plans of the
