@@ -63,8 +63,10 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     e.add_argument("--model", nargs="+", default=[None], help="model directories for --planner canonnav "
                    "(default: the embedded model); each becomes a row")
     e.add_argument("--family", nargs="+", choices=["outdoor", "indoor"], default=["outdoor"])
-    e.add_argument("--configs", choices=["paper", "wide", "quick"], default="quick",
-                   help="camera set and path count: paper (18 cameras, 10 paths) or quick (2 cameras, 1 path)")
+    e.add_argument("--configs", choices=["paper", "wide", "envelope", "quick"], default="quick",
+                   help="camera set and path count: paper (18 cameras, 10 paths), wide (those and 8 unseen), "
+                        "envelope (17 corners and edges of hFoV 45-120 deg, pitch -5..35, 0.3-1.5 m, a fisheye, a "
+                        "rolled mount; 10 paths) or quick (2 cameras, 1 path)")
     e.add_argument("--cameras", type=Path, default=None,
                    help="JSON list of {hfov_deg, pitch_deg, height_m[, roll_deg, yaw_deg, camera_model, dist, x_m, "
                         "y_m]} replacing the preset's cameras")
@@ -91,7 +93,8 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     e.add_argument("--eta", type=float, default=0.0, help="--scheduler ddim: 0 deterministic, 1 DDPM-like noise")
     e.add_argument("--json", type=Path, default=None, help="write the summary and every subgoal result")
     e.add_argument("--out", type=Path, default=None,
-                   help="folder for table.md, cameras.md, delta_sr_hfov.png, delta_sr_pitch.png, episode_<family>.png")
+                   help="folder for table.md, cameras.md, coverage.md, delta_sr_hfov.png, delta_sr_pitch.png, "
+                        "episode_<family>.png")
     e.add_argument("--no-progress", action="store_true")
     _ray_flag(e, "cases (planner x interval x path x camera x repeat)")
     e.add_argument("--resume", type=Path, default=None, metavar="DIR",
@@ -100,7 +103,7 @@ def build_parser(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
                                       "twin) into one report", allow_abbrev=False)
     r.add_argument("json_files", type=Path, nargs="+", metavar="EVAL.json")
     r.add_argument("--out", type=Path, default=None,
-                   help="folder for table.md, cameras.md, delta_sr_hfov.png, delta_sr_pitch.png")
+                   help="folder for table.md, cameras.md, coverage.md, delta_sr_hfov.png, delta_sr_pitch.png")
     r.add_argument("--json", type=Path, default=None, help="write the merged summary and results")
     g = sub.add_parser("generate", help="write a demonstration dataset (canonnav-dataset v1)", allow_abbrev=False)
     g.add_argument("--out", type=Path, required=True)
@@ -300,8 +303,25 @@ def _maybe_ray(args: argparse.Namespace):
         session.__exit__(None, None, None)
 
 
+def _coverage(args: argparse.Namespace, report: dict) -> dict[str, dict[str, float]]:
+    """family -> camera label -> the fraction of the (first) model's canonical view the camera sees."""
+    from canonnav.models import default_model_dir
+    from canonnav.runtime.manifest import load_manifest
+
+    from .camera import parse_cameras
+    from .protocol import camera_coverage
+
+    model = next((m for m in getattr(args, "model", [None]) if m is not None), None)
+    canonical = load_manifest(model or default_model_dir()).canonical_camera
+    out = {}
+    for family, block in report["families"].items():
+        config = block["config"]
+        out[family] = camera_coverage(parse_cameras(config["cameras"]), canonical, tuple(config["resolution"]))
+    return out
+
+
 def _write_report(args: argparse.Namespace, summaries: dict, by_hfov: dict, by_pitch: dict, report: dict) -> None:
-    from .report import camera_table, format_table, markdown_table, plot_delta_sr
+    from .report import camera_table, coverage_table, format_table, markdown_table, plot_delta_sr
 
     print(format_table(summaries))
     if args.out is not None:
@@ -309,9 +329,10 @@ def _write_report(args: argparse.Namespace, summaries: dict, by_hfov: dict, by_p
         (args.out / "table.md").write_text(markdown_table(summaries) + "\n")
         rows = {family: block["results"] for family, block in report["families"].items()}
         (args.out / "cameras.md").write_text(camera_table(rows) + "\n")
+        (args.out / "coverage.md").write_text(coverage_table(rows, _coverage(args, report)) + "\n")
         plot_delta_sr(by_hfov, "hfov_deg", args.out / "delta_sr_hfov.png")
         plot_delta_sr(by_pitch, "pitch_deg", args.out / "delta_sr_pitch.png")
-        print(f"wrote {args.out}/table.md, cameras.md, delta_sr_hfov.png, delta_sr_pitch.png")
+        print(f"wrote {args.out}/table.md, cameras.md, coverage.md, delta_sr_hfov.png, delta_sr_pitch.png")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(report, indent=1) + "\n")

@@ -1,8 +1,10 @@
 """The benchmark protocol (paper Sec. 4.1): the subgoal intervals, the camera grids and the benchmark config.
 
 Per family, reference paths are split into subgoals at fixed intervals (``INTERVALS_M``), driven by every camera
-of a grid: ``paper_cameras`` (the paper's 18), ``wide_cameras`` (those and 8 outside every training rig) or
-``quick_cameras`` (2, a CI test). ``BenchConfig`` holds one family's world, paths, cameras and protocol constants;
+of a grid: ``paper_cameras`` (the paper's 18), ``wide_cameras`` (those and 8 outside every training rig),
+``envelope_cameras`` (the corners and edges of a realistic camera envelope) or ``quick_cameras`` (2, a CI test);
+``camera_coverage`` says how much of a model's canonical view each camera sees. ``BenchConfig`` holds one
+family's world, paths, cameras and protocol constants;
 ``preset_config`` builds the named presets.
 """
 
@@ -18,8 +20,9 @@ from .camera import CameraConfig
 from .expert import ExpertConfig
 from .robot import RobotConfig
 
-__all__ = ["INTERVALS_M", "HEIGHTS_M", "CAMERA_DEFAULTS", "BenchConfig", "comparable_settings", "paper_cameras",
-           "quick_cameras", "wide_cameras", "preset_config"]
+__all__ = ["INTERVALS_M", "HEIGHTS_M", "CAMERA_DEFAULTS", "ENVELOPE", "BenchConfig", "camera_coverage",
+           "comparable_settings", "envelope_cameras", "paper_cameras", "quick_cameras", "wide_cameras",
+           "preset_config"]
 
 INTERVALS_M = {"outdoor": (6.0, 12.0, 20.0), "indoor": (6.0, 9.0, 12.0)}
 HEIGHTS_M = {"outdoor": (0.55, 0.75), "indoor": (0.45, 0.65)}
@@ -41,6 +44,28 @@ def wide_cameras(family: str) -> tuple[CameraConfig, ...]:
     extra = ((55.0, 10.0, mid), (110.0, 10.0, mid), (80.0, -5.0, mid), (80.0, 30.0, mid), (80.0, 10.0, 0.4),
              (80.0, 10.0, 1.2), (55.0, 30.0, 0.4), (110.0, -5.0, 1.2))
     return paper_cameras(family) + tuple(CameraConfig(*c) for c in extra)
+
+
+ENVELOPE = {"hfov_deg": (45.0, 120.0), "pitch_deg": (-5.0, 35.0), "height_m": (0.3, 1.5)}
+"""The realistic camera envelope of issue 35: a lens from 45 to 120 deg across, pitched -5 (up) to 35 deg down,
+mounted 0.3 to 1.5 m high."""
+
+
+def envelope_cameras(family: str) -> tuple[CameraConfig, ...]:
+    """The corners and edges of ``ENVELOPE`` (the same for both families): its 8 corners, the 6 centres of its
+    faces (one setting at an extreme, the others mid-range: 82.5 deg, 15 deg, 0.9 m), its centre, and the mounts
+    the runtime supports beyond a level pinhole at the centre's pitch: a 190-deg fisheye at 0.6 m and a
+    pinhole rolled 10 deg (17 cameras)."""
+    lo, hi = ENVELOPE["hfov_deg"], ENVELOPE["pitch_deg"]
+    hfov_mid, pitch_mid = sum(lo) / 2, sum(hi) / 2
+    height_mid = round(sum(ENVELOPE["height_m"]) / 2, 3)
+    corners = [CameraConfig(f, p, h) for f, p, h in itertools.product(lo, hi, ENVELOPE["height_m"])]
+    mid = (hfov_mid, pitch_mid, height_mid)
+    faces = [CameraConfig(*(v if i == k else mid[i] for i in range(3))) for k, key in enumerate(ENVELOPE)
+             for v in ENVELOPE[key]]
+    extra = [CameraConfig(*mid), CameraConfig(190.0, pitch_mid, 0.6, camera_model="fisheye"),
+             CameraConfig(hfov_mid, pitch_mid, 0.6, roll_deg=10.0)]
+    return tuple(corners + faces + extra)
 
 
 def quick_cameras(family: str) -> tuple[CameraConfig, ...]:
@@ -134,18 +159,30 @@ def comparable_settings(config: dict[str, Any]) -> dict[str, Any]:
 
 def preset_config(family: str, preset: str, cameras: tuple[CameraConfig, ...] | None = None,
                   seeds: int = 1, **overrides: Any) -> BenchConfig:
-    """``paper`` (18 cameras, 10 paths), ``wide`` (those and 8 unseen cameras, ``wide_cameras``) or ``quick``
+    """``paper`` (18 cameras, 10 paths), ``wide`` (those and 8 unseen cameras, ``wide_cameras``), ``envelope``
+    (the 17 corners and edges of the camera envelope, ``envelope_cameras``) or ``quick``
     (2 cameras, one short path: seconds, a CI test)."""
     if family not in INTERVALS_M:
         raise ValueError(f"family must be one of {tuple(INTERVALS_M)}, got {family!r}")
-    if preset in ("paper", "wide"):
+    if preset in ("paper", "wide", "envelope"):
         base = dict(routes=10, route_length_m=60.0 if family == "outdoor" else 48.0)
-        cams = paper_cameras(family) if preset == "paper" else wide_cameras(family)
+        cams = {"paper": paper_cameras, "wide": wide_cameras, "envelope": envelope_cameras}[preset](family)
     elif preset == "quick":
         base = dict(routes=1, route_length_m=20.0 if family == "outdoor" else 12.0)
         cams = quick_cameras(family)
     else:
-        raise ValueError(f"configs must be 'paper', 'wide' or 'quick', got {preset!r}")
+        raise ValueError(f"configs must be 'paper', 'wide', 'envelope' or 'quick', got {preset!r}")
     base.update(overrides)
     return BenchConfig(family=family, cameras=tuple(cameras) if cameras else cams, intervals_m=INTERVALS_M[family],
                        seeds=seeds, preset=preset, **base)
+
+
+def camera_coverage(cameras: Iterable[CameraConfig], canonical: Any, resolution: tuple[int, int]) -> dict[str, float]:
+    """The fraction of the canonical view (``canonical``: the model's ``CanonicalCamera``) each camera sees at
+    ``resolution`` (W, H): the plans' ``view_fraction``, which the planner warns below its manifest's
+    ``view.warn_below_fraction``. Keyed by ``CameraConfig.label``."""
+    from canonnav.runtime.canonicalize import canonical_maps
+    from canonnav.runtime.view import view_fraction
+
+    width, height = resolution
+    return {c.label: view_fraction(canonical_maps(c.camera(width, height), canonical)[2]) for c in cameras}

@@ -112,6 +112,25 @@ def camera_table(families: dict[str, list[dict[str, Any]]]) -> str:
     return "\n".join(lines)
 
 
+def coverage_table(families: dict[str, list[dict[str, Any]]], coverage: dict[str, dict[str, float]]) -> str:
+    """Each camera's coverage of the canonical view beside its SR (markdown), so a user can look up a camera: one
+    row per family and camera (``camera`` label), its coverage (``protocol.camera_coverage``) and one column per
+    planner, SR % over all of that camera's subgoals with successes / cases; lowest coverage first."""
+    planners = list(dict.fromkeys(r["planner"] for rows in families.values() for r in rows))
+    lines = ["| family | camera | coverage of the canonical view | " + " | ".join(planners) + " |",
+             "|---|---|---:|" + "---:|" * len(planners)]
+    for family, rows in families.items():
+        cover = coverage.get(family, {})
+        for cam in sorted({r["camera"] for r in rows}, key=lambda c: (cover.get(c, 2.0), c)):
+            cells = []
+            for p in planners:
+                sel = [r for r in rows if r["planner"] == p and r["camera"] == cam]
+                cells.append(f"{_sr(sel):.1f} ({sum(bool(r['success']) for r in sel)}/{len(sel)})" if sel else "-")
+            share = f"{100 * cover[cam]:.1f} %" if cam in cover else "-"
+            lines.append(f"| {family} | {cam} | {share} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def plot_delta_sr(sr_tables: dict[str, dict[str, dict[str, dict[float, float]]]], key: str, out: str | Path) -> Path:
     """ΔSR (pp) against ``key`` (hfov_deg | pitch_deg) relative to Fig. 3's reference value (or the
     smallest one present): one panel per family, one line per planner and interval."""

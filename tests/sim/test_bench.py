@@ -94,8 +94,10 @@ def test_quick_eval_cli_end_to_end(tmp_path, capsys) -> None:
     for d in ("6m", "12m", "20m"):
         assert report["summary"]["oracle"][d]["sr"] >= report["summary"]["straight"][d]["sr"]
     assert report["summary"]["oracle"]["20m"]["sr"] > report["summary"]["straight"]["20m"]["sr"]
-    for name in ("table.md", "delta_sr_hfov.png", "delta_sr_pitch.png", "episode_outdoor.png"):
+    for name in ("table.md", "coverage.md", "delta_sr_hfov.png", "delta_sr_pitch.png", "episode_outdoor.png"):
         assert (out / name).stat().st_size > 0
+    coverage = (out / "coverage.md").read_text()
+    assert "| outdoor | hfov70_pitch0_h0.55 | 47.8 % |" in coverage, coverage  # the quick grid's narrower camera
 
 
 def test_presets_and_camera_file(tmp_path, capsys) -> None:
@@ -355,3 +357,27 @@ def test_a_ddim_planner_is_its_own_row_and_travels_to_ray_workers() -> None:
 
     (spec,) = _ray_planners(Ray, [planner], 1, {})
     assert dict(spec.sampling) == {"scheduler": "ddim", "steps": 5, "eta": 0.0}
+
+
+def test_the_envelope_preset_spans_the_camera_envelope() -> None:
+    """17 cameras: the 8 corners of hFoV 45-120 x pitch -5..35 x 0.3-1.5 m, the 6 face centres, the centre, a
+    190-deg fisheye and a rolled pinhole; coverage is the planner's own view fraction for that camera."""
+    from canonnav.models import default_model_dir
+    from canonnav.runtime import Planner
+    from canonnav.runtime.manifest import load_manifest
+    from canonnav.sim.protocol import ENVELOPE, camera_coverage, envelope_cameras, preset_config
+
+    cams = envelope_cameras("outdoor")
+    assert len(cams) == 17 and len({c.label for c in cams}) == 17
+    for key, (lo, hi) in ENVELOPE.items():
+        values = {getattr(c, key) for c in cams if c.camera_model == "pinhole"}
+        assert min(values) == lo and max(values) == hi, key
+    assert sum(c.fisheye for c in cams) == 1 and sum(c.roll_deg != 0 for c in cams) == 1
+    assert preset_config("indoor", "envelope").cameras == envelope_cameras("indoor")
+    canonical = load_manifest(default_model_dir()).canonical_camera
+    coverage = camera_coverage(cams, canonical, (320, 240))
+    narrow = next(c for c in cams if c.hfov_deg == 45.0 and c.pitch_deg == 35.0 and c.height_m == 0.3)
+    planner = Planner.load(threads=1, warmup=False)
+    plan = planner.plan(np.zeros((240, 320, 3), np.uint8), narrow.camera(320, 240), (3.0, 0.0), seed=0, warn=False)
+    assert coverage[narrow.label] == pytest.approx(plan.view_fraction)
+    assert coverage[narrow.label] < 0.25 < coverage["hfov82.5_pitch15_h0.9"]  # below the view warning
