@@ -20,7 +20,7 @@ from .errors import InputError
 from .manifest import Manifest, ModelError, load_manifest
 from .planner import Plan, check_session_io, head_probability, make_session
 from .sampler import DiffusionSampler
-from .view import ViewWarning, goal_in_view, view_fraction, view_warning
+from .view import ViewWarning, check_min_view_fraction, goal_in_view, refusal_message, view_fraction, view_warning
 
 __all__ = ["FusedPlanner", "fused_feeds"]
 
@@ -63,7 +63,9 @@ def fused_feeds(image_rgb: np.ndarray, camera: Camera, goal_xy: Any, noise: np.n
 class FusedPlanner:
     """``planner.onnx`` of a model directory behind the :class:`Planner` call. Build with :meth:`load`."""
 
-    def __init__(self, manifest: Manifest, providers: list[str] | None = None, threads: int | None = None) -> None:
+    def __init__(self, manifest: Manifest, providers: list[str] | None = None, threads: int | None = None,
+                 min_view_fraction: float = 0.0) -> None:
+        self.min_view_fraction = check_min_view_fraction(min_view_fraction)  # as Planner's (0: never refuse)
         if "planner" not in manifest.graphs:
             raise ModelError(f"model {manifest.name!r} has no fused planner.onnx (add one with canonnav fuse)")
         self.manifest = manifest
@@ -81,9 +83,9 @@ class FusedPlanner:
         self._mount, self._lens = "camera_xy" in inputs, "fisheye" in inputs
 
     @classmethod
-    def load(cls, model_dir: str | Path, providers: list[str] | None = None, threads: int | None = None
-             ) -> FusedPlanner:
-        return cls(load_manifest(model_dir), providers=providers, threads=threads)
+    def load(cls, model_dir: str | Path, providers: list[str] | None = None, threads: int | None = None,
+             min_view_fraction: float = 0.0) -> FusedPlanner:
+        return cls(load_manifest(model_dir), providers=providers, threads=threads, min_view_fraction=min_view_fraction)
 
     def plan(self, image_rgb: np.ndarray, camera: Camera, goal_xy: Any, previous_path: Any = None,
              seed: int | None = None, noise: np.ndarray | None = None, warn: bool = True) -> Plan:
@@ -109,6 +111,8 @@ class FusedPlanner:
                                                            "sor_std")}
         valid = np.asarray(out["canonical_valid"], bool)
         seen = view_fraction(valid)
+        if seen < self.min_view_fraction:
+            raise InputError("camera", refusal_message(seen, self.min_view_fraction))
         in_view = goal_in_view(feeds["goal"].astype(np.float64) - [camera.x_m, camera.y_m], valid,
                                self.manifest.canonical_camera)
         fold = float(out["lens_fold_deg"]) if "lens_fold_deg" in out else 0.0  # 0: no fold inside the image

@@ -25,7 +25,7 @@ from .lens import fold_in_image
 from .manifest import Manifest, ModelError, load_manifest
 from .sampler import SCHEDULERS, DiffusionSampler
 from .selection import select_path
-from .view import ViewWarning, check_min_view_fraction, goal_in_view, view_fraction, view_warning
+from .view import ViewWarning, check_min_view_fraction, goal_in_view, refusal_message, view_fraction, view_warning
 
 __all__ = ["CameraRangeWarning", "Plan", "Planner", "UntrainedModelWarning", "SIGMOID_ROUNDING", "head_probability",
            "make_sampler"]
@@ -400,9 +400,7 @@ class Planner:
         lap("canonicalize")
         seen, in_view = view_fraction(valid), goal_in_view(goal, valid, self.canonical)
         if seen < self.min_view_fraction:
-            raise InputError("camera", f"the camera sees {100 * seen:.1f} % of the canonical view, below this "
-                                       f"deployment's min_view_fraction {100 * self.min_view_fraction:g} %: check "
-                                       f"pitch, roll and yaw, the lens model and the image size")
+            raise InputError("camera", refusal_message(seen, self.min_view_fraction))
         view_why = view_warning(seen, in_view, self.view_warn_below, self.lens_fold(image_rgb, camera))
         if warn and (why := self.range_warning(camera)) is not None:
             warnings.warn(why, CameraRangeWarning, stacklevel=2)

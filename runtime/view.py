@@ -24,7 +24,8 @@ import numpy as np
 from .canonicalize import CanonicalCamera
 from .errors import InputError
 
-__all__ = ["ViewWarning", "check_min_view_fraction", "goal_in_view", "view_fraction", "view_warning"]
+__all__ = ["ViewWarning", "check_min_view_fraction", "goal_in_view", "refusal_message", "view_fraction",
+           "view_warning"]
 
 
 class ViewWarning(UserWarning):
@@ -68,6 +69,12 @@ def view_warning(fraction: float, in_view: bool, warn_below: float | None,
         parts.append("the goal lies outside what the camera sees (behind, beside, or past the edge of its view): "
                      "the plan is a guess in that direction")
     return "; ".join(parts) or None
+
+
+def refusal_message(fraction: float, min_fraction: float) -> str:
+    """Why a plan is refused below a deployment's ``min_view_fraction`` (InputError naming ``camera``)."""
+    return (f"the camera sees {100 * fraction:.1f} % of the canonical view, below this deployment's "
+            f"min_view_fraction {100 * min_fraction:g} %: check pitch, roll and yaw, the lens model and the image size")
 
 
 def check_min_view_fraction(value: object) -> float:

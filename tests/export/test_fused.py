@@ -336,3 +336,15 @@ def test_the_graph_flags_every_out_of_bounds_input_and_leaks_no_nan(fused_defaul
         for key, value in out.items():
             if np.asarray(value).dtype.kind == "f":
                 assert np.isfinite(value).all(), (name, key)
+
+
+def test_a_deployment_refuses_fused_plans_from_too_little_view(fused_default_dir) -> None:
+    """FusedPlanner(min_view_fraction=...) refuses as Planner does, in the same words."""
+    scene = next(_examples())
+    strict = FusedPlanner.load(fused_default_dir, threads=1, min_view_fraction=0.7)
+    with pytest.raises(InputError) as info:
+        strict.plan(scene[1], scene[2], scene[3], seed=0, warn=False)
+    assert info.value.field == "camera" and "min_view_fraction 70 %" in str(info.value)
+    with pytest.raises(InputError) as bad:
+        FusedPlanner.load(fused_default_dir, min_view_fraction=1.5)
+    assert bad.value.field == "min_view_fraction"
