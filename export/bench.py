@@ -5,7 +5,8 @@ default): the same plan (the example scene, the same injected noise) in
 
 - torch eager fp32 and torch eager bf16 autocast (a Python sampling loop, Conv1d denoiser);
 - onnxruntime fp32, four graphs with the per-step denoiser loop (the reference of the accuracy gate);
-- onnxruntime fp32 with the fused ``sampler`` graph; int8-encoder; int8 (``canonnav optimize`` modes).
+- onnxruntime fp32 with the fused ``sampler`` graph; int8-encoder; int8 (``canonnav optimize`` modes); ddimK, the
+  fp32 four graphs with the DDIM scheduler at K steps (``--modes ddim5``).
 
 Per mode: plan p50 / p90, encoder, denoise (all steps and per step), ratio to torch eager fp32, achieved
 GFLOP/s (FLOPs counted on the torch modules) and the fraction of this machine's GEMM peak measured in the
@@ -44,6 +45,8 @@ from .unet import ConditionalUnet1D
 __all__ = ["bench", "build_parser", "main", "run"]
 
 FAST_MODES = ("fp32", "int8-encoder", "int8")
+SCHEDULER_MODES = ("ddim5", "ddim4", "ddim3")
+"""The DDIM scheduler at K steps on the fp32 four graphs (``Planner(scheduler="ddim", steps=K)``)."""
 
 
 def _stats(samples: list[float]) -> dict[str, float]:
@@ -119,13 +122,20 @@ def gemm_peaks(threads: int, size: int = 2048, runs: int = 5) -> dict[str, float
 
     out, flops = {}, 2.0 * size**3
     for name, dtype in (("torch_fp32", torch.float32), ("bf16", torch.bfloat16)):
-        a, b = torch.randn(size, size, dtype=dtype), torch.randn(size, size, dtype=dtype)
+        n = size
+        probe = torch.randn(512, 512, dtype=dtype)
+        probe @ probe  # warm: the timed one below decides
+        t = time.perf_counter()
+        probe @ probe
+        if 2.0 * 512**3 / (time.perf_counter() - t) < 20e9:  # emulated (no bf16 units): a 2048 GEMM takes minutes
+            n = 512
+        a, b = torch.randn(n, n, dtype=dtype), torch.randn(n, n, dtype=dtype)
         for _ in range(2):
             a @ b
         t = time.perf_counter()
         for _ in range(runs):
             a @ b
-        out[name] = flops * runs / (time.perf_counter() - t) / 1e9
+        out[name] = 2.0 * n**3 * runs / (time.perf_counter() - t) / 1e9
     w = numpy_helper.from_array(np.random.randn(size, size).astype(np.float32), "w")
     graph = helper.make_graph([helper.make_node("MatMul", ["x", "w"], ["y"])], "g",
                               [helper.make_tensor_value_info("x", TensorProto.FLOAT, [size, size])],
@@ -185,12 +195,19 @@ def bench(config: str, runs: int, threads: int, model: Path | None = None, modes
         result["modes"]["torch eager bf16 autocast"] = _torch_mode(twin, reference, scene, runs, bf16=True)
         result["modes"]["onnxruntime fp32 (4 graphs, step loop)"] = _planner_mode(reference, scene, runs)
         for mode in modes:
-            fast = build_fast_dir(src, root / mode, mode, calib, threads=threads, sampler_onnx=root / "sampler.onnx")
-            row = _planner_mode(Planner(fast, threads=threads, sampler="graph"), scene, runs)
-            row["gate"] = gate_figures(src, fast, scenes, threads, reference=reference, cache=reference_plans)
+            if mode in SCHEDULER_MODES:
+                fast, name = src, f"onnxruntime fp32 {mode} (4 graphs)"
+                planner = Planner(src, threads=threads, scheduler="ddim", steps=int(mode.removeprefix("ddim")))
+            else:
+                fast, name = (build_fast_dir(src, root / mode, mode, calib, threads=threads,
+                                             sampler_onnx=root / "sampler.onnx"), f"onnxruntime {mode} (fused sampler)")
+                planner = Planner(fast, threads=threads, sampler="graph")
+            row = _planner_mode(planner, scene, runs)
+            row["gate"] = gate_figures(src, fast, scenes, threads, reference=reference, cache=reference_plans,
+                                       candidate=planner)
             row["passed"] = row["gate"]["passed"] if src.trained else None  # random weights cannot judge it
-            row["precision"] = fast.precision
-            result["modes"][f"onnxruntime {mode} (fused sampler)"] = row
+            row["precision"], row["sampler_steps"] = fast.precision, planner.sampler.num_steps
+            result["modes"][name] = row
     _derive(result)
     tmp_ctx.cleanup()
     return result
@@ -210,17 +227,18 @@ def _eager_twin(cfg: ModelConfig, unet: ConditionalUnet1D, net=None):
 def _derive(r: dict[str, Any]) -> None:
     """Ratios to torch eager fp32, GFLOP/s and the fraction of the matching peak."""
     base = r["modes"]["torch eager fp32"]["total"]["p50"]
-    total_gflop = sum(r["gflop_per_plan"].values())
     for name, row in r["modes"].items():
+        steps = row.get("sampler_steps", r["steps"])  # a DDIM row runs fewer denoiser steps
+        total_gflop = r["gflop_per_plan"]["encoder"] + r["gflop_per_plan"]["denoise"] * steps / r["steps"]
         peaks = r["peak_gflops"]
         peak = peaks["bf16" if "bf16" in name else "int8" if "int8" in name else
                      "torch_fp32" if name.startswith("torch") and "torch_fp32" in peaks else "fp32"]
         row["ratio_to_torch_fp32"] = base / row["total"]["p50"]
-        row["denoise_per_step"] = row["denoise"] / r["steps"]
+        row["denoise_per_step"] = row["denoise"] / steps
         row["gflops"] = total_gflop / (row["total"]["p50"] / 1e3)
         row["fraction_of_peak"] = row["gflops"] / peak
         row["encoder_gflops"] = r["gflop_per_plan"]["encoder"] / (row["encoder"] / 1e3)
-        row["denoise_gflops"] = r["gflop_per_plan"]["denoise"] / (row["denoise"] / 1e3)
+        row["denoise_gflops"] = r["gflop_per_plan"]["denoise"] * steps / r["steps"] / (row["denoise"] / 1e3)
 
 
 def format_table(r: dict[str, Any]) -> str:
@@ -254,7 +272,8 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     p.add_argument("--model", type=Path, default=None, help="a model directory instead (e.g. models/default)")
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--modes", nargs="*", choices=FAST_MODES, default=list(FAST_MODES), help="fast modes to run")
+    p.add_argument("--modes", nargs="*", choices=FAST_MODES + SCHEDULER_MODES, default=list(FAST_MODES),
+                   help="fast modes to run: canonnav optimize's precisions, or ddimK (the DDIM scheduler at K steps)")
     p.add_argument("--gate", type=Path, default=None, metavar="DATA", help="gate frames (with the examples)")
     p.add_argument("--calibration", type=Path, default=None, metavar="DATA",
                    help="int8 calibration frames (default: the examples)")

@@ -30,3 +30,15 @@ def test_the_table_names_the_cpu_and_each_modes_verdict() -> None:
     table = format_table(result)
     assert table.splitlines()[0] == "# CPU: AMD EPYC (avx512f; 2 usable cores)"
     assert "0.019/0.073, 90%, +0.036 m, no" in table
+
+
+def test_a_ddim_row_counts_its_own_steps() -> None:
+    result = {"config": "tiny", "model": "m", "trained": True, "threads": 2, "runs": 5, "steps": 10,
+              "gflop_per_plan": {"encoder": 1.0, "denoise": 2.0},
+              "peak_gflops": {"torch_fp32": 100.0, "bf16": 1.0, "fp32": 120.0, "int8": 400.0},
+              "modes": {"torch eager fp32": _row(100.0),
+                        "onnxruntime fp32 ddim5 (4 graphs)": {**_row(50.0), "sampler_steps": 5}}}
+    _derive(result)
+    row = result["modes"]["onnxruntime fp32 ddim5 (4 graphs)"]
+    assert row["gflops"] == pytest.approx((1.0 + 2.0 * 5 / 10) / 0.05)  # 5 of the 10 steps' FLOPs
+    assert row["denoise_per_step"] == pytest.approx(25.0 / 5)
