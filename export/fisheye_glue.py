@@ -15,7 +15,7 @@ import torch
 
 from canonnav.runtime.fisheye import FOLD_BISECTIONS, FOLD_GRID
 
-__all__ = ["fisheye_distort", "fold_angle"]
+__all__ = ["fisheye_distort", "fold_angle", "theta_distorted"]
 
 _STEP = math.pi / 2 / FOLD_GRID
 
@@ -25,13 +25,18 @@ def _slope(theta: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
     return 1.0 + t2 * (3.0 * k[0] + t2 * (5.0 * k[1] + t2 * (7.0 * k[2] + t2 * 9.0 * k[3])))
 
 
+def theta_distorted(theta: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """``runtime.fisheye.theta_distorted``: theta (...) radians -> the Kannala-Brandt radius theta_d, k (4,)."""
+    t2 = theta * theta
+    return theta * (1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))))
+
+
 def fisheye_distort(x: torch.Tensor, y: torch.Tensor, k: torch.Tensor
                     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Undistorted normalized (x, y) (...) -> distorted normalized (x, y) and theta (...) radians, k (4,)."""
     r = torch.sqrt(x * x + y * y)
     theta = torch.atan(r)
-    t2 = theta * theta
-    theta_d = theta * (1.0 + t2 * (k[0] + t2 * (k[1] + t2 * (k[2] + t2 * k[3]))))
+    theta_d = theta_distorted(theta, k)
     scale = torch.where(r > 0, theta_d / torch.where(r > 0, r, 1.0), 1.0)
     return x * scale, y * scale, theta
 

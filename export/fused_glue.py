@@ -33,7 +33,7 @@ from canonnav.runtime.canonicalize import BEHIND_EPS, CanonicalCamera
 from canonnav.runtime.sampler import TrajectoryNormalization
 from canonnav.runtime.selection import TIE_TOL, SelectionParams
 
-from .fisheye_glue import fisheye_distort, fold_angle
+from .fisheye_glue import fisheye_distort, fold_angle, theta_distorted
 from .fused_lens import DIST_COEFFS, distort, radial_distorted_radius, standard_fold_angle
 
 __all__ = ["DIST_COEFFS", "Postprocess", "Preprocess", "SamplerToWaypoints", "distort"]
@@ -127,8 +127,7 @@ class Preprocess(nn.Module):
         fold = torch.where(fisheye, fold_angle(kb), standard_fold_angle(polynomial))  # () rad, at most pi/2
         usable = usable & (theta < fold)  # theta = atan r of the undistorted ray, either model
         # lens.fold_in_image: an image corner past the largest radius the model images (its radius at the fold)
-        t2 = fold * fold
-        limit = torch.where(fisheye, fold * (1.0 + t2 * (kb[0] + t2 * (kb[1] + t2 * (kb[2] + t2 * kb[3])))),
+        limit = torch.where(fisheye, theta_distorted(fold, kb),
                             radial_distorted_radius(torch.clamp(fold, max=math.pi / 2 - 1e-3), polynomial))
         corner_x, corner_y = torch.maximum(cx, width - 1 - cx) / fx, torch.maximum(cy, height - 1 - cy) / fy
         corner = torch.sqrt(corner_x * corner_x + corner_y * corner_y)  # lens.image_corner_radius

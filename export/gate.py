@@ -182,11 +182,13 @@ def summarize(rows: list[dict[str, Any]], thresholds: GateThresholds = GateThres
     noise path (a precision mode), not another sampler's."""
     if not rows:
         raise ValueError("the gate needs at least one scene")
-    scenes = sorted({r["scene"] for r in rows})
+    by_scene: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        by_scene.setdefault(r["scene"], []).append(r)
+    scenes = sorted(by_scene)
 
-    def per_scene(key: str) -> np.ndarray:
-        return np.array([np.mean([r[key] for r in rows if r["scene"] == s]) for s in scenes if key in
-                         next(r for r in rows if r["scene"] == s)])
+    def per_scene(key: str) -> np.ndarray:  # the scene's mean over its seeds, for the scenes that have ``key``
+        return np.array([np.mean([r[key] for r in by_scene[s]]) for s in scenes if key in by_scene[s][0]])
 
     seed_matched, seed_chamfer = np.mean([r["seed_matched"] for r in rows]), np.mean([r["seed_chamfer"] for r in rows])
     matched, chamfer = np.mean([r["matched"] for r in rows]), np.mean([r["chamfer"] for r in rows])

@@ -110,12 +110,17 @@ def case_key(r: dict) -> tuple:
     return (r["interval_m"], r["route"], r["index"], r["camera"])
 
 
+def _pairs(a: list[dict], b: list[dict]) -> list[tuple[dict, dict]]:
+    """The cases both A and B ran, (A's result, B's result), in case order."""
+    ka, kb = {case_key(r): r for r in a}, {case_key(r): r for r in b}
+    return [(ka[k], kb[k]) for k in sorted(set(ka) & set(kb))]
+
+
 def paired(a: list[dict], b: list[dict]) -> dict:
     """Results of planner A and B in one family -> per interval: cases, subgoals, SR of each, A - B and its
     subgoal-bootstrap interval; under ``"spread"`` the pitch spread at the shortest interval of each, A - B and
     its interval. Only cases both ran are compared."""
-    ka, kb = {case_key(r): r for r in a}, {case_key(r): r for r in b}
-    rows = [{**ka[k], "b_success": kb[k]["success"], "b_pitch": kb[k]["pitch_deg"]} for k in sorted(set(ka) & set(kb))]
+    rows = [{**ra, "b_success": rb["success"], "b_pitch": rb["pitch_deg"]} for ra, rb in _pairs(a, b)]
 
     def as_b(rs: list[dict]) -> list[dict]:
         return [{"success": r["b_success"], "pitch_deg": r["b_pitch"]} for r in rs]
@@ -150,11 +155,9 @@ def tier2_gate(fast: list[dict], fp32: list[dict], sr_margin_pp: float = 3.0, co
     paired case by case. Passes when the ``level`` (90 %) subgoal-bootstrap interval of the SR difference
     (fast - fp32) lies inside +-``sr_margin_pp`` and the interval's upper end of the collisions-per-100 m
     difference is at most ``coll_margin`` (10 %) of fp32's rate. Only cases both ran are compared."""
-    ka, kb = {case_key(r): r for r in fast}, {case_key(r): r for r in fp32}
-    keys = sorted(set(ka) & set(kb))
-    if not keys:
+    rows = [{**ra, "b": rb} for ra, rb in _pairs(fast, fp32)]
+    if not rows:
         raise ValueError("the two runs share no case")
-    rows = [{**ka[k], "b": kb[k]} for k in keys]
 
     def sr_diff(rs: list[dict]) -> float:
         return success_rate(rs) - success_rate([r["b"] for r in rs])
